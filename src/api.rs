@@ -1,0 +1,311 @@
+//! The request options and the result type: the pipeline returns them, the server sends them as
+//! JSON (and maps them to protobuf), the client SDK and the load tester parse them. This module
+//! depends on serde alone so that clients need neither the pipeline nor ONNX Runtime.
+//!
+//! Coordinates: `box_2d` and every image box are pixels of the full input image, `[x1, y1, x2,
+//! y2]`, x to the right, y down. 3D values are metres in the Velodyne frame (x forward, y left,
+//! z up) unless the name ends in `_cam`, which is KITTI's rectified camera frame (x right, y down,
+//! z forward), as in `label_2`.
+
+use serde::{Deserialize, Serialize};
+
+/// Version of this crate, reported in every result.
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");
+
+/// Where the detector looks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, Hash)]
+#[serde(rename_all = "kebab-case")]
+pub enum Mode {
+    /// R-YOLO: the detector runs only on the (at most N) regions made from the LiDAR clusters.
+    #[default]
+    Ryolo,
+    /// Baseline: the whole image letterboxed to the model's 416x416 input.
+    Full,
+    /// Baseline: the whole image at its native resolution (padded to the stride grid).
+    FullNative,
+}
+
+impl Mode {
+    pub const ALL: [Mode; 3] = [Mode::Ryolo, Mode::Full, Mode::FullNative];
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Mode::Ryolo => "ryolo",
+            Mode::Full => "full",
+            Mode::FullNative => "full-native",
+        }
+    }
+}
+
+impl std::str::FromStr for Mode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "ryolo" => Ok(Mode::Ryolo),
+            "full" => Ok(Mode::Full),
+            "full-native" | "full_native" => Ok(Mode::FullNative),
+            other => Err(format!(
+                "unknown mode {other:?}: expected ryolo, full or full-native"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for Mode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Per-request options. Every field is optional in JSON; unknown fields are refused so that a
+/// misspelt option is an error, not a silent default.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct Options {
+    pub mode: Mode,
+    /// Minimum detection score (objectness x class probability), 0..1.
+    pub score_threshold: f32,
+    /// IoU above which a lower-scored detection of the same class is suppressed, 0..1.
+    pub nms_threshold: f32,
+    /// Keep only detections that overlap a LiDAR cluster (the study's precision lever).
+    /// `None`: on for `ryolo`, off for the full-image baselines.
+    pub gate: Option<bool>,
+    /// Return one label per input point (`point_labels`). Large: one number per point.
+    pub point_labels: bool,
+    /// At most this many detector regions in `ryolo` mode (the paper uses 2).
+    pub max_regions: usize,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            mode: Mode::Ryolo,
+            score_threshold: 0.3,
+            nms_threshold: 0.45,
+            gate: None,
+            point_labels: false,
+            max_regions: 2,
+        }
+    }
+}
+
+impl Options {
+    /// Checks the ranges; the message names the field.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let unit = |name: &str, v: f32| {
+            if v.is_finite() && (0.0..=1.0).contains(&v) {
+                Ok(())
+            } else {
+                Err((
+                    format!("options.{name}"),
+                    format!("must be a number in 0..1, got {v}"),
+                ))
+            }
+        };
+        unit("score_threshold", self.score_threshold)?;
+        unit("nms_threshold", self.nms_threshold)?;
+        if !(1..=8).contains(&self.max_regions) {
+            return Err((
+                "options.max_regions".into(),
+                format!("must be 1..8, got {}", self.max_regions),
+            ));
+        }
+        Ok(())
+    }
+    pub fn gate_enabled(&self) -> bool {
+        self.gate.unwrap_or(self.mode == Mode::Ryolo)
+    }
+}
+
+/// Point label values (one per input point in `point_labels`), also the `class_id` of objects.
+pub mod label {
+    /// Outside the camera's view, or not examined.
+    pub const NONE: u8 = 0;
+    pub const GROUND: u8 = 1;
+    /// Removed as background: too large or too tall to be a road user (buildings, walls, trees),
+    /// or too small to be anything.
+    pub const BACKGROUND: u8 = 2;
+    /// A cluster no detection explained: still reported, a safety system must not drop it.
+    pub const OBSTACLE: u8 = 3;
+    pub const CAR: u8 = 4;
+    pub const PEDESTRIAN: u8 = 5;
+    pub const CYCLIST: u8 = 6;
+    pub const TRUCK: u8 = 7;
+    /// Any other COCO class (its name is in the object's `class`).
+    pub const OTHER: u8 = 8;
+    /// (value, name) for /v1/info and the README.
+    pub const TABLE: [(u8, &str); 9] = [
+        (NONE, "none"),
+        (GROUND, "ground"),
+        (BACKGROUND, "background"),
+        (OBSTACLE, "obstacle"),
+        (CAR, "car"),
+        (PEDESTRIAN, "pedestrian"),
+        (CYCLIST, "cyclist"),
+        (TRUCK, "truck"),
+        (OTHER, "other"),
+    ];
+}
+
+/// `[x1, y1, x2, y2]` in pixels.
+pub type Box2d = [f32; 4];
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct ImageSize {
+    pub width: u32,
+    pub height: u32,
+}
+
+/// Where an object's evidence came from.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum Source {
+    /// A detection matched to LiDAR cluster(s): class from the camera, geometry from the LiDAR.
+    Fused,
+    /// A LiDAR cluster that no detection explained (class `obstacle`).
+    Lidar,
+    /// A detection with no cluster behind it (only when gating is off): no 3D geometry.
+    Camera,
+}
+
+/// A 3D box: centre, size and heading.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Box3d {
+    /// Box centre, Velodyne frame, metres.
+    pub center: [f32; 3],
+    /// Length (along `yaw`), width, height in metres.
+    pub size: [f32; 3],
+    /// Heading of the length axis about z, radians, in the Velodyne frame.
+    pub yaw: f32,
+    /// Bottom centre in KITTI's rectified camera frame (as `label_2`'s `x y z`).
+    pub location_cam: [f32; 3],
+    /// KITTI `rotation_y` (camera frame).
+    pub rotation_y: f32,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Object {
+    pub id: u32,
+    /// `car`, `pedestrian`, `cyclist`, `truck`, `obstacle`, or another COCO class name.
+    pub class: String,
+    /// The point label value of `class` (see `label`).
+    pub class_id: u8,
+    /// Detector score; `None` for LiDAR-only obstacles.
+    pub score: Option<f32>,
+    pub source: Source,
+    /// Image box: the detection's where there is one, else the cluster's projection.
+    pub box_2d: Box2d,
+    /// The clusters merged into this object (indices into `rois`).
+    pub clusters: Vec<u32>,
+    pub num_points: u32,
+    /// `None` for camera-only objects.
+    pub box_3d: Option<Box3d>,
+    /// Horizontal distance from the sensor to the closest point of the object, metres.
+    pub distance_m: Option<f32>,
+}
+
+/// A cluster's projection into the image (one per cluster kept after background removal).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Roi {
+    pub cluster: u32,
+    pub box_2d: Box2d,
+    pub num_points: u32,
+    pub distance_m: f32,
+}
+
+/// A crop the detector ran on, in image pixels, and the scale it was resized by.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Region {
+    pub box_2d: Box2d,
+    pub scale: f32,
+    /// The detector's input size for this region, `[width, height]`.
+    pub input: [u32; 2],
+}
+
+/// One detector output after NMS, in full-image pixels (before fusion and gating).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Detection {
+    pub class: String,
+    pub coco_class: String,
+    pub score: f32,
+    pub box_2d: Box2d,
+}
+
+/// Milliseconds per stage. `segmentation` is fov+rings+ground+clusters; `detection` is
+/// preprocess+inference+postprocess. `queue` is filled in by the server.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct Timings {
+    pub queue: f64,
+    pub decode: f64,
+    pub fov: f64,
+    pub rings: f64,
+    pub ground: f64,
+    pub clusters: f64,
+    pub segmentation: f64,
+    pub rois: f64,
+    pub regions: f64,
+    pub preprocess: f64,
+    pub inference: f64,
+    pub postprocess: f64,
+    pub detection: f64,
+    pub fusion: f64,
+    pub total: f64,
+}
+
+impl Timings {
+    /// (name, value) pairs in pipeline order, for headers, metrics and reports.
+    pub fn stages(&self) -> [(&'static str, f64); 15] {
+        [
+            ("queue", self.queue),
+            ("decode", self.decode),
+            ("fov", self.fov),
+            ("rings", self.rings),
+            ("ground", self.ground),
+            ("clusters", self.clusters),
+            ("segmentation", self.segmentation),
+            ("rois", self.rois),
+            ("regions", self.regions),
+            ("preprocess", self.preprocess),
+            ("inference", self.inference),
+            ("postprocess", self.postprocess),
+            ("detection", self.detection),
+            ("fusion", self.fusion),
+            ("total", self.total),
+        ]
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct ModelInfo {
+    pub name: String,
+    /// sha256 of the model file.
+    pub sha256: String,
+}
+
+/// Counts that explain what segmentation did.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct SegmentStats {
+    pub points: u32,
+    pub points_in_view: u32,
+    pub rings: u32,
+    pub ground_points: u32,
+    pub clusters_found: u32,
+    pub clusters_kept: u32,
+}
+
+/// The result of one frame. This is also the service's JSON body.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct DetectResult {
+    pub version: String,
+    pub model: ModelInfo,
+    pub mode: Mode,
+    pub image: ImageSize,
+    pub objects: Vec<Object>,
+    pub rois: Vec<Roi>,
+    pub regions: Vec<Region>,
+    pub detections: Vec<Detection>,
+    pub segmentation: SegmentStats,
+    pub timings_ms: Timings,
+    /// One value per input point, in input order (see `label`); present when asked for.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub point_labels: Option<Vec<u8>>,
+}

@@ -1,0 +1,149 @@
+//! Builds the detector's input tensor from an image region: crop, resize, pad, BGR planar f32.
+
+use fast_image_resize as fr;
+use image::RgbImage;
+
+/// YOLOX's padding value.
+pub const PAD: f32 = 114.0;
+
+/// Where a region of the image lands in a tensor, for mapping detections back.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Placement {
+    /// Top-left of the crop in image pixels.
+    pub x0: f32,
+    pub y0: f32,
+    /// Tensor pixels per image pixel.
+    pub scale: f32,
+    pub tensor_w: usize,
+    pub tensor_h: usize,
+}
+
+impl Placement {
+    /// Tensor coordinates -> image coordinates.
+    pub fn to_image(&self, b: [f32; 4]) -> [f32; 4] {
+        [
+            b[0] / self.scale + self.x0,
+            b[1] / self.scale + self.y0,
+            b[2] / self.scale + self.x0,
+            b[3] / self.scale + self.y0,
+        ]
+    }
+}
+
+/// Reusable buffers so steady-state frames allocate nothing here.
+#[derive(Default)]
+pub struct Preprocessor {
+    resizer: Option<fr::Resizer>,
+    scratch: Vec<u8>,
+    pub tensor: Vec<f32>,
+}
+
+impl Preprocessor {
+    /// Fills `self.tensor` (3 x tensor_h x tensor_w, BGR, 0-255) with the crop
+    /// `[x0, x0+crop_w) x [y0, y0+crop_h)` of `img` resized to `(dst_w, dst_h)`, pasted top-left
+    /// and padded with 114.
+    #[allow(clippy::too_many_arguments)]
+    pub fn fill(
+        &mut self,
+        img: &RgbImage,
+        x0: u32,
+        y0: u32,
+        crop_w: u32,
+        crop_h: u32,
+        dst_w: u32,
+        dst_h: u32,
+        tensor_w: usize,
+        tensor_h: usize,
+    ) {
+        let plane = tensor_w * tensor_h;
+        self.tensor.clear();
+        self.tensor.resize(3 * plane, PAD);
+        let (iw, _) = img.dimensions();
+        let src = img.as_raw();
+        let (dst_w, dst_h) = (dst_w.min(tensor_w as u32), dst_h.min(tensor_h as u32));
+        // Rows of RGB bytes to copy from: the crop itself at scale 1, a resized copy otherwise.
+        let (rows, stride, w, h): (&[u8], usize, usize, usize) = if dst_w == crop_w
+            && dst_h == crop_h
+        {
+            (
+                &src[(y0 as usize * iw as usize + x0 as usize) * 3..],
+                iw as usize * 3,
+                crop_w as usize,
+                crop_h as usize,
+            )
+        } else {
+            let src_view = fr::images::ImageRef::new(iw, img.height(), src, fr::PixelType::U8x3)
+                .expect("image buffer matches its dimensions");
+            self.scratch.clear();
+            self.scratch.resize(dst_w as usize * dst_h as usize * 3, 0);
+            let mut dst = fr::images::Image::from_slice_u8(
+                dst_w,
+                dst_h,
+                &mut self.scratch,
+                fr::PixelType::U8x3,
+            )
+            .expect("scratch sized for the destination");
+            let opts = fr::ResizeOptions::new()
+                .crop(x0 as f64, y0 as f64, crop_w as f64, crop_h as f64)
+                .resize_alg(fr::ResizeAlg::Convolution(fr::FilterType::Bilinear));
+            self.resizer
+                .get_or_insert_with(fr::Resizer::new)
+                .resize(&src_view, &mut dst, &opts)
+                .expect("same pixel type on both sides");
+            (
+                &self.scratch[..],
+                dst_w as usize * 3,
+                dst_w as usize,
+                dst_h as usize,
+            )
+        };
+        let (b_plane, rest) = self.tensor.split_at_mut(plane);
+        let (g_plane, r_plane) = rest.split_at_mut(plane);
+        for y in 0..h {
+            let row = &rows[y * stride..y * stride + w * 3];
+            let o = y * tensor_w;
+            for (x, px) in row.chunks_exact(3).enumerate() {
+                r_plane[o + x] = px[0] as f32;
+                g_plane[o + x] = px[1] as f32;
+                b_plane[o + x] = px[2] as f32;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn crops_pads_and_swaps_to_bgr() {
+        let mut img = RgbImage::new(8, 6);
+        for (x, y, p) in img.enumerate_pixels_mut() {
+            *p = image::Rgb([x as u8, y as u8, 200]);
+        }
+        let mut pre = Preprocessor::default();
+        pre.fill(&img, 2, 1, 4, 3, 4, 3, 32, 32);
+        let t = &pre.tensor;
+        let plane = 32 * 32;
+        // B, G, R planes; pixel (0,0) of the tensor is image pixel (2,1).
+        assert_eq!(t[0], 200.0);
+        assert_eq!(t[plane], 1.0);
+        assert_eq!(t[2 * plane], 2.0);
+        assert_eq!(t[2 * plane + 3], 5.0); // x = 2 + 3
+        assert_eq!(t[2 * plane + 4], PAD); // right of the crop
+        assert_eq!(t[3 * 32], PAD); // below the crop
+                                    // 2x upscale of a flat image stays flat.
+        let flat = RgbImage::from_pixel(8, 6, image::Rgb([10, 20, 30]));
+        pre.fill(&flat, 0, 0, 8, 6, 16, 12, 32, 32);
+        assert_eq!(pre.tensor[15 + 11 * 32], 30.0);
+        assert_eq!(pre.tensor[16], PAD);
+        let p = Placement {
+            x0: 10.0,
+            y0: 20.0,
+            scale: 2.0,
+            tensor_w: 32,
+            tensor_h: 32,
+        };
+        assert_eq!(p.to_image([0.0, 0.0, 4.0, 8.0]), [10.0, 20.0, 12.0, 24.0]);
+    }
+}

@@ -1,0 +1,228 @@
+//! YOLOX on ONNX Runtime (`ort`, loaded dynamically).
+//!
+//! The model file is checked (sha256 recorded, the input `images` and output `output` must be
+//! there) and its fixed 416x416 input dims are rewritten to symbolic height x width before the
+//! session is built, so every region runs at its own size without a second model.
+
+use super::{onnx_edit, Detector, RawDetection};
+use crate::error::{Error, Result};
+use ort::session::{builder::GraphOptimizationLevel, Session};
+use ort::value::TensorRef;
+use sha2::{Digest, Sha256};
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+pub const INPUT: &str = "images";
+pub const OUTPUT: &str = "output";
+const STRIDES: [usize; 3] = [8, 16, 32];
+const N_CLASSES: usize = 80;
+const ROW: usize = 5 + N_CLASSES;
+
+static ENV: OnceLock<std::result::Result<(PathBuf, ort::environment::Environment), String>> =
+    OnceLock::new();
+
+/// The one ONNX Runtime environment of this process, created from the library at `lib`.
+pub fn environment(lib: &Path) -> Result<&'static ort::environment::Environment> {
+    let got = ENV.get_or_init(|| {
+        if !lib.is_file() {
+            return Err(format!(
+                "ONNX Runtime library not found at {} (run scripts/setup.sh, or set ORT_DYLIB_PATH)",
+                lib.display()
+            ));
+        }
+        let builder = ort::init_from(lib)
+            .map_err(|e| format!("cannot load ONNX Runtime from {}: {e}", lib.display()))?;
+        let env = builder
+            .with_name("ryolo")
+            .with_telemetry(false)
+            .build()
+            .map_err(|e| format!("cannot create the ONNX Runtime environment: {e}"))?;
+        Ok((lib.to_path_buf(), env))
+    });
+    match got {
+        Ok((_, env)) => Ok(env),
+        Err(e) => Err(Error::Setup(e.clone())),
+    }
+}
+
+/// Where to find things when nothing is configured: what `scripts/setup.sh` writes.
+pub fn default_ort_lib() -> PathBuf {
+    std::env::var_os("ORT_DYLIB_PATH")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(".local/lib/libonnxruntime.so"))
+}
+
+pub fn default_model() -> PathBuf {
+    std::env::var_os("RYOLO_MODEL")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(".local/models/yolox_nano.onnx"))
+}
+
+#[derive(Debug, Clone)]
+pub struct YoloxConfig {
+    pub model: PathBuf,
+    pub ort_lib: PathBuf,
+    /// Threads ONNX Runtime uses inside one inference.
+    pub intra_threads: usize,
+}
+
+impl Default for YoloxConfig {
+    fn default() -> Self {
+        YoloxConfig {
+            model: default_model(),
+            ort_lib: default_ort_lib(),
+            intra_threads: 1,
+        }
+    }
+}
+
+pub struct Yolox {
+    session: Session,
+    name: String,
+    sha256: String,
+}
+
+fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+impl Yolox {
+    pub fn load(cfg: &YoloxConfig) -> Result<Yolox> {
+        let env = environment(&cfg.ort_lib)?;
+        let bytes = std::fs::read(&cfg.model).map_err(|e| {
+            Error::Setup(format!(
+                "cannot read model {}: {e} (run scripts/setup.sh, or set RYOLO_MODEL)",
+                cfg.model.display()
+            ))
+        })?;
+        let sha256 = sha256_hex(&bytes);
+        let edited = onnx_edit::make_dims_symbolic(
+            &bytes,
+            &[(INPUT, &[(2, "height"), (3, "width")])],
+            &[(OUTPUT, &[(1, "cells")])],
+        )
+        .map_err(|e| {
+            Error::Setup(format!(
+                "model {} is not a YOLOX ONNX export with input `{INPUT}` and output `{OUTPUT}`: {}",
+                cfg.model.display(),
+                e.0
+            ))
+        })?;
+        let setup = |e: String| Error::Setup(format!("model {}: {e}", cfg.model.display()));
+        let session = Session::builder(env)
+            .map_err(|e| setup(e.to_string()))?
+            .with_optimization_level(GraphOptimizationLevel::Level3)
+            .map_err(|e| setup(e.to_string()))?
+            .with_intra_threads(cfg.intra_threads.max(1))
+            .map_err(|e| setup(e.to_string()))?
+            // Workers share the cores: a spinning thread pool would steal them from each other.
+            .with_intra_op_spinning(false)
+            .map_err(|e| setup(e.to_string()))?
+            .commit_from_memory(&edited)
+            .map_err(|e| setup(e.to_string()))?;
+        let name = cfg
+            .model
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "yolox".into());
+        let mut me = Yolox {
+            session,
+            name,
+            sha256,
+        };
+        // One small run proves the graph works at a non-native size, and warms it up.
+        let probe = vec![114.0f32; 3 * 64 * 96];
+        me.infer(&probe, 64, 96, 1.1)
+            .map_err(|e| setup(format!("warm-up run failed: {e}")))?;
+        Ok(me)
+    }
+}
+
+impl Detector for Yolox {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn sha256(&self) -> &str {
+        &self.sha256
+    }
+
+    fn infer(
+        &mut self,
+        chw: &[f32],
+        height: usize,
+        width: usize,
+        score_threshold: f32,
+    ) -> Result<Vec<RawDetection>> {
+        if height % 32 != 0 || width % 32 != 0 || chw.len() != 3 * height * width {
+            return Err(Error::Detector(format!(
+                "input {width}x{height} ({} values) is not 3 x multiples of 32",
+                chw.len()
+            )));
+        }
+        let input = TensorRef::from_array_view(([1usize, 3, height, width], chw))
+            .map_err(|e| Error::Detector(e.to_string()))?;
+        let outputs = self
+            .session
+            .run(ort::inputs![INPUT => input])
+            .map_err(|e| Error::Detector(e.to_string()))?;
+        let (shape, data) = outputs[OUTPUT]
+            .try_extract_tensor::<f32>()
+            .map_err(|e| Error::Detector(e.to_string()))?;
+        let cells: usize = STRIDES.iter().map(|s| (height / s) * (width / s)).sum();
+        if data.len() != cells * ROW {
+            return Err(Error::Detector(format!(
+                "output shape {shape:?}: expected [1, {cells}, {ROW}]"
+            )));
+        }
+        Ok(decode(data, height, width, score_threshold))
+    }
+}
+
+/// YOLOX head decoding: per cell `cx = (dx + gx)·s, cy = (dy + gy)·s, w = e^lw·s, h = e^lh·s`;
+/// score = objectness x best class probability (both already sigmoided in this export).
+pub fn decode(
+    data: &[f32],
+    height: usize,
+    width: usize,
+    score_threshold: f32,
+) -> Vec<RawDetection> {
+    let mut out = Vec::new();
+    let mut row = 0usize;
+    for s in STRIDES {
+        let (gh, gw) = (height / s, width / s);
+        let sf = s as f32;
+        for gy in 0..gh {
+            for gx in 0..gw {
+                let r = &data[row * ROW..(row + 1) * ROW];
+                row += 1;
+                let obj = r[4];
+                // The score can only be lower than the objectness: skip the class scan.
+                if obj < score_threshold {
+                    continue;
+                }
+                let (coco, cls) =
+                    r[5..]
+                        .iter()
+                        .enumerate()
+                        .fold((0, f32::MIN), |b, (i, &v)| if v > b.1 { (i, v) } else { b });
+                let score = obj * cls;
+                if score < score_threshold {
+                    continue;
+                }
+                let cx = (r[0] + gx as f32) * sf;
+                let cy = (r[1] + gy as f32) * sf;
+                let w = r[2].exp() * sf;
+                let h = r[3].exp() * sf;
+                out.push(RawDetection {
+                    bbox: [cx - w / 2.0, cy - h / 2.0, cx + w / 2.0, cy + h / 2.0],
+                    score,
+                    coco,
+                });
+            }
+        }
+    }
+    out
+}

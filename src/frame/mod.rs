@@ -1,0 +1,148 @@
+//! Input types and their parsers: KITTI velodyne scans, calibration files, `label_2` files and
+//! camera images. Every parser returns a typed error naming the field and the problem.
+
+mod calib;
+mod cloud;
+mod image_io;
+mod labels;
+
+pub use calib::Calib;
+pub use cloud::PointCloud;
+pub use image_io::decode_image;
+pub use labels::{parse_labels, LabelObject};
+
+use crate::error::{Error, Result};
+use std::path::{Path, PathBuf};
+
+/// Explicit input limits; the server makes each one configurable.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Limits {
+    /// Most points in one scan (an HDL-64E scan has ~120k; 10x that is refused).
+    pub max_points: usize,
+    /// Most pixels (width x height) in one image, checked from the header before decoding, so a
+    /// decompression bomb is refused without allocating its pixels.
+    pub max_image_pixels: u64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_points: 1_000_000,
+            max_image_pixels: 16_000_000,
+        }
+    }
+}
+
+/// Everything one run of the pipeline needs.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    pub points: PointCloud,
+    pub image: image::RgbImage,
+    pub calib: Calib,
+}
+
+impl Frame {
+    /// Builds a frame from the raw bytes a client sends, checking each part and their agreement.
+    pub fn from_bytes(points: &[u8], image: &[u8], calib: &str, limits: &Limits) -> Result<Frame> {
+        let points = PointCloud::from_kitti_bin(points, limits.max_points)?;
+        let image = decode_image(image, limits.max_image_pixels)?;
+        let calib = Calib::parse(calib)?;
+        let frame = Frame {
+            points,
+            image,
+            calib,
+        };
+        frame.check()?;
+        Ok(frame)
+    }
+
+    /// Checks that the calibration fits the image (the principal point lies inside it): a
+    /// calibration from another camera would otherwise silently give empty results.
+    pub fn check(&self) -> Result<()> {
+        self.calib
+            .check_image_size(self.image.width(), self.image.height())
+    }
+}
+
+/// The files of one frame in a KITTI-layout folder.
+#[derive(Debug, Clone)]
+pub struct KittiPaths {
+    pub velodyne: PathBuf,
+    pub image: PathBuf,
+    pub calib: PathBuf,
+    pub label: PathBuf,
+}
+
+/// Resolves `DIR/{velodyne,image_2,calib,label_2}` or the same under `DIR/training`.
+pub fn kitti_root(dir: &Path) -> Result<PathBuf> {
+    for cand in [dir.to_path_buf(), dir.join("training")] {
+        if cand.join("velodyne").is_dir() {
+            return Ok(cand);
+        }
+    }
+    Err(Error::invalid(
+        "kitti",
+        format!(
+            "{} has no velodyne/ folder (nor training/velodyne/)",
+            dir.display()
+        ),
+    ))
+}
+
+impl KittiPaths {
+    pub fn new(dir: &Path, id: &str) -> Result<KittiPaths> {
+        let root = kitti_root(dir)?;
+        Ok(KittiPaths {
+            velodyne: root.join("velodyne").join(format!("{id}.bin")),
+            image: ["png", "jpg", "jpeg"]
+                .iter()
+                .map(|e| root.join("image_2").join(format!("{id}.{e}")))
+                .find(|p| p.exists())
+                .unwrap_or_else(|| root.join("image_2").join(format!("{id}.png"))),
+            calib: root.join("calib").join(format!("{id}.txt")),
+            label: root.join("label_2").join(format!("{id}.txt")),
+        })
+    }
+
+    pub fn load(&self, limits: &Limits) -> Result<Frame> {
+        load_files(&self.velodyne, &self.image, &self.calib, limits)
+    }
+
+    pub fn labels(&self) -> Result<Vec<LabelObject>> {
+        parse_labels(&read_text(&self.label)?)
+    }
+}
+
+/// Frame ids (file stems) in a KITTI folder's velodyne/, sorted.
+pub fn kitti_frame_ids(dir: &Path) -> Result<Vec<String>> {
+    let root = kitti_root(dir)?;
+    let vdir = root.join("velodyne");
+    let mut ids: Vec<String> = std::fs::read_dir(&vdir)
+        .map_err(|e| Error::io(vdir.display().to_string(), e))?
+        .filter_map(|e| e.ok())
+        .filter_map(|e| {
+            let p = e.path();
+            (p.extension()? == "bin").then(|| p.file_stem()?.to_str().map(str::to_owned))?
+        })
+        .collect();
+    ids.sort();
+    Ok(ids)
+}
+
+pub fn read_bytes(path: &Path) -> Result<Vec<u8>> {
+    std::fs::read(path).map_err(|e| Error::io(path.display().to_string(), e))
+}
+
+pub fn read_text(path: &Path) -> Result<String> {
+    std::fs::read_to_string(path).map_err(|e| Error::io(path.display().to_string(), e))
+}
+
+/// Loads a frame from three files.
+pub fn load_files(points: &Path, image: &Path, calib: &Path, limits: &Limits) -> Result<Frame> {
+    Frame::from_bytes(
+        &read_bytes(points)?,
+        &read_bytes(image)?,
+        &read_text(calib)?,
+        limits,
+    )
+}

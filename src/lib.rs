@@ -1,0 +1,28 @@
+//! ryolo: LiDAR-guided R-YOLO. Segment a LiDAR scan into object clusters without a neural net,
+//! project them into the camera image, run YOLOX on at most a few merged regions, and fuse the
+//! detections with the clusters into classified 3D objects and per-point labels.
+//!
+//! `api` (result types) needs nothing but serde; the pipeline is behind the `engine` feature,
+//! the front ends behind `server`, the client SDK behind `client`.
+
+pub mod api;
+pub mod error;
+
+#[cfg(feature = "engine")]
+pub mod detect;
+#[cfg(feature = "engine")]
+pub mod frame;
+#[cfg(feature = "engine")]
+pub mod fuse;
+#[cfg(feature = "engine")]
+pub mod pipeline;
+#[cfg(feature = "engine")]
+pub mod project;
+#[cfg(feature = "engine")]
+pub mod render;
+#[cfg(feature = "engine")]
+pub mod roi;
+#[cfg(feature = "engine")]
+pub mod segment;
+
+pub use error::{Error, Result};

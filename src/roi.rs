@@ -1,0 +1,290 @@
+//! R-YOLO regions: the cluster ROIs merged into at most N crops for the detector.
+//!
+//! From `shared/notes/r-yolo-study.md`: merging into at most two regions keeps recall with a
+//! fifth of the pixels; a 2x scale finds far more small objects; crop origins must lie on the
+//! detector's stride grid. So: each ROI asks for 2x when its box is short (a far object), 1x
+//! otherwise; ROIs are merged bottom-up, always taking the merge that adds the fewest detector
+//! pixels, until at most `max_regions` remain (and while a merge saves pixels); then regions are
+//! snapped to the stride grid, and 2x is dropped where the total would exceed the pixel budget.
+
+/// Region planning parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RegionParams {
+    /// Largest detector stride: crop origins and tensor sides are multiples of it.
+    pub stride: u32,
+    /// ROIs whose cluster box is shorter than this (pixels) are upscaled.
+    pub small_height_px: f32,
+    /// The upscale for small ROIs.
+    pub upscale: f32,
+    /// Detector pixels of all regions together, as a fraction of the image's pixels.
+    pub pixel_budget: f32,
+    /// Smallest crop side in image pixels, for context.
+    pub min_side_px: f32,
+    /// Fixed cost of one more detector run, in pixels (so near ROIs share a region).
+    pub run_overhead_px: f32,
+}
+
+impl Default for RegionParams {
+    fn default() -> Self {
+        RegionParams {
+            stride: 32,
+            small_height_px: 40.0,
+            upscale: 2.0,
+            pixel_budget: 0.4,
+            min_side_px: 96.0,
+            run_overhead_px: 8192.0,
+        }
+    }
+}
+
+/// A crop of the image and how it is fed to the detector.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlannedRegion {
+    pub x0: u32,
+    pub y0: u32,
+    pub x1: u32,
+    pub y1: u32,
+    pub scale: f32,
+    pub tensor_w: usize,
+    pub tensor_h: usize,
+}
+
+impl PlannedRegion {
+    pub fn crop_w(&self) -> u32 {
+        self.x1 - self.x0
+    }
+    pub fn crop_h(&self) -> u32 {
+        self.y1 - self.y0
+    }
+    pub fn pixels(&self) -> usize {
+        self.tensor_w * self.tensor_h
+    }
+
+    /// A crop of `[x0, x1) x [y0, y1)` at `scale`, tensor padded up to the stride.
+    pub fn new(x0: u32, y0: u32, x1: u32, y1: u32, scale: f32, stride: u32) -> PlannedRegion {
+        let up = |v: f32| ((v / stride as f32).ceil().max(1.0) as usize) * stride as usize;
+        PlannedRegion {
+            x0,
+            y0,
+            x1,
+            y1,
+            scale,
+            tensor_w: up((x1 - x0) as f32 * scale),
+            tensor_h: up((y1 - y0) as f32 * scale),
+        }
+    }
+
+    /// The whole image at scale 1 (the `full-native` baseline).
+    pub fn whole(width: u32, height: u32, stride: u32) -> PlannedRegion {
+        PlannedRegion::new(0, 0, width, height, 1.0, stride)
+    }
+
+    /// The whole image letterboxed into `side x side` (the `full` baseline).
+    pub fn letterbox(width: u32, height: u32, tw: usize, th: usize) -> PlannedRegion {
+        let scale = (tw as f32 / width as f32).min(th as f32 / height as f32);
+        PlannedRegion {
+            x0: 0,
+            y0: 0,
+            x1: width,
+            y1: height,
+            scale,
+            tensor_w: tw,
+            tensor_h: th,
+        }
+    }
+
+    /// The resized crop's size inside the tensor.
+    pub fn resized(&self) -> (u32, u32) {
+        let w = ((self.crop_w() as f32 * self.scale).round() as u32).clamp(1, self.tensor_w as u32);
+        let h = ((self.crop_h() as f32 * self.scale).round() as u32).clamp(1, self.tensor_h as u32);
+        (w, h)
+    }
+}
+
+#[derive(Clone)]
+struct Item {
+    b: [f32; 4],
+    scale: f32,
+    /// Indices of the ROIs merged into this item.
+    members: Vec<usize>,
+}
+
+fn cost(b: &[f32; 4], scale: f32, p: &RegionParams) -> f32 {
+    (b[2] - b[0]) * (b[3] - b[1]) * scale * scale + p.run_overhead_px
+}
+
+fn union(a: &[f32; 4], b: &[f32; 4]) -> [f32; 4] {
+    [
+        a[0].min(b[0]),
+        a[1].min(b[1]),
+        a[2].max(b[2]),
+        a[3].max(b[3]),
+    ]
+}
+
+/// Bottom-up merging: always the merge that adds the fewest detector pixels; continues past
+/// `max_regions` only while merges save pixels.
+fn merge(rois: &[[f32; 4]], scales: &[f32], max_regions: usize, p: &RegionParams) -> Vec<Item> {
+    let mut items: Vec<Item> = rois
+        .iter()
+        .zip(scales)
+        .enumerate()
+        .map(|(i, (b, &scale))| Item {
+            b: *b,
+            scale,
+            members: vec![i],
+        })
+        .collect();
+    while items.len() > 1 {
+        let mut best = (f32::INFINITY, 0, 0);
+        for i in 0..items.len() {
+            for j in i + 1..items.len() {
+                let (a, b) = (&items[i], &items[j]);
+                let s = a.scale.max(b.scale);
+                let delta = cost(&union(&a.b, &b.b), s, p)
+                    - cost(&a.b, a.scale, p)
+                    - cost(&b.b, b.scale, p);
+                if delta < best.0 {
+                    best = (delta, i, j);
+                }
+            }
+        }
+        if items.len() <= max_regions && best.0 > 0.0 {
+            break;
+        }
+        let (_, i, j) = best;
+        let b = items.swap_remove(j);
+        let a = &mut items[i];
+        a.b = union(&a.b, &b.b);
+        a.scale = a.scale.max(b.scale);
+        a.members.extend(b.members);
+    }
+    items
+}
+
+/// Plans the regions for `rois` (context boxes) whose tight cluster boxes have `heights`.
+pub fn plan(
+    rois: &[[f32; 4]],
+    heights: &[f32],
+    width: u32,
+    height: u32,
+    max_regions: usize,
+    p: &RegionParams,
+) -> Vec<PlannedRegion> {
+    let (rois, heights): (Vec<[f32; 4]>, Vec<f32>) = rois
+        .iter()
+        .zip(heights)
+        .filter(|(b, _)| b[2] > b[0] && b[3] > b[1])
+        .map(|(b, h)| (*b, *h))
+        .unzip();
+    let mut scales: Vec<f32> = heights
+        .iter()
+        .map(|&h| {
+            if h < p.small_height_px {
+                p.upscale
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    let max_regions = max_regions.max(1);
+    let snap = |it: &Item| -> PlannedRegion {
+        let g = (p.stride as f32 / it.scale).max(1.0);
+        let mut b = it.b;
+        // Enlarge tiny crops around their centre for context.
+        for (lo, hi, max) in [(0, 2, width as f32), (1, 3, height as f32)] {
+            let side = b[hi] - b[lo];
+            if side < p.min_side_px {
+                let c = (b[lo] + b[hi]) / 2.0;
+                b[lo] = (c - p.min_side_px / 2.0).max(0.0);
+                b[hi] = (b[lo] + p.min_side_px).min(max);
+            }
+        }
+        let x0 = ((b[0] / g).floor() * g).max(0.0) as u32;
+        let y0 = ((b[1] / g).floor() * g).max(0.0) as u32;
+        let x1 = (((b[2] - x0 as f32) / g).ceil() * g + x0 as f32).min(width as f32) as u32;
+        let y1 = (((b[3] - y0 as f32) / g).ceil() * g + y0 as f32).min(height as f32) as u32;
+        PlannedRegion::new(x0, y0, x1.max(x0 + 1), y1.max(y0 + 1), it.scale, p.stride)
+    };
+    // Respect the pixel budget: drop the upscale of the costliest upscaled region, then merge
+    // again (regions that were apart only because of their scales may now share one crop).
+    let budget = p.pixel_budget * width as f32 * height as f32;
+    let mut regions = loop {
+        let items = merge(&rois, &scales, max_regions, p);
+        let regions: Vec<PlannedRegion> = items.iter().map(snap).collect();
+        let total: usize = regions.iter().map(|r| r.pixels()).sum();
+        let over = total as f32 > budget;
+        match (0..regions.len())
+            .filter(|&k| over && regions[k].scale > 1.0)
+            .max_by_key(|&k| regions[k].pixels())
+        {
+            Some(k) => items[k].members.iter().for_each(|&m| scales[m] = 1.0),
+            None => break regions,
+        }
+    };
+    regions.sort_by_key(|r| (r.y0, r.x0));
+    regions
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn merges_to_at_most_n_on_the_stride_grid() {
+        let p = RegionParams::default();
+        let rois = [
+            [100.0, 150.0, 300.0, 300.0],
+            [310.0, 160.0, 420.0, 290.0],
+            [900.0, 170.0, 930.0, 200.0],
+            [950.0, 165.0, 980.0, 195.0],
+            [600.0, 140.0, 700.0, 320.0],
+        ];
+        let heights = [150.0, 130.0, 25.0, 25.0, 180.0];
+        let r = plan(&rois, &heights, 1242, 375, 2, &p);
+        assert_eq!(r.len(), 2);
+        for reg in &r {
+            let g = (32.0 / reg.scale) as u32;
+            assert_eq!(reg.x0 % g, 0);
+            assert_eq!(reg.y0 % g, 0);
+            assert_eq!(reg.tensor_w % 32, 0);
+            assert_eq!(reg.tensor_h % 32, 0);
+            assert!(reg.x1 <= 1242 && reg.y1 <= 375);
+        }
+        // Every ROI lies inside some region.
+        for b in &rois {
+            assert!(
+                r.iter().any(|g| g.x0 as f32 <= b[0]
+                    && g.y0 as f32 <= b[1]
+                    && g.x1 as f32 >= b[2]
+                    && g.y1 as f32 >= b[3]),
+                "{b:?}"
+            );
+        }
+        // The two far, short ROIs got their own upscaled region.
+        let far = r
+            .iter()
+            .find(|g| g.x0 as f32 <= 900.0 && g.x1 as f32 >= 980.0)
+            .unwrap();
+        assert_eq!(far.scale, 2.0);
+        let total: usize = r.iter().map(|g| g.pixels()).sum();
+        assert!(total as f32 <= 0.4 * 1242.0 * 375.0, "{total}");
+        assert!(plan(&[], &[], 1242, 375, 2, &p).is_empty());
+        assert_eq!(plan(&rois, &heights, 1242, 375, 1, &p).len(), 1);
+    }
+
+    #[test]
+    fn budget_drops_the_upscale() {
+        let p = RegionParams {
+            pixel_budget: 0.2,
+            ..Default::default()
+        };
+        // One wide band of short ROIs across the image: 2x would cost far too much.
+        let rois = [[0.0, 150.0, 600.0, 200.0], [620.0, 150.0, 1240.0, 200.0]];
+        let r = plan(&rois, &[30.0, 30.0], 1242, 375, 1, &p);
+        assert_eq!(r.len(), 1);
+        assert_eq!(r[0].scale, 1.0);
+        let lb = PlannedRegion::letterbox(1242, 375, 416, 416);
+        assert_eq!(lb.resized(), (416, 126));
+    }
+}

@@ -1,0 +1,149 @@
+//! Ground removal without a flat-world assumption.
+//!
+//! The view is split into a polar grid (azimuth sectors x range bins that grow with range, as
+//! the beams spread). In each sector the ground is followed outwards from the sensor, seeded at
+//! `-sensor_height`: a cell's lowest return is accepted as ground when it rises or falls from
+//! the last accepted ground by no more than the steepest road grade allows over the distance
+//! between them (plus a little noise). That follows slopes and crests; a car's bumper, seen
+//! where no ground return lies before it, is too steep a step and is refused. Cells with no
+//! accepted ground borrow it from their neighbouring sectors, else carry the last one forward.
+//! Points up to `ground_thickness` above their cell's ground are ground.
+
+use super::{fast_atan2, Params, ViewPoint};
+use std::f32::consts::FRAC_PI_2;
+
+/// Vertical noise of the HDL-64E (~2 cm) with margin, allowed on top of the grade.
+const NOISE_M: f32 = 0.05;
+
+/// The estimated ground height over the view.
+#[derive(Debug, Clone, Default)]
+pub struct GroundGrid {
+    sector_rad: f32,
+    n_sectors: usize,
+    /// Range bin edges (metres), ascending.
+    edges: Vec<f32>,
+    /// Range (0.25 m steps) -> bin index, so lookups need no search.
+    bin_lut: Vec<u16>,
+    /// Ground height per (sector, bin), row-major by sector.
+    height: Vec<f32>,
+    sensor_height: f32,
+}
+
+impl GroundGrid {
+    fn new(p: &Params) -> GroundGrid {
+        let mut edges = vec![0.0f32];
+        let mut r = 0.0f32;
+        while r < p.max_range_m {
+            // Ring spacing on the ground grows roughly with range: 0.5 m cells near, 4 m far.
+            r += (r * 0.08).clamp(0.5, 4.0);
+            edges.push(r);
+        }
+        let n_lut = (p.max_range_m * 4.0).ceil() as usize + 2;
+        let mut bin_lut = Vec::with_capacity(n_lut);
+        let mut b = 0usize;
+        for k in 0..n_lut {
+            let r = k as f32 * 0.25;
+            while b + 2 < edges.len() && edges[b + 1] <= r {
+                b += 1;
+            }
+            bin_lut.push(b as u16);
+        }
+        let sector_rad = p.ground_sector_deg.max(0.25).to_radians();
+        let n_sectors = (std::f32::consts::PI / sector_rad).ceil() as usize;
+        let n_bins = edges.len() - 1;
+        GroundGrid {
+            sector_rad,
+            n_sectors,
+            edges,
+            bin_lut,
+            height: vec![-p.sensor_height_m; n_sectors * n_bins],
+            sensor_height: p.sensor_height_m,
+        }
+    }
+
+    fn n_bins(&self) -> usize {
+        self.edges.len() - 1
+    }
+
+    #[inline]
+    fn cell(&self, azimuth: f32, range: f32) -> usize {
+        let s = (((azimuth + FRAC_PI_2) / self.sector_rad) as usize).min(self.n_sectors - 1);
+        let k = ((range * 4.0) as usize).min(self.bin_lut.len() - 1);
+        s * self.n_bins() + self.bin_lut[k] as usize
+    }
+
+    /// Ground height (z, Velodyne frame) under the point (x, y).
+    pub fn height_at(&self, x: f32, y: f32) -> f32 {
+        if self.height.is_empty() || x <= 0.0 {
+            return -self.sensor_height;
+        }
+        self.height[self.cell(fast_atan2(y, x), (x * x + y * y).sqrt())]
+    }
+}
+
+/// Returns the ground model and, per view point, whether it is ground.
+pub fn remove_ground(view: &[ViewPoint], p: &Params) -> (GroundGrid, Vec<bool>) {
+    let mut grid = GroundGrid::new(p);
+    let n_bins = grid.n_bins();
+    let n_cells = grid.n_sectors * n_bins;
+    // Lowest return per cell and its range.
+    let mut low = vec![(f32::INFINITY, 0.0f32); n_cells];
+    let cells: Vec<u32> = view
+        .iter()
+        .map(|vp| {
+            let c = grid.cell(vp.azimuth, vp.range);
+            if vp.z < low[c].0 {
+                low[c] = (vp.z, vp.range);
+            }
+            c as u32
+        })
+        .collect();
+
+    let grade = p.max_ground_slope_deg.to_radians().tan();
+    let mut accepted = vec![false; n_cells];
+    for s in 0..grid.n_sectors {
+        let (mut g, mut r) = (-p.sensor_height_m, 0.0f32);
+        for b in 0..n_bins {
+            let c = s * n_bins + b;
+            let (z, rz) = low[c];
+            if z.is_finite() && (z - g).abs() <= grade * (rz - r).max(0.0) + NOISE_M {
+                g = z;
+                r = rz;
+                accepted[c] = true;
+            }
+            grid.height[c] = g;
+        }
+    }
+    // Cells without accepted ground of their own take the mean of accepted neighbours at the
+    // same range (two sectors either side): beside a car the road is usually visible.
+    let carried = grid.height.clone();
+    for s in 0..grid.n_sectors {
+        for b in 0..n_bins {
+            let c = s * n_bins + b;
+            if accepted[c] {
+                continue;
+            }
+            let (mut sum, mut n) = (0.0f32, 0);
+            for ds in [-2i32, -1, 1, 2] {
+                let t = s as i32 + ds;
+                if t < 0 || t >= grid.n_sectors as i32 {
+                    continue;
+                }
+                let cc = t as usize * n_bins + b;
+                if accepted[cc] {
+                    sum += carried[cc];
+                    n += 1;
+                }
+            }
+            if n > 0 {
+                grid.height[c] = sum / n as f32;
+            }
+        }
+    }
+    let ground = view
+        .iter()
+        .zip(&cells)
+        .map(|(vp, &c)| vp.z <= grid.height[c as usize] + p.ground_thickness_m)
+        .collect();
+    (grid, ground)
+}

@@ -11,6 +11,8 @@ pub mod error;
 #[cfg(feature = "engine")]
 pub mod detect;
 #[cfg(feature = "engine")]
+pub mod eval;
+#[cfg(feature = "engine")]
 pub mod frame;
 #[cfg(feature = "engine")]
 pub mod fuse;

@@ -23,6 +23,8 @@ struct Cli {
 enum Cmd {
     /// Run the pipeline on one frame and print the JSON result.
     Detect(DetectArgs),
+    /// Evaluate on a labelled KITTI folder: 2D AP, small objects, 3D error, timings per mode.
+    Eval(EvalArgs),
 }
 
 /// Model and runtime options shared by every command that runs the pipeline.
@@ -125,10 +127,55 @@ fn detect(a: DetectArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+#[derive(Args)]
+struct EvalArgs {
+    /// KITTI-layout folder with label_2.
+    #[arg(long)]
+    kitti: PathBuf,
+    /// Comma-separated frame ids (default: every frame with a label file).
+    #[arg(long, value_delimiter = ',')]
+    frames: Vec<String>,
+    /// Comma-separated modes.
+    #[arg(long, value_delimiter = ',', default_value = "ryolo,full,full-native")]
+    mode: Vec<Mode>,
+    #[arg(long, default_value_t = Options::default().score_threshold)]
+    score_threshold: f32,
+    /// Print the report as JSON instead of markdown.
+    #[arg(long)]
+    json: bool,
+    #[command(flatten)]
+    model: ModelArgs,
+}
+
+fn eval(a: EvalArgs) -> anyhow::Result<()> {
+    let config = Config::default();
+    let limits = config.limits;
+    let frames = if a.frames.is_empty() {
+        ryolo::frame::kitti_frame_ids(&a.kitti)?
+    } else {
+        a.frames.clone()
+    };
+    let mut pipeline = Pipeline::load(&a.model.yolox(), config)?;
+    let opts = Options {
+        score_threshold: a.score_threshold,
+        ..Options::default()
+    };
+    let report = ryolo::eval::evaluate(&mut pipeline, &a.kitti, &frames, &a.mode, &opts, &limits, |id, mode, out| {
+        eprintln!("{id} {mode}: {} objects, {:.1} ms", out.result.objects.len(), out.result.timings_ms.total);
+    })?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!("{}", ryolo::eval::markdown(&report));
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match cli.cmd {
         Cmd::Detect(a) => detect(a),
+        Cmd::Eval(a) => eval(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

@@ -104,6 +104,7 @@ pub fn fuse(
     calib: &Calib,
     n_points: usize,
     gate: bool,
+    min_points: usize,
     p: &FuseParams,
 ) -> Fused {
     let mut dets: Vec<Det> = detections
@@ -126,70 +127,122 @@ pub fn fuse(
     dets.sort_by(|a, b| b.score.total_cmp(&a.score));
 
     let clusters = &seg.clusters;
-    let mut taken = vec![false; clusters.len()];
+    // Per view point: already given to an object?
+    let mut used = vec![false; seg.view.len()];
+    let mut whole = vec![false; clusters.len()];
     let mut objects: Vec<Object> = Vec::new();
     let mut labels = seg.base_labels(n_points);
 
     for d in &dets {
-        let cands: Vec<usize> = (0..clusters.len())
-            .filter(|&i| !taken[i])
-            .filter(|&i| {
-                let a = area(&boxes[i]);
-                a > 0.0 && intersection(&boxes[i], &d.b) / a >= p.cover
-            })
-            .collect();
+        // Whole candidates: clusters mostly inside the detection (over-segmented parts of it).
+        // Partial candidates: clusters the detection lies mostly inside (two people in one
+        // cluster, a person against a hedge); they give only their points inside the box.
+        let mut cands: Vec<(usize, bool)> = Vec::new();
+        for (i, b) in boxes.iter().enumerate() {
+            if whole[i] {
+                continue;
+            }
+            let inter = intersection(b, &d.b);
+            if inter <= 0.0 {
+                continue;
+            }
+            if inter / area(b).max(1e-6) >= p.cover {
+                cands.push((i, true));
+            } else if inter / area(&d.b).max(1e-6) >= p.cover {
+                cands.push((i, false));
+            }
+        }
+        let inside = |vi: u32| {
+            let vp = &seg.view[vi as usize];
+            vp.u >= d.b[0] - 1.0
+                && vp.u <= d.b[2] + 1.0
+                && vp.v >= d.b[1] - 1.0
+                && vp.v <= d.b[3] + 1.0
+        };
+        // The candidate with most free points inside the box sets the depth.
+        let count_inside = |i: usize| {
+            clusters[i]
+                .view_points
+                .iter()
+                .filter(|&&vi| !used[vi as usize] && inside(vi))
+                .count()
+        };
         let primary = cands
             .iter()
-            .copied()
-            .max_by(|&a, &b| {
-                intersection(&boxes[a], &d.b).total_cmp(&intersection(&boxes[b], &d.b))
-            })
-            // A cluster larger than the detection (partly occluded object, or two objects
-            // touching) can still be the one it sees.
-            .or_else(|| {
-                (0..clusters.len())
-                    .filter(|&i| !taken[i] && iou(&boxes[i], &d.b) >= p.gate_iou)
-                    .max_by(|&a, &b| iou(&boxes[a], &d.b).total_cmp(&iou(&boxes[b], &d.b)))
-            });
-        let Some(primary) = primary else {
-            if !gate {
-                objects.push(Object {
-                    id: 0,
-                    class: d.class.clone(),
-                    class_id: d.class_id,
-                    score: Some(d.score),
-                    source: Source::Camera,
-                    box_2d: d.b,
-                    clusters: vec![],
-                    num_points: 0,
-                    box_3d: None,
-                    distance_m: None,
-                });
+            .map(|&(i, _)| (count_inside(i), i))
+            .filter(|&(n, _)| n > 0)
+            .max();
+        let mut members: Vec<u32> = Vec::new();
+        let mut points: Vec<u32> = Vec::new();
+        if let Some((_, primary)) = primary {
+            let base = clusters[primary]
+                .view_points
+                .iter()
+                .filter(|&&vi| !used[vi as usize] && inside(vi))
+                .map(|&vi| seg.view[vi as usize].range)
+                .fold(f32::INFINITY, f32::min);
+            let tol = depth_tolerance(d.class_id);
+            let near = |r: f32| r >= base - 0.5 && r <= base + tol;
+            for &(i, is_whole) in &cands {
+                let c = &clusters[i];
+                let before = points.len();
+                if is_whole && near(c.distance) {
+                    points.extend(
+                        c.view_points
+                            .iter()
+                            .copied()
+                            .filter(|&vi| !used[vi as usize]),
+                    );
+                    whole[i] = true;
+                } else if !is_whole || i == primary {
+                    points.extend(c.view_points.iter().copied().filter(|&vi| {
+                        !used[vi as usize] && inside(vi) && near(seg.view[vi as usize].range)
+                    }));
+                }
+                if points.len() > before {
+                    members.push(i as u32);
+                }
             }
-            continue;
-        };
-        let tol = depth_tolerance(d.class_id);
-        let base = clusters[primary].distance;
-        let mut members: Vec<usize> = vec![primary];
-        members.extend(cands.iter().copied().filter(|&i| {
-            i != primary && clusters[i].distance >= base - tol && clusters[i].distance <= base + tol
-        }));
+        }
         members.sort_unstable();
-        for &i in &members {
-            taken[i] = true;
+        if points.is_empty() {
+            // Nothing in the LiDAR behind it: a camera-only object, which passed the gate
+            // (when on) by overlapping some cluster.
+            objects.push(Object {
+                id: 0,
+                class: d.class.clone(),
+                class_id: d.class_id,
+                score: Some(d.score),
+                source: Source::Camera,
+                box_2d: d.b,
+                clusters: vec![],
+                num_points: 0,
+                box_3d: None,
+                distance_m: None,
+            });
+            continue;
+        }
+        for &vi in &points {
+            used[vi as usize] = true;
         }
         let mut class_id = d.class_id;
         let mut class = d.class.clone();
-        let geom = Geometry::of(members.iter().map(|&i| &clusters[i]), seg);
-        if class_id == label::PEDESTRIAN && geom.footprint_length() >= p.cyclist_min_length_m {
+        let ground_z = weighted_ground(members.iter().map(|&i| &clusters[i as usize]));
+        let geom = Geometry::of(&points, seg, ground_z);
+        // Two people side by side are long too: not when another person detection overlaps.
+        let crowd = dets.iter().any(|o| {
+            o.class_id == label::PEDESTRIAN && !std::ptr::eq(o, d) && iou(&o.b, &d.b) > 0.2
+        });
+        if class_id == label::PEDESTRIAN
+            && !crowd
+            && geom.looks_like_bicycle(&d.b, p.cyclist_min_length_m)
+        {
             class_id = label::CYCLIST;
             class = "cyclist".into();
         }
         let box_3d = geom.box3d(class_id, calib, p.complete_boxes);
-        for &i in &members {
-            for &pt in &clusters[i].points {
-                labels[pt as usize] = class_id;
-            }
+        for &vi in &points {
+            labels[seg.view[vi as usize].idx as usize] = class_id;
         }
         objects.push(Object {
             id: 0,
@@ -198,35 +251,83 @@ pub fn fuse(
             score: Some(d.score),
             source: Source::Fused,
             box_2d: d.b,
-            clusters: members.iter().map(|&i| i as u32).collect(),
-            num_points: geom.n as u32,
+            clusters: members,
+            num_points: points.len() as u32,
             box_3d: Some(box_3d),
             distance_m: Some(geom.distance),
         });
     }
 
+    // What no detection explained stays an obstacle: whole clusters, and what is left of
+    // partly used ones when it is still an object's worth of points.
     for (i, c) in clusters.iter().enumerate() {
-        if taken[i] {
+        if whole[i] {
             continue;
         }
-        let geom = Geometry::of(std::iter::once(c), seg);
+        let rest: Vec<u32> = c
+            .view_points
+            .iter()
+            .copied()
+            .filter(|&vi| !used[vi as usize])
+            .collect();
+        if rest.len() < c.view_points.len() && rest.len() < min_points {
+            continue;
+        }
+        if rest.is_empty() {
+            continue;
+        }
+        let geom = Geometry::of(&rest, seg, c.ground_z);
+        let box_2d = if rest.len() == c.view_points.len() {
+            boxes[i]
+        } else {
+            image_box(&rest, seg)
+        };
         objects.push(Object {
             id: 0,
             class: "obstacle".into(),
             class_id: label::OBSTACLE,
             score: None,
             source: Source::Lidar,
-            box_2d: boxes[i],
+            box_2d,
             clusters: vec![i as u32],
-            num_points: c.points.len() as u32,
+            num_points: rest.len() as u32,
             box_3d: Some(geom.box3d(label::OBSTACLE, calib, false)),
-            distance_m: Some(c.distance),
+            distance_m: Some(geom.distance),
         });
     }
     for (k, o) in objects.iter_mut().enumerate() {
         o.id = k as u32;
     }
     Fused { objects, labels }
+}
+
+fn weighted_ground<'a>(clusters: impl Iterator<Item = &'a Cluster>) -> f32 {
+    let (mut s, mut n) = (0.0f32, 0usize);
+    for c in clusters {
+        s += c.ground_z * c.points.len() as f32;
+        n += c.points.len();
+    }
+    s / n.max(1) as f32
+}
+
+fn image_box(points: &[u32], seg: &Segmentation) -> [f32; 4] {
+    points.iter().fold(
+        [
+            f32::INFINITY,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NEG_INFINITY,
+        ],
+        |b, &vi| {
+            let vp = &seg.view[vi as usize];
+            [
+                b[0].min(vp.u),
+                b[1].min(vp.v),
+                b[2].max(vp.u + 1.0),
+                b[3].max(vp.v + 1.0),
+            ]
+        },
+    )
 }
 
 /// A bicycle seen with a person on it is one cyclist: the union of both boxes, the better
@@ -266,31 +367,22 @@ struct Geometry {
     z_max: f32,
     ground_z: f32,
     distance: f32,
-    n: usize,
 }
 
 impl Geometry {
-    fn of<'a>(clusters: impl Iterator<Item = &'a Cluster>, seg: &Segmentation) -> Geometry {
+    fn of(points: &[u32], seg: &Segmentation, ground_z: f32) -> Geometry {
         let mut g = Geometry {
-            xy: Vec::new(),
+            xy: Vec::with_capacity(points.len()),
             z_max: f32::NEG_INFINITY,
-            ground_z: f32::INFINITY,
+            ground_z,
             distance: f32::INFINITY,
-            n: 0,
         };
-        let mut gz = (0.0f32, 0usize);
-        for c in clusters {
-            for &vi in &c.view_points {
-                let vp = &seg.view[vi as usize];
-                g.xy.push([vp.x, vp.y]);
-                g.z_max = g.z_max.max(vp.z);
-            }
-            g.distance = g.distance.min(c.distance);
-            g.n += c.points.len();
-            gz.0 += c.ground_z * c.points.len() as f32;
-            gz.1 += c.points.len();
+        for &vi in points {
+            let vp = &seg.view[vi as usize];
+            g.xy.push([vp.x, vp.y]);
+            g.z_max = g.z_max.max(vp.z);
+            g.distance = g.distance.min(vp.range);
         }
-        g.ground_z = gz.0 / gz.1.max(1) as f32;
         g
     }
 
@@ -318,9 +410,24 @@ impl Geometry {
         (best.1, best.2, best.3)
     }
 
-    fn footprint_length(&self) -> f32 {
-        let (_, ext, _) = self.rectangle();
-        ext[0].max(ext[1])
+    /// A person's points long on the ground are a bicycle under them, if the long side runs
+    /// along the line of sight (a cyclist seen from behind or ahead) or the image box is as wide
+    /// as tall (seen from the side). Two people side by side are long across the line of sight
+    /// with a narrow box.
+    fn looks_like_bicycle(&self, b: &[f32; 4], min_length: f32) -> bool {
+        let (center, ext, th) = self.rectangle();
+        let (long, axis) = if ext[0] >= ext[1] {
+            (ext[0], th)
+        } else {
+            (ext[1], th + std::f32::consts::FRAC_PI_2)
+        };
+        if long < min_length {
+            return false;
+        }
+        let ray = center[1].atan2(center[0]);
+        let radial = (axis - ray).cos().abs() > 0.7;
+        let aspect = (b[2] - b[0]) / (b[3] - b[1]).max(1.0);
+        radial || aspect >= 0.9
     }
 
     fn box3d(&self, class_id: u8, calib: &Calib, complete: bool) -> Box3d {

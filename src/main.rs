@@ -39,9 +39,21 @@ pub struct ModelArgs {
     /// Threads ONNX Runtime uses inside one inference.
     #[arg(long, env = "RYOLO_INTRA_THREADS", default_value_t = 1)]
     intra_threads: usize,
+    /// Override a pipeline parameter, NAME=VALUE (repeatable; `--set help` lists them).
+    #[arg(long = "set", value_name = "NAME=VALUE")]
+    set: Vec<String>,
 }
 
 impl ModelArgs {
+    fn config(&self) -> anyhow::Result<Config> {
+        if self.set.iter().any(|s| s == "help") {
+            anyhow::bail!("parameters: {}", Config::KEYS.join(", "));
+        }
+        let mut c = Config::default();
+        c.apply(&self.set)?;
+        Ok(c)
+    }
+
     fn yolox(&self) -> YoloxConfig {
         YoloxConfig {
             model: self.model.clone(),
@@ -91,7 +103,7 @@ struct DetectArgs {
 }
 
 fn detect(a: DetectArgs) -> anyhow::Result<()> {
-    let config = Config::default();
+    let config = a.model.config()?;
     let frame = match (&a.kitti, &a.frame, &a.points) {
         (Some(dir), Some(id), _) => KittiPaths::new(dir, id)?.load(&config.limits)?,
         (None, _, Some(p)) => load_files(
@@ -148,7 +160,7 @@ struct EvalArgs {
 }
 
 fn eval(a: EvalArgs) -> anyhow::Result<()> {
-    let config = Config::default();
+    let config = a.model.config()?;
     let limits = config.limits;
     let frames = if a.frames.is_empty() {
         ryolo::frame::kitti_frame_ids(&a.kitti)?
@@ -160,9 +172,21 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
         score_threshold: a.score_threshold,
         ..Options::default()
     };
-    let report = ryolo::eval::evaluate(&mut pipeline, &a.kitti, &frames, &a.mode, &opts, &limits, |id, mode, out| {
-        eprintln!("{id} {mode}: {} objects, {:.1} ms", out.result.objects.len(), out.result.timings_ms.total);
-    })?;
+    let report = ryolo::eval::evaluate(
+        &mut pipeline,
+        &a.kitti,
+        &frames,
+        &a.mode,
+        &opts,
+        &limits,
+        |id, mode, out| {
+            eprintln!(
+                "{id} {mode}: {} objects, {:.1} ms",
+                out.result.objects.len(),
+                out.result.timings_ms.total
+            );
+        },
+    )?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {

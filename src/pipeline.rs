@@ -10,7 +10,7 @@ use crate::error::{Error, Result};
 use crate::frame::{Frame, Limits};
 use crate::fuse::{fuse, FuseParams};
 use crate::project::{clip, cluster_box, with_margin, RoiParams};
-use crate::roi::{plan, PlannedRegion, RegionParams};
+use crate::roi::{plan, PlannedRegion, RegionParams, RoiInput};
 use crate::segment::{self, Segmentation};
 use std::time::Instant;
 
@@ -123,12 +123,19 @@ impl Pipeline {
         let t0 = Instant::now();
         let regions: Vec<PlannedRegion> = match opts.mode {
             Mode::Ryolo => {
-                let ctx: Vec<[f32; 4]> = boxes
+                let sp = &self.config.segment;
+                let inputs: Vec<RoiInput> = seg
+                    .clusters
                     .iter()
-                    .map(|b| with_margin(*b, &self.config.roi, w, h))
+                    .zip(&boxes)
+                    .map(|(c, b)| RoiInput {
+                        ctx: with_margin(*b, &self.config.roi, w, h),
+                        height: b[3] - b[1],
+                        plausible: c.min[2] - c.ground_z <= sp.plausible_floor_gap_m
+                            && c.height_above_ground() >= sp.plausible_min_height_m,
+                    })
                     .collect();
-                let heights: Vec<f32> = boxes.iter().map(|b| b[3] - b[1]).collect();
-                plan(&ctx, &heights, w, h, opts.max_regions, &self.config.regions)
+                plan(&inputs, w, h, opts.max_regions, &self.config.regions)
             }
             Mode::Full => {
                 let (tw, th) = self.detector.native_input();
@@ -199,6 +206,7 @@ impl Pipeline {
             &frame.calib,
             frame.points.len(),
             opts.gate_enabled(),
+            self.config.segment.min_points,
             &self.config.fuse,
         );
         t.fusion = ms(t0);
@@ -232,5 +240,119 @@ impl Pipeline {
             labels: fused.labels,
             segmentation: seg,
         })
+    }
+}
+
+impl Config {
+    /// Every tunable by name, as `--set NAME=VALUE` takes them (see the README).
+    pub const KEYS: &'static [&'static str] = &[
+        "segment.sensor_height_m",
+        "segment.min_range_m",
+        "segment.max_range_m",
+        "segment.max_ground_slope_deg",
+        "segment.ground_thickness_m",
+        "segment.ground_sector_deg",
+        "segment.link_distance_m",
+        "segment.link_distance_per_m",
+        "segment.min_points",
+        "segment.min_height_m",
+        "segment.max_height_m",
+        "segment.max_floor_gap_m",
+        "segment.max_length_m",
+        "segment.plausible_floor_gap_m",
+        "segment.plausible_min_height_m",
+        "segment.resplit_factor",
+        "roi.margin_px",
+        "roi.margin_ratio",
+        "roi.top_margin_ratio",
+        "regions.small_height_px",
+        "regions.upscale",
+        "regions.large_height_px",
+        "regions.downscale",
+        "regions.pixel_budget",
+        "regions.min_side_px",
+        "regions.run_overhead_px",
+        "fuse.gate_iou",
+        "fuse.gate_ios",
+        "fuse.cover",
+        "fuse.cyclist_min_length_m",
+        "fuse.complete_boxes",
+        "limits.max_points",
+        "limits.max_image_pixels",
+    ];
+
+    /// Sets one parameter from text, e.g. `("regions.pixel_budget", "0.5")`.
+    pub fn set(&mut self, key: &str, value: &str) -> Result<()> {
+        let bad = || Error::invalid(key, format!("cannot parse {value:?}"));
+        let f = || {
+            value
+                .parse::<f32>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(bad)
+        };
+        let u = || value.parse::<u64>().map_err(|_| bad());
+        let (s, r, g, fu) = (
+            &mut self.segment,
+            &mut self.roi,
+            &mut self.regions,
+            &mut self.fuse,
+        );
+        match key {
+            "segment.sensor_height_m" => s.sensor_height_m = f()?,
+            "segment.min_range_m" => s.min_range_m = f()?,
+            "segment.max_range_m" => s.max_range_m = f()?,
+            "segment.max_ground_slope_deg" => s.max_ground_slope_deg = f()?,
+            "segment.ground_thickness_m" => s.ground_thickness_m = f()?,
+            "segment.ground_sector_deg" => s.ground_sector_deg = f()?,
+            "segment.link_distance_m" => s.link_distance_m = f()?,
+            "segment.link_distance_per_m" => s.link_distance_per_m = f()?,
+            "segment.min_points" => s.min_points = u()? as usize,
+            "segment.min_height_m" => s.min_height_m = f()?,
+            "segment.max_height_m" => s.max_height_m = f()?,
+            "segment.max_floor_gap_m" => s.max_floor_gap_m = f()?,
+            "segment.max_length_m" => s.max_length_m = f()?,
+            "segment.plausible_floor_gap_m" => s.plausible_floor_gap_m = f()?,
+            "segment.plausible_min_height_m" => s.plausible_min_height_m = f()?,
+            "segment.resplit_factor" => s.resplit_factor = f()?,
+            "roi.margin_px" => r.margin_px = f()?,
+            "roi.margin_ratio" => r.margin_ratio = f()?,
+            "roi.top_margin_ratio" => r.top_margin_ratio = f()?,
+            "regions.small_height_px" => g.small_height_px = f()?,
+            "regions.upscale" => g.upscale = f()?,
+            "regions.large_height_px" => g.large_height_px = f()?,
+            "regions.downscale" => g.downscale = f()?,
+            "regions.pixel_budget" => g.pixel_budget = f()?,
+            "regions.min_side_px" => g.min_side_px = f()?,
+            "regions.run_overhead_px" => g.run_overhead_px = f()?,
+            "fuse.gate_iou" => fu.gate_iou = f()?,
+            "fuse.gate_ios" => fu.gate_ios = f()?,
+            "fuse.cover" => fu.cover = f()?,
+            "fuse.cyclist_min_length_m" => fu.cyclist_min_length_m = f()?,
+            "fuse.complete_boxes" => fu.complete_boxes = value.parse().map_err(|_| bad())?,
+            "limits.max_points" => self.limits.max_points = u()? as usize,
+            "limits.max_image_pixels" => self.limits.max_image_pixels = u()?,
+            _ => {
+                return Err(Error::invalid(
+                    "set",
+                    format!(
+                        "unknown parameter {key:?}; known: {}",
+                        Config::KEYS.join(", ")
+                    ),
+                ))
+            }
+        }
+        Ok(())
+    }
+
+    /// Applies `NAME=VALUE` settings in order.
+    pub fn apply(&mut self, settings: &[String]) -> Result<()> {
+        for s in settings {
+            let (k, v) = s
+                .split_once('=')
+                .ok_or_else(|| Error::invalid("set", format!("{s:?} is not NAME=VALUE")))?;
+            self.set(k.trim(), v.trim())?;
+        }
+        Ok(())
     }
 }

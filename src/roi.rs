@@ -16,6 +16,10 @@ pub struct RegionParams {
     pub small_height_px: f32,
     /// The upscale for small ROIs.
     pub upscale: f32,
+    /// ROIs at least this tall (pixels) are near objects that the detector sees as well at
+    /// `downscale`.
+    pub large_height_px: f32,
+    pub downscale: f32,
     /// Detector pixels of all regions together, as a fraction of the image's pixels.
     pub pixel_budget: f32,
     /// Smallest crop side in image pixels, for context.
@@ -30,6 +34,8 @@ impl Default for RegionParams {
             stride: 32,
             small_height_px: 40.0,
             upscale: 2.0,
+            large_height_px: 160.0,
+            downscale: 0.5,
             pixel_budget: 0.4,
             min_side_px: 96.0,
             run_overhead_px: 8192.0,
@@ -162,31 +168,41 @@ fn merge(rois: &[[f32; 4]], scales: &[f32], max_regions: usize, p: &RegionParams
     items
 }
 
-/// Plans the regions for `rois` (context boxes) whose tight cluster boxes have `heights`.
+/// One ROI as the planner sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RoiInput {
+    /// The context box (cluster box with margin).
+    pub ctx: [f32; 4],
+    /// Height of the tight cluster box, pixels: short boxes are far objects, upscaled.
+    pub height: f32,
+    /// Does the cluster look like a road user (stands on the ground, tall enough)? When the
+    /// budget is short, the others are left out of the regions first (they stay obstacles).
+    pub plausible: bool,
+}
+
+/// Plans the regions for `rois`.
 pub fn plan(
-    rois: &[[f32; 4]],
-    heights: &[f32],
+    rois: &[RoiInput],
     width: u32,
     height: u32,
     max_regions: usize,
     p: &RegionParams,
 ) -> Vec<PlannedRegion> {
-    let (rois, heights): (Vec<[f32; 4]>, Vec<f32>) = rois
+    let mut rois: Vec<RoiInput> = rois
         .iter()
-        .zip(heights)
-        .filter(|(b, _)| b[2] > b[0] && b[3] > b[1])
-        .map(|(b, h)| (*b, *h))
-        .unzip();
-    let mut scales: Vec<f32> = heights
-        .iter()
-        .map(|&h| {
-            if h < p.small_height_px {
-                p.upscale
-            } else {
-                1.0
-            }
-        })
+        .filter(|r| r.ctx[2] > r.ctx[0] && r.ctx[3] > r.ctx[1])
+        .copied()
         .collect();
+    let desired = |r: &RoiInput| {
+        if r.height < p.small_height_px {
+            p.upscale
+        } else if r.height >= p.large_height_px {
+            p.downscale
+        } else {
+            1.0
+        }
+    };
+    let mut scales: Vec<f32> = rois.iter().map(desired).collect();
     let max_regions = max_regions.max(1);
     let snap = |it: &Item| -> PlannedRegion {
         let g = (p.stride as f32 / it.scale).max(1.0);
@@ -206,21 +222,51 @@ pub fn plan(
         let y1 = (((b[3] - y0 as f32) / g).ceil() * g + y0 as f32).min(height as f32) as u32;
         PlannedRegion::new(x0, y0, x1.max(x0 + 1), y1.max(y0 + 1), it.scale, p.stride)
     };
-    // Respect the pixel budget: drop the upscale of the costliest upscaled region, then merge
-    // again (regions that were apart only because of their scales may now share one crop).
+    // Over the pixel budget, in this order: leave out the implausible ROIs; drop the upscale
+    // of the costliest upscaled region; halve the costliest region of only tall ROIs. Merge
+    // again after each step (regions apart only because of their scales may share a crop).
     let budget = p.pixel_budget * width as f32 * height as f32;
+    // Each step lowers a scale or removes ROIs, so this ends; the cap is a second guard.
+    let mut steps = 0;
     let mut regions = loop {
-        let items = merge(&rois, &scales, max_regions, p);
+        steps += 1;
+        let boxes: Vec<[f32; 4]> = rois.iter().map(|r| r.ctx).collect();
+        let items = merge(&boxes, &scales, max_regions, p);
         let regions: Vec<PlannedRegion> = items.iter().map(snap).collect();
         let total: usize = regions.iter().map(|r| r.pixels()).sum();
-        let over = total as f32 > budget;
-        match (0..regions.len())
-            .filter(|&k| over && regions[k].scale > 1.0)
-            .max_by_key(|&k| regions[k].pixels())
-        {
-            Some(k) => items[k].members.iter().for_each(|&m| scales[m] = 1.0),
-            None => break regions,
+        if total as f32 <= budget || steps > 64 {
+            break regions;
         }
+        if rois.iter().any(|r| !r.plausible) && rois.iter().any(|r| r.plausible) {
+            let keep: Vec<bool> = rois.iter().map(|r| r.plausible).collect();
+            let mut k = keep.iter();
+            scales.retain(|_| *k.next().unwrap());
+            rois.retain(|r| r.plausible);
+            continue;
+        }
+        let costliest = |pred: &dyn Fn(&Item) -> bool| {
+            (0..items.len())
+                .filter(|&k| pred(&items[k]))
+                .max_by_key(|&k| regions[k].pixels())
+        };
+        if let Some(k) = costliest(&|it: &Item| it.scale > 1.0 && it.scale > p.downscale) {
+            items[k].members.iter().for_each(|&m| scales[m] = 1.0);
+            continue;
+        }
+        if let Some(k) = costliest(&|it: &Item| {
+            it.scale > p.downscale
+                && it
+                    .members
+                    .iter()
+                    .all(|&m| rois[m].height >= p.large_height_px / 2.0)
+        }) {
+            items[k]
+                .members
+                .iter()
+                .for_each(|&m| scales[m] = p.downscale);
+            continue;
+        }
+        break regions;
     };
     regions.sort_by_key(|r| (r.y0, r.x0));
     regions
@@ -240,8 +286,17 @@ mod tests {
             [950.0, 165.0, 980.0, 195.0],
             [600.0, 140.0, 700.0, 320.0],
         ];
-        let heights = [150.0, 130.0, 25.0, 25.0, 180.0];
-        let r = plan(&rois, &heights, 1242, 375, 2, &p);
+        let heights = [150.0, 130.0, 25.0, 25.0, 150.0];
+        let inputs: Vec<RoiInput> = rois
+            .iter()
+            .zip(heights)
+            .map(|(b, h)| RoiInput {
+                ctx: *b,
+                height: h,
+                plausible: true,
+            })
+            .collect();
+        let r = plan(&inputs, 1242, 375, 2, &p);
         assert_eq!(r.len(), 2);
         for reg in &r {
             let g = (32.0 / reg.scale) as u32;
@@ -269,8 +324,8 @@ mod tests {
         assert_eq!(far.scale, 2.0);
         let total: usize = r.iter().map(|g| g.pixels()).sum();
         assert!(total as f32 <= 0.4 * 1242.0 * 375.0, "{total}");
-        assert!(plan(&[], &[], 1242, 375, 2, &p).is_empty());
-        assert_eq!(plan(&rois, &heights, 1242, 375, 1, &p).len(), 1);
+        assert!(plan(&[], 1242, 375, 2, &p).is_empty());
+        assert_eq!(plan(&inputs, 1242, 375, 1, &p).len(), 1);
     }
 
     #[test]
@@ -281,7 +336,15 @@ mod tests {
         };
         // One wide band of short ROIs across the image: 2x would cost far too much.
         let rois = [[0.0, 150.0, 600.0, 200.0], [620.0, 150.0, 1240.0, 200.0]];
-        let r = plan(&rois, &[30.0, 30.0], 1242, 375, 1, &p);
+        let inputs: Vec<RoiInput> = rois
+            .iter()
+            .map(|b| RoiInput {
+                ctx: *b,
+                height: 30.0,
+                plausible: true,
+            })
+            .collect();
+        let r = plan(&inputs, 1242, 375, 1, &p);
         assert_eq!(r.len(), 1);
         assert_eq!(r[0].scale, 1.0);
         let lb = PlannedRegion::letterbox(1242, 375, 416, 416);

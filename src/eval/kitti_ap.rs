@@ -207,7 +207,11 @@ fn statistics(p: &Prepared, min_overlap: f32, thresh: f32, compute_fp: bool) -> 
                 det_idx = j;
                 valid = 1.0;
                 assigned_ignored = false;
-            } else if compute_fp && overlap > min_overlap && valid == NO_DETECTION && p.ignored_det[j] == 1 {
+            } else if compute_fp
+                && overlap > min_overlap
+                && valid == NO_DETECTION
+                && p.ignored_det[j] == 1
+            {
                 det_idx = j;
                 valid = 1.0;
                 assigned_ignored = true;
@@ -255,7 +259,11 @@ fn sampled_thresholds(mut scores: Vec<f32>, n_gt: usize) -> Vec<f32> {
     let n = scores.len();
     for (i, &score) in scores.iter().enumerate() {
         let l = (i + 1) as f32 / n_gt as f32;
-        let r = if i + 1 < n { (i + 2) as f32 / n_gt as f32 } else { l };
+        let r = if i + 1 < n {
+            (i + 2) as f32 / n_gt as f32
+        } else {
+            l
+        };
         if (r - current) < (current - l) && i + 1 < n {
             continue;
         }
@@ -290,8 +298,16 @@ fn pr(prep: &[Prepared], min_overlap: f32, thresholds: &[f32]) -> Vec<(f32, f32)
                 fp += s.fp;
                 fn_ += s.fn_;
             }
-            let prec = if tp + fp > 0 { tp as f32 / (tp + fp) as f32 } else { 0.0 };
-            let rec = if tp + fn_ > 0 { tp as f32 / (tp + fn_) as f32 } else { 0.0 };
+            let prec = if tp + fp > 0 {
+                tp as f32 / (tp + fp) as f32
+            } else {
+                0.0
+            };
+            let rec = if tp + fn_ > 0 {
+                tp as f32 / (tp + fn_) as f32
+            } else {
+                0.0
+            };
             (prec, rec)
         })
         .collect()
@@ -364,7 +380,11 @@ mod tests {
         }
     }
     fn det(name: &str, b: [f32; 4], s: f32) -> EvalDet {
-        EvalDet { name: name.into(), bbox: b, score: s }
+        EvalDet {
+            name: name.into(),
+            bbox: b,
+            score: s,
+        }
     }
     fn bx(x: f32) -> [f32; 4] {
         [x, 100.0, x + 60.0, 160.0]
@@ -397,7 +417,9 @@ mod tests {
         // 4 cars found perfectly: the devkit's sampling gives (4 thresholds, recall 1/4 steps).
         let frames = vec![EvalFrame {
             gt: (0..4).map(|k| gt("Car", bx(100.0 * k as f32))).collect(),
-            dets: (0..4).map(|k| det("Car", bx(100.0 * k as f32), 0.9 - k as f32 * 0.1)).collect(),
+            dets: (0..4)
+                .map(|k| det("Car", bx(100.0 * k as f32), 0.9 - k as f32 * 0.1))
+                .collect(),
         }];
         let r = average_precision(&frames, Class::Car, Difficulty::Moderate);
         assert_eq!(r.n_gt, 4);
@@ -429,7 +451,11 @@ mod tests {
     fn dontcare_and_neighbours_are_ignored() {
         // A detection inside a DontCare region and one on a Van: neither is a false positive.
         let frames = vec![EvalFrame {
-            gt: vec![gt("Car", bx(0.0)), gt("DontCare", bx(300.0)), gt("Van", bx(600.0))],
+            gt: vec![
+                gt("Car", bx(0.0)),
+                gt("DontCare", bx(300.0)),
+                gt("Van", bx(600.0)),
+            ],
             dets: vec![
                 det("Car", bx(0.0), 0.9),
                 det("Car", bx(300.0), 0.95),
@@ -447,8 +473,17 @@ mod tests {
         let r = average_precision(&frames, Class::Car, Difficulty::Moderate);
         assert!((r.ap_curve - 50.0).abs() < 1e-3, "{r:?}");
         // Small boxes are not counted at Easy (min height 40 px): no ground truth there.
-        let small = vec![EvalFrame { gt: vec![gt("Car", [0.0, 0.0, 30.0, 30.0])], dets: vec![] }];
-        assert_eq!(average_precision(&small, Class::Car, Difficulty::Easy).n_gt, 0);
-        assert_eq!(average_precision(&small, Class::Car, Difficulty::Moderate).n_gt, 1);
+        let small = vec![EvalFrame {
+            gt: vec![gt("Car", [0.0, 0.0, 30.0, 30.0])],
+            dets: vec![],
+        }];
+        assert_eq!(
+            average_precision(&small, Class::Car, Difficulty::Easy).n_gt,
+            0
+        );
+        assert_eq!(
+            average_precision(&small, Class::Car, Difficulty::Moderate).n_gt,
+            1
+        );
     }
 }

@@ -121,26 +121,37 @@ struct Acc {
 
 fn small_objects(acc: &mut Acc, gt: &[LabelObject], dets: &[EvalDet]) {
     let relevant = |k: &str| class_label(k).is_some();
-    for g in gt.iter().filter(|g| relevant(&g.kind) && g.bbox[3] - g.bbox[1] < SMALL_PX) {
+    for g in gt
+        .iter()
+        .filter(|g| relevant(&g.kind) && g.bbox[3] - g.bbox[1] < SMALL_PX)
+    {
         acc.small_gt += 1;
-        if dets.iter().any(|d| d.name == g.kind && iou(&d.bbox, &g.bbox) >= MATCH_IOU) {
+        if dets
+            .iter()
+            .any(|d| d.name == g.kind && iou(&d.bbox, &g.bbox) >= MATCH_IOU)
+        {
             acc.small_found += 1;
         }
     }
     for d in dets.iter().filter(|d| d.bbox[3] - d.bbox[1] < SMALL_PX) {
-        if gt.iter().any(|g| g.kind == d.name && iou(&d.bbox, &g.bbox) >= MATCH_IOU) {
+        if gt
+            .iter()
+            .any(|g| g.kind == d.name && iou(&d.bbox, &g.bbox) >= MATCH_IOU)
+        {
             acc.small_tp += 1;
             continue;
         }
         // Neighbouring classes, DontCare regions and unscored classes are not false positives,
         // as in the devkit.
         let neighbour = gt.iter().any(|g| {
-            matches!(g.kind.as_str(), "Van" | "Person_sitting" | "Truck" | "Tram" | "Misc")
-                && iou(&d.bbox, &g.bbox) >= MATCH_IOU
+            matches!(
+                g.kind.as_str(),
+                "Van" | "Person_sitting" | "Truck" | "Tram" | "Misc"
+            ) && iou(&d.bbox, &g.bbox) >= MATCH_IOU
         });
-        let dontcare = gt
-            .iter()
-            .any(|g| g.kind == "DontCare" && intersection(&d.bbox, &g.bbox) / area(&d.bbox).max(1e-6) > 0.5);
+        let dontcare = gt.iter().any(|g| {
+            g.kind == "DontCare" && intersection(&d.bbox, &g.bbox) / area(&d.bbox).max(1e-6) > 0.5
+        });
         if !neighbour && !dontcare {
             acc.small_fp += 1;
         }
@@ -158,7 +169,11 @@ fn center_errors(acc: &mut Acc, gt: &[LabelObject], r: &DetectResult) {
             .max_by(|a, b| a.0.total_cmp(&b.0));
         if let Some((_, o)) = best {
             let b = o.box_3d.as_ref().unwrap();
-            let c = [b.location_cam[0], b.location_cam[1] - b.size[2] / 2.0, b.location_cam[2]];
+            let c = [
+                b.location_cam[0],
+                b.location_cam[1] - b.size[2] / 2.0,
+                b.location_cam[2],
+            ];
             let t = g.center_cam();
             let e = ((c[0] - t[0]).powi(2) + (c[1] - t[1]).powi(2) + (c[2] - t[2]).powi(2)).sqrt();
             acc.center_err.push(e);
@@ -242,7 +257,10 @@ pub fn evaluate(
         let frame = paths.load(limits)?;
         n += 1;
         for &mode in modes {
-            let opts = Options { mode, ..base.clone() };
+            let opts = Options {
+                mode,
+                ..base.clone()
+            };
             let out = pipeline.run(&frame, &opts)?;
             progress(id, mode, &out);
             let (frames, acc) = evals.entry(mode).or_default();
@@ -253,7 +271,10 @@ pub fn evaluate(
             for (k, v) in out.result.timings_ms.stages() {
                 acc.timings.entry(k.to_string()).or_default().push(v);
             }
-            frames.push(EvalFrame { gt: gt.clone(), dets });
+            frames.push(EvalFrame {
+                gt: gt.clone(),
+                dets,
+            });
         }
     }
     let mut report = Report {
@@ -266,7 +287,9 @@ pub fn evaluate(
             for diff in Difficulty::ALL {
                 let r = average_precision(&frames, class, diff);
                 let put = |t: &mut Table, v: f32| {
-                    t.entry(class.key().into()).or_default().insert(diff.key().into(), v);
+                    t.entry(class.key().into())
+                        .or_default()
+                        .insert(diff.key().into(), v);
                 };
                 put(&mut m.ap, r.ap40);
                 put(&mut m.ap11, r.ap11);
@@ -277,7 +300,13 @@ pub fn evaluate(
                     .insert(diff.key().into(), r.n_gt);
             }
         }
-        let ratio = |a: usize, b: usize| if b == 0 { f32::NAN } else { a as f32 / b as f32 };
+        let ratio = |a: usize, b: usize| {
+            if b == 0 {
+                f32::NAN
+            } else {
+                a as f32 / b as f32
+            }
+        };
         m.small_objects = SmallObjects {
             recall: 100.0 * ratio(acc.small_found, acc.small_gt),
             precision: 100.0 * ratio(acc.small_tp, acc.small_tp + acc.small_fp),
@@ -317,7 +346,12 @@ pub fn markdown(r: &Report) -> String {
     for class in Class::ALL {
         for diff in Difficulty::ALL {
             for (name, get) in [("R40", 0), ("curve", 1)] {
-                s.push_str(&format!("| {} {} AP {} |", class.kitti_name(), diff.key(), name));
+                s.push_str(&format!(
+                    "| {} {} AP {} |",
+                    class.kitti_name(),
+                    diff.key(),
+                    name
+                ));
                 let mut ngt = 0;
                 for m in &modes {
                     let mr = &r.modes[*m];
@@ -336,16 +370,45 @@ pub fn markdown(r: &Report) -> String {
         }
         s.push_str(" |\n");
     };
-    row(&mut s, "small objects recall %", &|m| format!("{:.1}", m.small_objects.recall));
-    row(&mut s, "small objects precision %", &|m| format!("{:.1}", m.small_objects.precision));
-    row(&mut s, "small objects (count)", &|m| m.small_objects.count.to_string());
-    row(&mut s, "3D centre error median m", &|m| format!("{:.2}", m.center_error_m.median));
-    row(&mut s, "3D centre error p90 m", &|m| format!("{:.2}", m.center_error_m.p90));
-    row(&mut s, "3D matches (count)", &|m| m.center_error_m.count.to_string());
-    row(&mut s, "points in boxes with right class %", &|m| format!("{:.1}", m.point_labels.inside_correct));
-    row(&mut s, "points outside boxes labelled object %", &|m| format!("{:.2}", m.point_labels.outside_as_object));
-    for stage in ["segmentation", "regions", "preprocess", "inference", "detection", "fusion", "total"] {
-        row(&mut s, &format!("median {stage} ms"), &|m| format!("{:.2}", m.timings_ms.get(stage).copied().unwrap_or(f64::NAN)));
+    row(&mut s, "small objects recall %", &|m| {
+        format!("{:.1}", m.small_objects.recall)
+    });
+    row(&mut s, "small objects precision %", &|m| {
+        format!("{:.1}", m.small_objects.precision)
+    });
+    row(&mut s, "small objects (count)", &|m| {
+        m.small_objects.count.to_string()
+    });
+    row(&mut s, "3D centre error median m", &|m| {
+        format!("{:.2}", m.center_error_m.median)
+    });
+    row(&mut s, "3D centre error p90 m", &|m| {
+        format!("{:.2}", m.center_error_m.p90)
+    });
+    row(&mut s, "3D matches (count)", &|m| {
+        m.center_error_m.count.to_string()
+    });
+    row(&mut s, "points in boxes with right class %", &|m| {
+        format!("{:.1}", m.point_labels.inside_correct)
+    });
+    row(&mut s, "points outside boxes labelled object %", &|m| {
+        format!("{:.2}", m.point_labels.outside_as_object)
+    });
+    for stage in [
+        "segmentation",
+        "regions",
+        "preprocess",
+        "inference",
+        "detection",
+        "fusion",
+        "total",
+    ] {
+        row(&mut s, &format!("median {stage} ms"), &|m| {
+            format!(
+                "{:.2}",
+                m.timings_ms.get(stage).copied().unwrap_or(f64::NAN)
+            )
+        });
     }
     s
 }

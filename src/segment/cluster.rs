@@ -137,15 +137,17 @@ fn seg_root_differs(uf: &mut UnionFind, a: u32, b: u32) -> bool {
 
 /// Computes each cluster's extent and drops background: too few points, too low, too tall,
 /// floating, or too long to be a road user. Returns (kept clusters sorted by distance, view
-/// indices of the removed clusters' points).
+/// indices of the removed clusters' points, view indices of the clusters removed only for
+/// their size: those may hold a road user standing against a wall or hedge).
 pub fn filter(
     found: Vec<Vec<u32>>,
     view: &[ViewPoint],
     grid: &GroundGrid,
     p: &Params,
-) -> (Vec<Cluster>, Vec<u32>) {
+) -> (Vec<Cluster>, Vec<u32>, Vec<u32>) {
     let mut kept = Vec::new();
     let mut background = Vec::new();
+    let mut oversized = Vec::new();
     for members in found {
         let mut min = [f32::INFINITY; 3];
         let mut max = [f32::NEG_INFINITY; 3];
@@ -189,12 +191,16 @@ pub fn filter(
             && c.height_above_ground() <= p.max_height_m
             && c.min[2] - ground_z <= p.max_floor_gap_m
             && c.length() <= p.max_length_m;
+        let too_big = c.points.len() >= p.min_points
+            && (c.length() > p.max_length_m || c.height_above_ground() > p.max_height_m);
         if keep {
             kept.push(c);
+        } else if too_big {
+            oversized.extend_from_slice(&c.view_points);
         } else {
             background.extend_from_slice(&c.view_points);
         }
     }
     kept.sort_by(|a, b| a.distance.total_cmp(&b.distance));
-    (kept, background)
+    (kept, background, oversized)
 }

@@ -22,7 +22,7 @@ pub struct Params {
     /// Points nearer than this (the ego vehicle) or farther than `max_range_m` are ignored.
     pub min_range_m: f32,
     pub max_range_m: f32,
-    /// Steepest road grade followed by the ground search (12 deg ~ a 21% ramp).
+    /// Steepest road grade followed by the ground search (10 deg ~ an 18% ramp).
     pub max_ground_slope_deg: f32,
     /// Points up to this height above the local ground are ground (road texture, curbs ~0.15 m).
     pub ground_thickness_m: f32,
@@ -43,6 +43,12 @@ pub struct Params {
     pub max_floor_gap_m: f32,
     /// Longest horizontal side of a kept cluster (a car is ~4.5 m; walls and hedges are longer).
     pub max_length_m: f32,
+    /// A cluster "looks like a road user" when it stands on the ground (bottom within this of
+    /// it) and reaches this high: the region planner keeps those first when pixels are short.
+    pub plausible_floor_gap_m: f32,
+    pub plausible_min_height_m: f32,
+    /// Clusters removed as too big are cut again with the link distance times this.
+    pub resplit_factor: f32,
 }
 
 impl Default for Params {
@@ -51,7 +57,7 @@ impl Default for Params {
             sensor_height_m: 1.73,
             min_range_m: 2.0,
             max_range_m: 80.0,
-            max_ground_slope_deg: 12.0,
+            max_ground_slope_deg: 10.0,
             ground_thickness_m: 0.2,
             ground_sector_deg: 2.0,
             link_distance_m: 0.45,
@@ -61,6 +67,9 @@ impl Default for Params {
             max_height_m: 3.2,
             max_floor_gap_m: 1.2,
             max_length_m: 7.5,
+            plausible_floor_gap_m: 0.6,
+            plausible_min_height_m: 0.8,
+            resplit_factor: 0.5,
         }
     }
 }
@@ -157,8 +166,30 @@ pub fn segment(
 
     let t = Instant::now();
     let found = cluster::cluster(&view, &ground, rings.count, p);
-    let n_found = found.len();
-    let (clusters, background) = cluster::filter(found, &view, &ground_model, p);
+    let mut n_found = found.len();
+    let (mut clusters, mut background, oversized) = cluster::filter(found, &view, &ground_model, p);
+    // A person against a wall, or a car against a hedge, is joined to it and the whole is too
+    // big. Cut what was too big again with half the link distance: the gap between a road user
+    // and a wall is wider than the spacing of returns on either, so they part and the wall
+    // stays whole (and is dropped again).
+    if !oversized.is_empty() {
+        let mut exclude = vec![true; view.len()];
+        for &i in &oversized {
+            exclude[i as usize] = false;
+        }
+        let tight = Params {
+            link_distance_m: p.link_distance_m * p.resplit_factor,
+            link_distance_per_m: p.link_distance_per_m * p.resplit_factor,
+            ..p.clone()
+        };
+        let again = cluster::cluster(&view, &exclude, rings.count, &tight);
+        n_found += again.len();
+        let (more, bg, still_big) = cluster::filter(again, &view, &ground_model, p);
+        clusters.extend(more);
+        background.extend(bg);
+        background.extend(still_big);
+        clusters.sort_by(|a, b| a.distance.total_cmp(&b.distance));
+    }
     let t_clusters = ms(t);
 
     let stats = SegmentStats {

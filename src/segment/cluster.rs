@@ -190,7 +190,8 @@ pub fn filter(
             && c.height_above_ground() >= p.min_height_m
             && c.height_above_ground() <= p.max_height_m
             && c.min[2] - ground_z <= p.max_floor_gap_m
-            && c.length() <= p.max_length_m;
+            && c.length() <= p.max_length_m
+            && c.length() >= p.min_footprint_m;
         let too_big = c.points.len() >= p.min_points
             && (c.length() > p.max_length_m || c.height_above_ground() > p.max_height_m);
         if keep {

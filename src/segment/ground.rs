@@ -14,6 +14,17 @@ use std::f32::consts::FRAC_PI_2;
 
 /// Vertical noise of the HDL-64E (~2 cm) with margin, allowed on top of the grade.
 const NOISE_M: f32 = 0.05;
+/// Longest stretch (metres) over which the ground may climb at the steepest grade without a
+/// return in between.
+const MAX_GAP_M: f32 = 5.0;
+/// Most a cell's ground may stand above that of the sectors beside it (a curb is ~0.15 m).
+const STEP_M: f32 = 0.2;
+/// A cell whose returns at the range of its lowest one (within FACE_RANGE_M) rise more than
+/// FACE_HEIGHT_M holds a vertical face; its foot is ground only within FACE_STEP_M of the
+/// ground before it.
+const FACE_RANGE_M: f32 = 0.5;
+const FACE_HEIGHT_M: f32 = 0.3;
+const FACE_STEP_M: f32 = 0.12;
 
 /// The estimated ground height over the view.
 #[derive(Debug, Clone, Default)]
@@ -99,6 +110,17 @@ pub fn remove_ground(view: &[ViewPoint], p: &Params) -> (GroundGrid, Vec<bool>) 
         })
         .collect();
 
+    // How far above its lowest return a cell reaches at the same range: a vertical face (wall,
+    // bumper) there means the lowest return is the face's foot, which may sit up to a ring
+    // spacing above the road.
+    let mut face = vec![0.0f32; n_cells];
+    for (vp, &c) in view.iter().zip(&cells) {
+        let (z0, r0) = low[c as usize];
+        if (vp.range - r0).abs() < FACE_RANGE_M {
+            face[c as usize] = face[c as usize].max(vp.z - z0);
+        }
+    }
+
     let grade = p.max_ground_slope_deg.to_radians().tan();
     let mut accepted = vec![false; n_cells];
     for s in 0..grid.n_sectors {
@@ -106,12 +128,46 @@ pub fn remove_ground(view: &[ViewPoint], p: &Params) -> (GroundGrid, Vec<bool>) 
         for b in 0..n_bins {
             let c = s * n_bins + b;
             let (z, rz) = low[c];
-            if z.is_finite() && (z - g).abs() <= grade * (rz - r).max(0.0) + NOISE_M {
+            // The grade is followed over at most MAX_GAP_M: behind an occluder the next return
+            // may be a wall's upper part far away, which a long gap would let pass as a climb.
+            let slack = if face[c] > FACE_HEIGHT_M {
+                FACE_STEP_M
+            } else {
+                grade * (rz - r).clamp(0.0, MAX_GAP_M) + NOISE_M
+            };
+            if z.is_finite() && (z - g).abs() <= slack {
                 g = z;
                 r = rz;
                 accepted[c] = true;
             }
             grid.height[c] = g;
+        }
+    }
+    // A cell far above its neighbours at the same range is no ground: the foot of a wall seen
+    // over an occluder's shadow, or a bumper, where the sectors beside it see the road.
+    let first = grid.height.clone();
+    for s in 0..grid.n_sectors {
+        for b in 0..n_bins {
+            let c = s * n_bins + b;
+            if !accepted[c] {
+                continue;
+            }
+            let nb: Vec<f32> = [-2i32, -1, 1, 2]
+                .iter()
+                .filter_map(|ds| {
+                    let t = s as i32 + ds;
+                    let cc =
+                        (t >= 0 && t < grid.n_sectors as i32).then(|| t as usize * n_bins + b)?;
+                    accepted[cc].then(|| first[cc])
+                })
+                .collect();
+            // The lowest neighbour: a shadow may span several sectors, the road beside it not.
+            if nb.len() >= 2 {
+                let low = nb.iter().copied().fold(f32::INFINITY, f32::min);
+                if first[c] - low > STEP_M {
+                    accepted[c] = false;
+                }
+            }
         }
     }
     // Cells without accepted ground of their own take the mean of accepted neighbours at the

@@ -8,6 +8,8 @@ pub mod cluster;
 pub mod fov;
 pub mod ground;
 pub mod rings;
+#[cfg(test)]
+pub mod synthetic;
 
 use crate::api::{label, SegmentStats};
 use crate::frame::Calib;
@@ -43,6 +45,9 @@ pub struct Params {
     pub max_floor_gap_m: f32,
     /// Longest horizontal side of a kept cluster (a car is ~4.5 m; walls and hedges are longer).
     pub max_length_m: f32,
+    /// Shortest longest-horizontal-side of a kept cluster: a single column of returns (a pole,
+    /// a strip of wall seen edge-on) is no road user; a person is 0.3 m or more.
+    pub min_footprint_m: f32,
     /// A cluster "looks like a road user" when it stands on the ground (bottom within this of
     /// it) and reaches this high: the region planner keeps those first when pixels are short.
     pub plausible_floor_gap_m: f32,
@@ -67,6 +72,7 @@ impl Default for Params {
             max_height_m: 3.2,
             max_floor_gap_m: 1.2,
             max_length_m: 7.5,
+            min_footprint_m: 0.2,
             plausible_floor_gap_m: 0.6,
             plausible_min_height_m: 0.8,
             resplit_factor: 0.5,
@@ -274,7 +280,167 @@ pub fn fast_atan2(y: f32, x: f32) -> f32 {
 
 #[cfg(test)]
 mod tests {
+    use super::synthetic::{camera, scan, SceneBox};
     use super::*;
+
+    /// The buildings `scan` puts all around at 75 m.
+    fn on_buildings(p: &[f32; 4]) -> bool {
+        (p[0] * p[0] + p[1] * p[1]).sqrt() > 74.9
+    }
+
+    fn on_box(p: &[f32; 4], b: &SceneBox) -> bool {
+        let e = 1e-3;
+        (p[0] - b.cx).abs() <= b.l / 2.0 + e
+            && (p[1] - b.cy).abs() <= b.w / 2.0 + e
+            && p[2] >= b.bottom - e
+            && p[2] <= b.bottom + b.h + e
+    }
+
+    /// Runs the segmentation and checks: every ground return is ground, each box is one kept
+    /// cluster holding (nearly) all its returns above the ground band, walls are dropped.
+    fn check_scene(
+        ground: fn(f32, f32) -> f32,
+        objects: &[SceneBox],
+        walls: &[SceneBox],
+    ) -> Segmentation {
+        let all: Vec<SceneBox> = objects.iter().chain(walls).copied().collect();
+        let pts = scan(ground, &all, 1500);
+        let seg = segment(&pts, &camera(), 1242, 375, &Params::default());
+        assert_eq!(seg.stats.rings, 64);
+        let p = Params::default();
+        let (mut ground_ok, mut ground_n) = (0, 0);
+        for (vp, g) in seg.view.iter().zip(&seg.ground) {
+            let pt = &pts[vp.idx as usize];
+            if on_buildings(pt) {
+                // The lowest return on a wall 18 m past the last ground return is ambiguous
+                // (0.45 m up is a 2.5% climb); above 0.7 m it is a wall.
+                if pt[2] > ground(pt[0], pt[1]) + 0.7 {
+                    assert!(!g, "building return {pt:?} taken for ground");
+                }
+            } else if !all.iter().any(|b| on_box(pt, b)) {
+                ground_n += 1;
+                ground_ok += *g as usize;
+            } else if pt[2] > ground(pt[0], pt[1]) + p.ground_thickness_m + 0.1 {
+                // The ground estimate is the lowest return of a cell, a few cm up on a wall's
+                // foot: 0.1 m of slack above the ground band.
+                assert!(!g, "box return {pt:?} taken for ground");
+            }
+        }
+        assert!(ground_n > 1000);
+        if (ground_ok as f32) < 0.99 * ground_n as f32 {
+            for (vp, g) in seg.view.iter().zip(&seg.ground) {
+                let pt = &pts[vp.idx as usize];
+                if !g && !on_buildings(pt) && !all.iter().any(|b| on_box(pt, b)) {
+                    eprintln!(
+                        "missed ground {pt:?} r {:.1} az {:.1}",
+                        vp.range,
+                        vp.azimuth.to_degrees()
+                    );
+                }
+            }
+            panic!("ground recall {ground_ok}/{ground_n}");
+        }
+        assert_eq!(
+            seg.clusters.len(),
+            objects.len(),
+            "clusters: {:?}",
+            seg.clusters
+                .iter()
+                .map(|c| (c.min, c.max))
+                .collect::<Vec<_>>()
+        );
+        for b in objects {
+            let above: Vec<u32> = seg
+                .view
+                .iter()
+                .filter(|vp| {
+                    let pt = &pts[vp.idx as usize];
+                    on_box(pt, b) && pt[2] > b.bottom + p.ground_thickness_m + 0.05
+                })
+                .map(|vp| vp.idx)
+                .collect();
+            assert!(above.len() >= 10, "box {b:?} has {} returns", above.len());
+            let c = seg
+                .clusters
+                .iter()
+                .find(|c| c.points.contains(&above[0]))
+                .unwrap_or_else(|| panic!("box {b:?} not in a cluster"));
+            let held = above.iter().filter(|i| c.points.contains(i)).count();
+            assert_eq!(
+                held,
+                above.len(),
+                "box {b:?}: cluster holds {held} of {}",
+                above.len()
+            );
+            assert!(
+                c.points.iter().all(|&i| on_box(&pts[i as usize], b)),
+                "cluster of {b:?} holds other returns"
+            );
+            let gz = ground(b.cx, b.cy);
+            assert!(
+                (c.ground_z - gz).abs() < 0.25,
+                "ground under {b:?}: {} vs {gz}",
+                c.ground_z
+            );
+        }
+        seg
+    }
+
+    fn car(cx: f32, cy: f32, bottom: f32) -> SceneBox {
+        SceneBox {
+            cx,
+            cy,
+            l: 4.0,
+            w: 1.8,
+            h: 1.5,
+            bottom,
+        }
+    }
+    fn person(cx: f32, cy: f32, bottom: f32) -> SceneBox {
+        SceneBox {
+            cx,
+            cy,
+            l: 0.5,
+            w: 0.6,
+            h: 1.8,
+            bottom,
+        }
+    }
+
+    #[test]
+    fn flat_street_with_a_car_a_person_and_a_wall() {
+        fn flat(_: f32, _: f32) -> f32 {
+            -1.73
+        }
+        let wall = SceneBox {
+            cx: 25.0,
+            cy: -9.0,
+            l: 16.0,
+            w: 0.3,
+            h: 3.0,
+            bottom: -1.73,
+        };
+        let seg = check_scene(
+            flat,
+            &[car(12.0, 2.5, -1.73), person(9.0, -3.0, -1.73)],
+            &[wall],
+        );
+        assert!(!seg.background.is_empty(), "the wall is background");
+    }
+
+    #[test]
+    fn uphill_street_with_a_curb() {
+        // 10% grade from 10 m on, and a 15 cm curb on the right at y < -4 m.
+        fn hill(x: f32, y: f32) -> f32 {
+            -1.73 + 0.10 * (x - 10.0).max(0.0) + if y < -4.0 { 0.15 } else { 0.0 }
+        }
+        let objects = [
+            car(25.0, 1.5, hill(25.0, 1.5)),
+            person(14.0, -5.5, hill(14.0, -5.5)),
+        ];
+        // A flat-world ground at -1.73 would call the whole car at 25 m (1.5 m up) ground.
+        check_scene(hill, &objects, &[]);
+    }
 
     #[test]
     fn fast_atan2_is_accurate() {

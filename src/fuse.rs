@@ -97,6 +97,7 @@ pub struct Fused {
 }
 
 /// `boxes[i]` is the tight image box of `seg.clusters[i]`.
+#[allow(clippy::too_many_arguments)]
 pub fn fuse(
     detections: &[Detection],
     seg: &Segmentation,

@@ -90,13 +90,12 @@ fn put_bytes_field(out: &mut Vec<u8>, number: u32, payload: &[u8]) {
     out.extend_from_slice(payload);
 }
 
+/// Returns the new payload of the `index`-th matching field, or `None` to keep it.
+type Edit<'a> = dyn FnMut(usize, &[u8]) -> Result<Option<Vec<u8>>, EditError> + 'a;
+
 /// Copies `msg`, replacing the payload of length-delimited fields numbered `number` by
 /// `edit(index, payload)` where it returns `Some`.
-fn rewrite(
-    msg: &[u8],
-    number: u32,
-    edit: &mut dyn FnMut(usize, &[u8]) -> Result<Option<Vec<u8>>, EditError>,
-) -> Result<Vec<u8>, EditError> {
+fn rewrite(msg: &[u8], number: u32, edit: &mut Edit<'_>) -> Result<Vec<u8>, EditError> {
     let mut out = Vec::with_capacity(msg.len() + 64);
     let mut index = 0;
     for f in fields(msg)? {

@@ -123,8 +123,12 @@ pub fn remove_ground(view: &[ViewPoint], p: &Params) -> (GroundGrid, Vec<bool>) 
 
     let grade = p.max_ground_slope_deg.to_radians().tan();
     let mut accepted = vec![false; n_cells];
+    // Observed grade at each cell (from the accepted ground before it), so that points far
+    // into a cell on a slope are compared with the ground under them, not at the cell's start.
+    let mut slope = vec![0.0f32; n_cells];
     for s in 0..grid.n_sectors {
         let (mut g, mut r) = (-p.sensor_height_m, 0.0f32);
+        let mut last_slope = 0.0f32;
         for b in 0..n_bins {
             let c = s * n_bins + b;
             let (z, rz) = low[c];
@@ -136,11 +140,15 @@ pub fn remove_ground(view: &[ViewPoint], p: &Params) -> (GroundGrid, Vec<bool>) 
                 grade * (rz - r).clamp(0.0, MAX_GAP_M) + NOISE_M
             };
             if z.is_finite() && (z - g).abs() <= slack {
+                if rz - r > 0.5 {
+                    last_slope = ((z - g) / (rz - r)).clamp(-grade, grade);
+                }
                 g = z;
                 r = rz;
                 accepted[c] = true;
             }
             grid.height[c] = g;
+            slope[c] = last_slope;
         }
     }
     // A cell far above its neighbours at the same range is no ground: the foot of a wall seen
@@ -199,7 +207,15 @@ pub fn remove_ground(view: &[ViewPoint], p: &Params) -> (GroundGrid, Vec<bool>) 
     let ground = view
         .iter()
         .zip(&cells)
-        .map(|(vp, &c)| vp.z <= grid.height[c as usize] + p.ground_thickness_m)
+        .map(|(vp, &c)| {
+            let c = c as usize;
+            let dr = if accepted[c] {
+                vp.range - low[c].1
+            } else {
+                0.0
+            };
+            vp.z <= grid.height[c] + slope[c] * dr + p.ground_thickness_m
+        })
         .collect();
     (grid, ground)
 }

@@ -26,7 +26,7 @@ pub struct Params {
     pub max_range_m: f32,
     /// Steepest road grade followed by the ground search (10 deg ~ an 18% ramp).
     pub max_ground_slope_deg: f32,
-    /// Points up to this height above the local ground are ground (road texture, curbs ~0.15 m).
+    /// Points up to this height above the local ground are ground (road texture, curb edges).
     pub ground_thickness_m: f32,
     /// Width of the ground grid's azimuth sectors.
     pub ground_sector_deg: f32,
@@ -63,7 +63,7 @@ impl Default for Params {
             min_range_m: 2.0,
             max_range_m: 80.0,
             max_ground_slope_deg: 10.0,
-            ground_thickness_m: 0.2,
+            ground_thickness_m: 0.15,
             ground_sector_deg: 2.0,
             link_distance_m: 0.45,
             link_distance_per_m: 0.012,
@@ -246,6 +246,7 @@ impl Segmentation {
 
 /// atan2 to about 1e-5 rad at a fraction of libm's cost: it runs once per point in view.
 #[inline]
+#[allow(clippy::excessive_precision)]
 pub fn fast_atan2(y: f32, x: f32) -> f32 {
     use std::f32::consts::{FRAC_PI_2, PI};
     let ax = x.abs();

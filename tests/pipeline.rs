@@ -1,0 +1,304 @@
+//! The pipeline on real KITTI frames with the real model.
+
+mod common;
+
+use ryolo::api::{label, Mode, Options, Source};
+use ryolo::error::Error;
+use ryolo::frame::Limits;
+
+fn found(objects: &[ryolo::api::Object], class: &str, b: &[f32; 4], min_iou: f32) -> bool {
+    objects
+        .iter()
+        .any(|o| o.class == class && common::iou(&o.box_2d, b) >= min_iou)
+}
+
+#[test]
+fn frame_000008_finds_most_of_its_cars() {
+    let Some(a) = common::assets() else { return };
+    let mut p = a.pipeline();
+    let paths = a.paths("000008");
+    let frame = paths.load(&Limits::default()).unwrap();
+    let out = p.run(&frame, &Options::default()).unwrap();
+    let r = &out.result;
+    let cars: Vec<_> = paths
+        .labels()
+        .unwrap()
+        .into_iter()
+        .filter(|g| g.kind == "Car")
+        .collect();
+    assert_eq!(cars.len(), 6);
+    let hits = cars
+        .iter()
+        .filter(|g| found(&r.objects, "car", &g.bbox, 0.5))
+        .count();
+    assert!(
+        hits >= 5,
+        "found {hits} of 6 cars: {:#?}",
+        r.objects
+            .iter()
+            .filter(|o| o.score.is_some())
+            .collect::<Vec<_>>()
+    );
+    // The result is complete and consistent.
+    assert_eq!(r.mode, Mode::Ryolo);
+    assert_eq!(r.segmentation.rings, 64);
+    assert_eq!(r.segmentation.points, frame.points.len() as u32);
+    assert!(!r.regions.is_empty() && r.regions.len() <= 2);
+    for reg in &r.regions {
+        assert_eq!(reg.input[0] % 32, 0);
+        assert_eq!(reg.input[1] % 32, 0);
+    }
+    assert!(r.timings_ms.total > 0.0 && r.timings_ms.inference > 0.0);
+    assert_eq!(r.model.sha256.len(), 64);
+    // Fused cars carry 3D boxes in front of the sensor, at a distance that matches the label.
+    for g in &cars {
+        if let Some(o) = r
+            .objects
+            .iter()
+            .find(|o| o.class == "car" && common::iou(&o.box_2d, &g.bbox) >= 0.5)
+        {
+            assert_eq!(o.source, Source::Fused);
+            let b = o.box_3d.as_ref().unwrap();
+            assert!(b.center[0] > 0.0);
+            let d = (b.location_cam[2] - g.location[2]).abs();
+            assert!(
+                d < 3.0,
+                "car at z={} placed at {}",
+                g.location[2],
+                b.location_cam[2]
+            );
+        }
+    }
+    // Every cluster is reported: fused into an object or as an obstacle.
+    let mut covered = vec![false; r.rois.len()];
+    for o in &r.objects {
+        for &c in &o.clusters {
+            covered[c as usize] = true;
+        }
+    }
+    assert!(covered.iter().all(|c| *c), "a cluster was dropped");
+    // JSON round trip of the public type.
+    let back: ryolo::api::DetectResult =
+        serde_json::from_str(&serde_json::to_string(r).unwrap()).unwrap();
+    assert_eq!(&back, r);
+}
+
+#[test]
+fn frame_000142_finds_pedestrians_and_labels_points() {
+    let Some(a) = common::assets() else { return };
+    let mut p = a.pipeline();
+    let paths = a.paths("000142");
+    let frame = paths.load(&Limits::default()).unwrap();
+    let opts = Options {
+        point_labels: true,
+        ..Options::default()
+    };
+    let out = p.run(&frame, &opts).unwrap();
+    let labels = out.result.point_labels.as_ref().unwrap();
+    assert_eq!(labels.len(), frame.points.len());
+    let gt = paths.labels().unwrap();
+    let peds: Vec<_> = gt.iter().filter(|g| g.kind == "Pedestrian").collect();
+    let ped_hits = peds
+        .iter()
+        .filter(|g| {
+            out.result.objects.iter().any(|o| {
+                (o.class == "pedestrian" || o.class == "cyclist")
+                    && common::iou(&o.box_2d, &g.bbox) >= 0.5
+            })
+        })
+        .count();
+    assert!(
+        ped_hits >= 2,
+        "found {ped_hits} of {} pedestrians",
+        peds.len()
+    );
+
+    // Points inside labelled car boxes mostly carry `car`; ground points are never inside the
+    // upper part of a box; few points outside all boxes carry an object class.
+    let (mut inside, mut inside_ok, mut ground_in_box, mut outside, mut outside_obj) =
+        (0, 0, 0, 0, 0);
+    for (i, pt) in frame.points.points.iter().enumerate() {
+        if labels[i] == label::NONE {
+            continue;
+        }
+        let c = frame.calib.velo_to_cam([pt[0], pt[1], pt[2]]);
+        let car_box = gt
+            .iter()
+            .filter(|g| g.kind == "Car")
+            .find(|g| g.contains_cam(c, 0.0));
+        if let Some(g) = car_box {
+            // Above the bottom 0.3 m of the box: the object, not the road under it.
+            if c[1] < g.location[1] - 0.3 {
+                inside += 1;
+                inside_ok += (labels[i] == label::CAR) as usize;
+                ground_in_box += (labels[i] == label::GROUND) as usize;
+            }
+        } else if !gt
+            .iter()
+            .any(|g| g.kind != "DontCare" && g.contains_cam(c, 0.5))
+        {
+            outside += 1;
+            outside_obj += (labels[i] >= label::CAR) as usize;
+        }
+    }
+    assert!(inside > 1000, "{inside}");
+    assert!(
+        inside_ok as f32 > 0.7 * inside as f32,
+        "{inside_ok}/{inside} car points labelled car"
+    );
+    // Measured 11.5%: under parked cars the lowest return of a cell is often the bumper's foot,
+    // so the ground estimate there sits ~0.15 m high (see the README's known limits).
+    assert!(
+        (ground_in_box as f32) < 0.15 * inside as f32,
+        "{ground_in_box}/{inside} car points labelled ground"
+    );
+    assert!(
+        (outside_obj as f32) < 0.03 * outside as f32,
+        "{outside_obj}/{outside} outside points labelled as objects"
+    );
+}
+
+#[test]
+fn all_modes_share_one_path_and_ryolo_computes_less() {
+    let Some(a) = common::assets() else { return };
+    let mut p = a.pipeline();
+    let frame = a.paths("000001").load(&Limits::default()).unwrap();
+    let mut pixels = Vec::new();
+    for mode in Mode::ALL {
+        let r = p
+            .run(
+                &frame,
+                &Options {
+                    mode,
+                    ..Options::default()
+                },
+            )
+            .unwrap()
+            .result;
+        assert_eq!(r.mode, mode);
+        let px: u32 = r.regions.iter().map(|g| g.input[0] * g.input[1]).sum();
+        pixels.push(px);
+        if mode != Mode::Ryolo {
+            assert_eq!(r.regions.len(), 1);
+        }
+        if mode == Mode::FullNative {
+            assert!(r.objects.iter().any(|o| o.source == Source::Fused));
+        }
+    }
+    // Letterboxed full image: exactly the model's 416x416; native: padded to the stride.
+    assert_eq!(pixels[1], 416 * 416);
+    assert_eq!(pixels[2], 1248 * 384);
+    assert!(
+        pixels[0] < pixels[2],
+        "ryolo {} px vs native {} px",
+        pixels[0],
+        pixels[2]
+    );
+}
+
+#[test]
+fn bad_inputs_get_errors_naming_the_field() {
+    let Some(a) = common::assets() else { return };
+    let mut p = a.pipeline();
+    let (pts, img, calib) = a.bytes("000008");
+    let opts = Options::default();
+    let check = |r: Result<ryolo::pipeline::Output, Error>, field: &str, what: &str| {
+        let e = r.err().unwrap_or_else(|| panic!("{field}: accepted"));
+        let s = e.to_string();
+        assert!(
+            s.starts_with(field) && s.contains(what),
+            "{field}/{what}: got {s}"
+        );
+        assert!(e.is_client_error(), "{s}");
+    };
+    check(
+        p.run_bytes(&pts[..pts.len() - 3], &img, &calib, &opts),
+        "points",
+        "multiple of 16",
+    );
+    check(p.run_bytes(&[], &img, &calib, &opts), "points", "empty");
+    let mut nan = pts.clone();
+    nan[4..8].copy_from_slice(&f32::NAN.to_le_bytes());
+    check(
+        p.run_bytes(&nan, &img, &calib, &opts),
+        "points",
+        "non-finite y",
+    );
+    check(
+        p.run_bytes(&pts, b"GIF89a not really", &calib, &opts),
+        "image",
+        "PNG or JPEG",
+    );
+    check(p.run_bytes(&pts, &img[..100], &calib, &opts), "image", "");
+    check(
+        p.run_bytes(&pts, &img, &calib.replace("P2:", "PX:"), &opts),
+        "calib.P2",
+        "missing",
+    );
+    check(
+        p.run_bytes(&pts, &img, "R0_rect: 1 0 0 0 1 0 0 0 1", &opts),
+        "calib.P2",
+        "missing",
+    );
+    // Another camera's calibration: principal point outside this image.
+    let other = calib.replace("6.095593000000e+02", "4.095593000000e+03");
+    check(
+        p.run_bytes(&pts, &img, &other, &opts),
+        "calib.P2",
+        "principal point",
+    );
+    let bad_opts = Options {
+        score_threshold: 7.0,
+        ..Options::default()
+    };
+    check(
+        p.run_bytes(&pts, &img, &calib, &bad_opts),
+        "options.score_threshold",
+        "0..1",
+    );
+    // Limits are explicit.
+    let mut tight = ryolo::pipeline::Pipeline::load(
+        &a.yolox(),
+        ryolo::pipeline::Config {
+            limits: Limits {
+                max_points: 1000,
+                max_image_pixels: 1000,
+            },
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let e = tight.run_bytes(&pts, &img, &calib, &opts).err().unwrap();
+    assert!(matches!(e, Error::TooLarge { limit: 1000, .. }), "{e}");
+    // And a good request still works afterwards.
+    let ok = p.run_bytes(&pts, &img, &calib, &opts).unwrap();
+    assert!(ok.result.timings_ms.decode > 0.0);
+}
+
+#[test]
+fn setup_errors_are_clear() {
+    let Some(a) = common::assets() else { return };
+    let mut cfg = a.yolox();
+    cfg.model = "/nonexistent/model.onnx".into();
+    let e = ryolo::detect::yolox::Yolox::load(&cfg)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("cannot read model /nonexistent/model.onnx"),
+        "{e}"
+    );
+    // A file that is not an ONNX model.
+    let junk = std::env::temp_dir().join(format!("ryolo-junk-{}.onnx", std::process::id()));
+    std::fs::write(&junk, b"\x0a\x05hello this is not a model").unwrap();
+    cfg.model = junk.clone();
+    let e = ryolo::detect::yolox::Yolox::load(&cfg)
+        .err()
+        .unwrap()
+        .to_string();
+    std::fs::remove_file(&junk).ok();
+    assert!(
+        e.contains("not a YOLOX ONNX export") || e.contains("model"),
+        "{e}"
+    );
+}

@@ -27,4 +27,15 @@ pub mod roi;
 #[cfg(feature = "engine")]
 pub mod segment;
 
+#[cfg(feature = "server")]
+pub mod server;
+
 pub use error::{Error, Result};
+
+/// Types and stubs generated from `proto/ryolo/v1/ryolo.proto`.
+pub mod proto {
+    tonic::include_proto!("ryolo.v1");
+    /// Encoded descriptor set, for gRPC server reflection.
+    pub const FILE_DESCRIPTOR_SET: &[u8] =
+        include_bytes!(concat!(env!("OUT_DIR"), "/ryolo_descriptor.bin"));
+}

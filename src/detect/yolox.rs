@@ -118,6 +118,9 @@ impl Yolox {
             .map_err(|e| setup(e.to_string()))?
             .with_intra_threads(cfg.intra_threads.max(1))
             .map_err(|e| setup(e.to_string()))?
+            // The declared output shape stays 3549 cells; ORT would warn on every other size.
+            .with_log_level(ort::logging::LogLevel::Error)
+            .map_err(|e| setup(e.to_string()))?
             // Workers share the cores: a spinning thread pool would steal them from each other.
             .with_intra_op_spinning(false)
             .map_err(|e| setup(e.to_string()))?

@@ -1,0 +1,152 @@
+//! The one error type of both front ends: each variant has one HTTP status and one gRPC code.
+
+use crate::error::Error;
+use axum::http::{HeaderValue, StatusCode};
+use axum::response::{IntoResponse, Response};
+
+#[derive(Debug, Clone)]
+pub enum ApiError {
+    /// Malformed request (400), naming the field.
+    BadRequest { field: String, message: String },
+    /// Well-formed but unusable content (422), naming the field.
+    Unprocessable { field: String, message: String },
+    /// Over a configured limit (413).
+    TooLarge { field: String, message: String },
+    /// Wrong content type (415).
+    UnsupportedMediaType(String),
+    /// Queue full (429, Retry-After).
+    Overloaded { retry_after_s: u64 },
+    /// Model not loaded yet, or shutting down (503).
+    NotReady(String),
+    /// The request's deadline passed before it ran (504).
+    DeadlineExceeded(String),
+    /// A server-side fault (500).
+    Internal(String),
+}
+
+impl ApiError {
+    pub fn bad(field: impl Into<String>, message: impl Into<String>) -> Self {
+        ApiError::BadRequest {
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+
+    pub fn status(&self) -> StatusCode {
+        match self {
+            ApiError::BadRequest { .. } => StatusCode::BAD_REQUEST,
+            ApiError::Unprocessable { .. } => StatusCode::UNPROCESSABLE_ENTITY,
+            ApiError::TooLarge { .. } => StatusCode::PAYLOAD_TOO_LARGE,
+            ApiError::UnsupportedMediaType(_) => StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            ApiError::Overloaded { .. } => StatusCode::TOO_MANY_REQUESTS,
+            ApiError::NotReady(_) => StatusCode::SERVICE_UNAVAILABLE,
+            ApiError::DeadlineExceeded(_) => StatusCode::GATEWAY_TIMEOUT,
+            ApiError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
+        }
+    }
+
+    pub fn grpc_code(&self) -> tonic::Code {
+        match self {
+            ApiError::BadRequest { .. }
+            | ApiError::Unprocessable { .. }
+            | ApiError::UnsupportedMediaType(_) => tonic::Code::InvalidArgument,
+            ApiError::TooLarge { .. } | ApiError::Overloaded { .. } => {
+                tonic::Code::ResourceExhausted
+            }
+            ApiError::NotReady(_) => tonic::Code::Unavailable,
+            ApiError::DeadlineExceeded(_) => tonic::Code::DeadlineExceeded,
+            ApiError::Internal(_) => tonic::Code::Internal,
+        }
+    }
+
+    /// Short machine-readable name, also the `reason` label of the rejection metric.
+    pub fn code(&self) -> &'static str {
+        match self {
+            ApiError::BadRequest { .. } => "bad_request",
+            ApiError::Unprocessable { .. } => "unprocessable",
+            ApiError::TooLarge { .. } => "too_large",
+            ApiError::UnsupportedMediaType(_) => "unsupported_media_type",
+            ApiError::Overloaded { .. } => "overloaded",
+            ApiError::NotReady(_) => "not_ready",
+            ApiError::DeadlineExceeded(_) => "deadline_exceeded",
+            ApiError::Internal(_) => "internal",
+        }
+    }
+
+    pub fn field(&self) -> Option<&str> {
+        match self {
+            ApiError::BadRequest { field, .. }
+            | ApiError::Unprocessable { field, .. }
+            | ApiError::TooLarge { field, .. } => Some(field),
+            _ => None,
+        }
+    }
+
+    pub fn message(&self) -> String {
+        match self {
+            ApiError::BadRequest { field, message }
+            | ApiError::Unprocessable { field, message }
+            | ApiError::TooLarge { field, message } => {
+                format!("{field}: {message}")
+            }
+            ApiError::UnsupportedMediaType(m)
+            | ApiError::NotReady(m)
+            | ApiError::DeadlineExceeded(m)
+            | ApiError::Internal(m) => m.clone(),
+            ApiError::Overloaded { retry_after_s } => {
+                format!("the queue is full: retry after {retry_after_s} s")
+            }
+        }
+    }
+
+    pub fn to_status(&self) -> tonic::Status {
+        tonic::Status::new(self.grpc_code(), self.message())
+    }
+
+    pub fn to_proto(&self) -> crate::proto::Error {
+        crate::proto::Error {
+            status: self.status().as_u16() as u32,
+            code: format!("{:?}", self.grpc_code()),
+            message: self.message(),
+        }
+    }
+}
+
+impl From<Error> for ApiError {
+    fn from(e: Error) -> Self {
+        match e {
+            // Parse errors of the parts are 400; a frame whose parts parse but do not fit
+            // together (calibration for another image) is 422.
+            Error::Invalid { field, message } if message.contains("do not match") => {
+                ApiError::Unprocessable { field, message }
+            }
+            Error::Invalid { field, message } => ApiError::BadRequest { field, message },
+            Error::TooLarge {
+                field,
+                message,
+                limit,
+            } => ApiError::TooLarge {
+                field,
+                message: format!("{message} exceeds the limit of {limit}"),
+            },
+            Error::Detector(m) | Error::Setup(m) => ApiError::Internal(m),
+            Error::Io { path, source } => ApiError::Internal(format!("{path}: {source}")),
+        }
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        let body = serde_json::json!({
+            "error": { "code": self.code(), "message": self.message(), "field": self.field(), "status": self.status().as_u16() }
+        });
+        let mut resp = (self.status(), axum::Json(body)).into_response();
+        if let ApiError::Overloaded { retry_after_s } = self {
+            resp.headers_mut().insert(
+                "retry-after",
+                HeaderValue::from_str(&retry_after_s.to_string()).unwrap(),
+            );
+        }
+        resp
+    }
+}

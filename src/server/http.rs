@@ -1,0 +1,356 @@
+//! HTTP front end (axum).
+
+use super::error::ApiError;
+use super::pool::{FrameInput, Want};
+use super::State;
+use crate::api::{label, Options};
+use axum::extract::{DefaultBodyLimit, FromRequest, Multipart, Request};
+use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use base64::Engine;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+pub fn router(state: Arc<State>) -> Router {
+    let limit = state.config.max_body_bytes;
+    Router::new()
+        .route("/v1/detect", post(detect))
+        .route("/v1/render", post(render))
+        .route("/healthz", get(|| async { "ok" }))
+        .route("/readyz", get(readyz))
+        .route("/metrics", get(metrics))
+        .route("/v1/info", get(info))
+        .route("/openapi.json", get(openapi))
+        .fallback(|| async {
+            ApiError::bad("path", "no such route (see /openapi.json)")
+                .with_status(StatusCode::NOT_FOUND)
+        })
+        .layer(DefaultBodyLimit::max(limit))
+        .with_state(state)
+}
+
+impl ApiError {
+    fn with_status(self, s: StatusCode) -> Response {
+        let mut r = self.into_response();
+        *r.status_mut() = s;
+        r
+    }
+}
+
+/// The parsed body: the three parts and the options.
+struct Bundle {
+    input: FrameInput,
+    opts: Options,
+}
+
+/// JSON body: binary fields base64; calibration as KITTI text or as matrices.
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct JsonBody {
+    points: String,
+    image: String,
+    calib: CalibJson,
+    #[serde(default)]
+    options: Option<Options>,
+}
+
+#[derive(serde::Deserialize)]
+#[serde(untagged)]
+enum CalibJson {
+    Text(String),
+    Matrices {
+        #[serde(rename = "P2")]
+        p2: Vec<f64>,
+        #[serde(rename = "R0_rect")]
+        r0_rect: Vec<f64>,
+        #[serde(rename = "Tr_velo_to_cam")]
+        tr_velo_to_cam: Vec<f64>,
+    },
+}
+
+fn b64(field: &str, s: &str) -> Result<bytes::Bytes, ApiError> {
+    base64::engine::general_purpose::STANDARD
+        .decode(s.trim())
+        .map(bytes::Bytes::from)
+        .map_err(|e| ApiError::bad(field, format!("invalid base64: {e}")))
+}
+
+fn parse_options(bytes: &[u8]) -> Result<Options, ApiError> {
+    serde_json::from_slice(bytes)
+        .map_err(|e| ApiError::bad("options", format!("invalid options JSON: {e}")))
+}
+
+async fn bundle(req: Request) -> Result<Bundle, ApiError> {
+    let ct = req
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("")
+        .to_ascii_lowercase();
+    if ct.starts_with("multipart/form-data") {
+        let mut mp = Multipart::from_request(req, &())
+            .await
+            .map_err(|e| ApiError::bad("body", format!("bad multipart body: {e}")))?;
+        let (mut points, mut image, mut calib, mut opts) = (None, None, None, None);
+        while let Some(field) = mp.next_field().await.map_err(multipart_error)? {
+            let name = field.name().unwrap_or("").to_string();
+            let data = field.bytes().await.map_err(multipart_error)?;
+            let slot_taken = match name.as_str() {
+                "points" => points.replace(data).is_some(),
+                "image" => image.replace(data).is_some(),
+                "calib" => calib.replace(data).is_some(),
+                "options" => opts.replace(data).is_some(),
+                other => {
+                    return Err(ApiError::bad(
+                        other.to_string(),
+                        "unknown part (expected points, image, calib, options)",
+                    ))
+                }
+            };
+            if slot_taken {
+                return Err(ApiError::bad(name, "duplicated part"));
+            }
+        }
+        let need = |v: Option<bytes::Bytes>, name: &str| {
+            v.ok_or_else(|| ApiError::bad(name, "missing part"))
+        };
+        let calib = need(calib, "calib")?;
+        let calib = String::from_utf8(calib.to_vec())
+            .map_err(|_| ApiError::bad("calib", "not UTF-8 text"))?;
+        Ok(Bundle {
+            input: FrameInput {
+                points: need(points, "points")?,
+                image: need(image, "image")?,
+                calib,
+            },
+            opts: opts
+                .map(|o| parse_options(&o))
+                .transpose()?
+                .unwrap_or_default(),
+        })
+    } else if ct.starts_with("application/json") {
+        let body = axum::body::to_bytes(req.into_body(), usize::MAX)
+            .await
+            .map_err(|e| ApiError::TooLarge {
+                field: "body".into(),
+                message: e.to_string(),
+            })?;
+        let j: JsonBody = serde_json::from_slice(&body)
+            .map_err(|e| ApiError::bad("body", format!("invalid JSON: {e}")))?;
+        let calib = match j.calib {
+            CalibJson::Text(t) => t,
+            CalibJson::Matrices {
+                p2,
+                r0_rect,
+                tr_velo_to_cam,
+            } => {
+                let row = |name: &str, v: &[f64], n: usize| {
+                    if v.len() != n {
+                        return Err(ApiError::bad(
+                            format!("calib.{name}"),
+                            format!("expected {n} numbers, found {}", v.len()),
+                        ));
+                    }
+                    Ok(format!(
+                        "{name}: {}\n",
+                        v.iter()
+                            .map(|x| format!("{x:e}"))
+                            .collect::<Vec<_>>()
+                            .join(" ")
+                    ))
+                };
+                row("P2", &p2, 12)?
+                    + &row("R0_rect", &r0_rect, 9)?
+                    + &row("Tr_velo_to_cam", &tr_velo_to_cam, 12)?
+            }
+        };
+        Ok(Bundle {
+            input: FrameInput {
+                points: b64("points", &j.points)?,
+                image: b64("image", &j.image)?,
+                calib,
+            },
+            opts: j.options.unwrap_or_default(),
+        })
+    } else {
+        Err(ApiError::UnsupportedMediaType(format!(
+            "content type {ct:?}: send multipart/form-data (parts points, image, calib, options) or application/json"
+        )))
+    }
+}
+
+fn multipart_error(e: axum::extract::multipart::MultipartError) -> ApiError {
+    let s = e.to_string();
+    if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+        ApiError::TooLarge {
+            field: "body".into(),
+            message: s,
+        }
+    } else {
+        ApiError::bad("body", format!("bad multipart body: {s}"))
+    }
+}
+
+/// `x-request-timeout-ms`, else the server's default.
+fn deadline(headers: &HeaderMap, default_ms: u64) -> Result<Option<Instant>, ApiError> {
+    let ms = match headers.get("x-request-timeout-ms") {
+        Some(v) => v
+            .to_str()
+            .ok()
+            .and_then(|s| s.trim().parse::<i64>().ok())
+            .ok_or_else(|| ApiError::bad("x-request-timeout-ms", "not an integer"))?,
+        None => default_ms as i64,
+    };
+    if ms == 0 && headers.get("x-request-timeout-ms").is_none() {
+        return Ok(None);
+    }
+    Ok(Some(if ms <= 0 {
+        Instant::now() - Duration::from_millis(1)
+    } else {
+        Instant::now() + Duration::from_millis(ms as u64)
+    }))
+}
+
+async fn run(
+    state: &State,
+    headers: &HeaderMap,
+    req: Request,
+    want: Want,
+) -> Result<super::pool::Reply, ApiError> {
+    let dl = deadline(headers, state.config.default_timeout_ms)?;
+    let b = bundle(req).await?;
+    state.pool.run(b.input, b.opts, want, dl).await
+}
+
+fn record(state: &State, route: &str, status: StatusCode, t0: Instant, err: Option<&ApiError>) {
+    let m = &state.metrics;
+    m.requests
+        .with_label_values(&["http", route, "POST", status.as_str()])
+        .inc();
+    m.latency
+        .with_label_values(&["http", route])
+        .observe(t0.elapsed().as_secs_f64());
+    if let Some(e) = err {
+        m.rejections.with_label_values(&[e.code()]).inc();
+    }
+}
+
+fn timing_headers(r: &crate::api::DetectResult) -> Vec<(header::HeaderName, HeaderValue)> {
+    let t = &r.timings_ms;
+    let st = [
+        ("queue", t.queue),
+        ("decode", t.decode),
+        ("segmentation", t.segmentation),
+        ("detection", t.detection),
+        ("fusion", t.fusion),
+        ("total", t.total),
+    ];
+    let server_timing = st
+        .iter()
+        .map(|(k, v)| format!("{k};dur={v:.2}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    let mut h = vec![(
+        header::HeaderName::from_static("server-timing"),
+        HeaderValue::from_str(&server_timing).unwrap(),
+    )];
+    for (k, v) in st {
+        h.push((
+            header::HeaderName::from_bytes(format!("x-ryolo-{k}-ms").as_bytes()).unwrap(),
+            HeaderValue::from_str(&format!("{v:.3}")).unwrap(),
+        ));
+    }
+    h
+}
+
+async fn detect(
+    axum::extract::State(state): axum::extract::State<Arc<State>>,
+    headers: HeaderMap,
+    req: Request,
+) -> Response {
+    let t0 = Instant::now();
+    match run(&state, &headers, req, Want::Result).await {
+        Ok(reply) => {
+            record(&state, "/v1/detect", StatusCode::OK, t0, None);
+            let mut resp = Json(&reply.result).into_response();
+            resp.headers_mut().extend(timing_headers(&reply.result));
+            resp
+        }
+        Err(e) => {
+            record(&state, "/v1/detect", e.status(), t0, Some(&e));
+            e.into_response()
+        }
+    }
+}
+
+async fn render(
+    axum::extract::State(state): axum::extract::State<Arc<State>>,
+    headers: HeaderMap,
+    req: Request,
+) -> Response {
+    let t0 = Instant::now();
+    match run(&state, &headers, req, Want::Render).await {
+        Ok(reply) => {
+            record(&state, "/v1/render", StatusCode::OK, t0, None);
+            let mut resp = (
+                [(header::CONTENT_TYPE, "image/png")],
+                reply.png.unwrap_or_default(),
+            )
+                .into_response();
+            resp.headers_mut().extend(timing_headers(&reply.result));
+            resp
+        }
+        Err(e) => {
+            record(&state, "/v1/render", e.status(), t0, Some(&e));
+            e.into_response()
+        }
+    }
+}
+
+async fn readyz(axum::extract::State(state): axum::extract::State<Arc<State>>) -> Response {
+    if state.pool.is_ready() {
+        (StatusCode::OK, "ready").into_response()
+    } else {
+        ApiError::NotReady("model loading".into()).into_response()
+    }
+}
+
+async fn metrics(axum::extract::State(state): axum::extract::State<Arc<State>>) -> Response {
+    (
+        [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
+        state.metrics.render(),
+    )
+        .into_response()
+}
+
+async fn info(
+    axum::extract::State(state): axum::extract::State<Arc<State>>,
+) -> Json<serde_json::Value> {
+    let c = &state.config;
+    Json(serde_json::json!({
+        "version": crate::api::VERSION,
+        "model": *state.pool.model.lock().unwrap(),
+        "ready": state.pool.is_ready(),
+        "modes": ["ryolo", "full", "full-native"],
+        "classes": ["car", "pedestrian", "cyclist", "truck", "obstacle", "<other COCO names>"],
+        "point_labels": label::TABLE.iter().map(|(v, n)| serde_json::json!({"value": v, "name": n})).collect::<Vec<_>>(),
+        "defaults": Options::default(),
+        "limits": {
+            "max_body_bytes": c.max_body_bytes,
+            "max_points": c.pipeline.limits.max_points,
+            "max_image_pixels": c.pipeline.limits.max_image_pixels,
+            "queue": state.pool.queue,
+            "workers": state.pool.workers,
+            "default_timeout_ms": c.default_timeout_ms,
+        }
+    }))
+}
+
+async fn openapi() -> Response {
+    ([(header::CONTENT_TYPE, "application/json")], OPENAPI).into_response()
+}
+
+/// The API's OpenAPI 3 document (kept beside the handlers it describes).
+pub const OPENAPI: &str = include_str!("openapi.json");

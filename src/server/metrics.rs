@@ -1,0 +1,128 @@
+//! Prometheus metrics of the service (names follow the conventions: `_total`, `_seconds`).
+
+use prometheus::{
+    exponential_buckets, Encoder, Gauge, HistogramOpts, HistogramVec, IntCounterVec, IntGauge,
+    IntGaugeVec, Opts, Registry, TextEncoder,
+};
+
+pub struct Metrics {
+    pub registry: Registry,
+    pub requests: IntCounterVec,
+    pub latency: HistogramVec,
+    pub stage: HistogramVec,
+    pub queue_depth: IntGauge,
+    pub in_flight: IntGauge,
+    pub rejections: IntCounterVec,
+    pub workers: IntGauge,
+    pub model_load: Gauge,
+    pub frames: IntCounterVec,
+    pub build: IntGaugeVec,
+}
+
+impl Metrics {
+    pub fn new() -> Metrics {
+        let registry = Registry::new();
+        let requests = IntCounterVec::new(
+            Opts::new(
+                "ryolo_requests_total",
+                "Requests by front end, route, method and status",
+            ),
+            &["protocol", "route", "method", "status"],
+        )
+        .unwrap();
+        let buckets = exponential_buckets(0.002, 1.6, 20).unwrap();
+        let latency = HistogramVec::new(
+            HistogramOpts::new(
+                "ryolo_request_duration_seconds",
+                "End-to-end request latency",
+            )
+            .buckets(buckets.clone()),
+            &["protocol", "route"],
+        )
+        .unwrap();
+        let stage = HistogramVec::new(
+            HistogramOpts::new(
+                "ryolo_stage_duration_seconds",
+                "Time per pipeline stage (and queue wait)",
+            )
+            .buckets(buckets),
+            &["stage"],
+        )
+        .unwrap();
+        let queue_depth = IntGauge::new("ryolo_queue_depth", "Jobs waiting for a worker").unwrap();
+        let in_flight = IntGauge::new("ryolo_jobs_in_flight", "Jobs running on a worker").unwrap();
+        let rejections = IntCounterVec::new(
+            Opts::new(
+                "ryolo_rejections_total",
+                "Requests refused or failed, by reason",
+            ),
+            &["reason"],
+        )
+        .unwrap();
+        let workers = IntGauge::new("ryolo_workers", "Pipeline workers alive").unwrap();
+        let model_load = Gauge::new(
+            "ryolo_model_load_seconds",
+            "Time to load and warm up the model (all workers)",
+        )
+        .unwrap();
+        let frames = IntCounterVec::new(
+            Opts::new("ryolo_frames_total", "Frames processed, by mode"),
+            &["mode"],
+        )
+        .unwrap();
+        let build = IntGaugeVec::new(
+            Opts::new("ryolo_build_info", "Build information"),
+            &["version"],
+        )
+        .unwrap();
+        for c in [
+            Box::new(requests.clone()) as Box<dyn prometheus::core::Collector>,
+            Box::new(latency.clone()),
+            Box::new(stage.clone()),
+            Box::new(queue_depth.clone()),
+            Box::new(in_flight.clone()),
+            Box::new(rejections.clone()),
+            Box::new(workers.clone()),
+            Box::new(model_load.clone()),
+            Box::new(frames.clone()),
+            Box::new(build.clone()),
+        ] {
+            registry.register(c).unwrap();
+        }
+        build.with_label_values(&[crate::api::VERSION]).set(1);
+        Metrics {
+            registry,
+            requests,
+            latency,
+            stage,
+            queue_depth,
+            in_flight,
+            rejections,
+            workers,
+            model_load,
+            frames,
+            build,
+        }
+    }
+
+    pub fn render(&self) -> String {
+        let mut buf = Vec::new();
+        TextEncoder::new()
+            .encode(&self.registry.gather(), &mut buf)
+            .unwrap();
+        String::from_utf8(buf).unwrap()
+    }
+
+    pub fn observe_result(&self, r: &crate::api::DetectResult) {
+        for (name, ms) in r.timings_ms.stages() {
+            self.stage.with_label_values(&[name]).observe(ms / 1e3);
+        }
+        self.frames.with_label_values(&[r.mode.as_str()]).inc();
+    }
+}
+
+impl Default for Metrics {
+    fn default() -> Self {
+        Metrics::new()
+    }
+}

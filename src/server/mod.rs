@@ -1,0 +1,154 @@
+//! The service: HTTP (axum) and gRPC (tonic) front ends over one bounded worker pool, sharing
+//! one error type and one set of Prometheus metrics. Graceful shutdown on SIGTERM/SIGINT.
+
+pub mod error;
+pub mod grpc;
+pub mod http;
+pub mod metrics;
+pub mod pool;
+
+use crate::detect::yolox::YoloxConfig;
+use crate::pipeline::Config as PipelineConfig;
+use std::net::SocketAddr;
+use std::sync::Arc;
+
+#[derive(Debug, Clone)]
+pub struct ServerConfig {
+    pub http_addr: SocketAddr,
+    pub grpc_addr: SocketAddr,
+    pub workers: usize,
+    pub queue: usize,
+    pub max_body_bytes: usize,
+    /// Applied when the client sends no deadline; 0: none.
+    pub default_timeout_ms: u64,
+    pub model: YoloxConfig,
+    pub pipeline: PipelineConfig,
+}
+
+pub struct State {
+    pub pool: Arc<pool::Pool>,
+    pub metrics: Arc<metrics::Metrics>,
+    pub config: ServerConfig,
+}
+
+/// Bound listeners, so tests can ask for port 0 and learn the ports.
+pub struct Bound {
+    pub http: tokio::net::TcpListener,
+    pub grpc: tokio::net::TcpListener,
+}
+
+impl Bound {
+    pub async fn bind(cfg: &ServerConfig) -> std::io::Result<Bound> {
+        Ok(Bound {
+            http: tokio::net::TcpListener::bind(cfg.http_addr).await?,
+            grpc: tokio::net::TcpListener::bind(cfg.grpc_addr).await?,
+        })
+    }
+}
+
+/// Runs both front ends until `shutdown` resolves, then drains: stops accepting, answers what
+/// is in flight, stops the workers.
+pub async fn serve(
+    cfg: ServerConfig,
+    bound: Bound,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<()> {
+    let metrics = Arc::new(metrics::Metrics::new());
+    let fatal: Arc<dyn Fn(String) + Send + Sync> = Arc::new(|e: String| {
+        tracing::error!(error = %e, "cannot load the model");
+        eprintln!("error: {e}");
+        std::process::exit(2);
+    });
+    let pool = pool::Pool::start(
+        cfg.workers,
+        cfg.queue,
+        cfg.model.clone(),
+        cfg.pipeline.clone(),
+        metrics.clone(),
+        fatal,
+    );
+    let state = Arc::new(State {
+        pool: pool.clone(),
+        metrics,
+        config: cfg,
+    });
+    let (tx, rx) = tokio::sync::watch::channel(false);
+    let mut rx_http = rx.clone();
+    let mut rx_grpc = rx;
+    tokio::spawn(async move {
+        shutdown.await;
+        tracing::info!("shutting down: draining in-flight requests");
+        let _ = tx.send(true);
+    });
+
+    let app = http::router(state.clone()).layer(tower_http::trace::TraceLayer::new_for_http());
+    let http_task = tokio::spawn(async move {
+        axum::serve(bound.http, app)
+            .with_graceful_shutdown(async move {
+                let _ = rx_http.wait_for(|v| *v).await;
+            })
+            .await
+    });
+
+    let (health_reporter, health_service) = tonic_health::server::health_reporter();
+    let reflection = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(crate::proto::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1()?;
+    let svc = crate::proto::ryolo_server::RyoloServer::new(grpc::Service {
+        state: state.clone(),
+    })
+    .max_decoding_message_size(state.config.max_body_bytes)
+    .max_encoding_message_size(64 << 20);
+    // Health follows readiness.
+    {
+        let pool = pool.clone();
+        let reporter = health_reporter.clone();
+        tokio::spawn(async move {
+            reporter
+                .set_not_serving::<crate::proto::ryolo_server::RyoloServer<grpc::Service>>()
+                .await;
+            while !pool.is_ready() {
+                tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+            }
+            reporter
+                .set_serving::<crate::proto::ryolo_server::RyoloServer<grpc::Service>>()
+                .await;
+        });
+    }
+    let incoming = tokio_stream::wrappers::TcpListenerStream::new(bound.grpc);
+    let grpc_task = tokio::spawn(async move {
+        tonic::transport::Server::builder()
+            .add_service(health_service)
+            .add_service(reflection)
+            .add_service(svc)
+            .serve_with_incoming_shutdown(incoming, async move {
+                let _ = rx_grpc.wait_for(|v| *v).await;
+            })
+            .await
+    });
+    let (h, g) = tokio::join!(http_task, grpc_task);
+    h??;
+    g??;
+    pool.close();
+    tracing::info!("stopped");
+    Ok(())
+}
+
+/// Resolves on SIGTERM or SIGINT.
+pub async fn signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+            .expect("SIGTERM handler");
+        tokio::select! {
+            _ = ctrl_c => {},
+            _ = term.recv() => {},
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = ctrl_c.await;
+    }
+}

@@ -1,0 +1,242 @@
+//! The bounded worker pool: N OS threads, each owning its pipeline (and ONNX Runtime session);
+//! one bounded queue in front of them. CPU work never runs on the async runtime's threads.
+
+use super::error::ApiError;
+use super::metrics::Metrics;
+use crate::api::{DetectResult, Options};
+use crate::detect::yolox::YoloxConfig;
+use crate::pipeline::{Config, Pipeline};
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+use tokio::sync::oneshot;
+
+/// A frame bundle as received: decoding is CPU work, so it happens on the worker.
+pub struct FrameInput {
+    pub points: bytes::Bytes,
+    pub image: bytes::Bytes,
+    pub calib: String,
+}
+
+pub enum Want {
+    Result,
+    /// The annotated picture (PNG bytes) besides the result.
+    Render,
+}
+
+pub struct Reply {
+    pub result: DetectResult,
+    pub png: Option<Vec<u8>>,
+}
+
+struct Job {
+    input: FrameInput,
+    opts: Options,
+    want: Want,
+    deadline: Option<Instant>,
+    enqueued: Instant,
+    reply: oneshot::Sender<Result<Reply, ApiError>>,
+}
+
+pub struct Pool {
+    tx: Mutex<Option<SyncSender<Job>>>,
+    ready: Arc<AtomicBool>,
+    alive: Arc<AtomicUsize>,
+    pub workers: usize,
+    pub queue: usize,
+    metrics: Arc<Metrics>,
+    pub model: Arc<Mutex<Option<crate::api::ModelInfo>>>,
+}
+
+impl Pool {
+    /// Starts `workers` threads; each loads its own pipeline. `on_fatal` is called (once per
+    /// worker) when a model cannot be loaded.
+    pub fn start(
+        workers: usize,
+        queue: usize,
+        model: YoloxConfig,
+        config: Config,
+        metrics: Arc<Metrics>,
+        on_fatal: Arc<dyn Fn(String) + Send + Sync>,
+    ) -> Arc<Pool> {
+        let (tx, rx) = sync_channel::<Job>(queue);
+        let rx = Arc::new(Mutex::new(rx));
+        let pool = Arc::new(Pool {
+            tx: Mutex::new(Some(tx)),
+            ready: Arc::new(AtomicBool::new(false)),
+            alive: Arc::new(AtomicUsize::new(0)),
+            workers,
+            queue,
+            metrics: metrics.clone(),
+            model: Arc::new(Mutex::new(None)),
+        });
+        let loaded = Arc::new(AtomicUsize::new(0));
+        let t0 = Instant::now();
+        for k in 0..workers {
+            let (rx, model, config, metrics, pool2, loaded, fatal) = (
+                rx.clone(),
+                model.clone(),
+                config.clone(),
+                metrics.clone(),
+                pool.clone(),
+                loaded.clone(),
+                on_fatal.clone(),
+            );
+            std::thread::Builder::new()
+                .name(format!("ryolo-worker-{k}"))
+                .spawn(move || {
+                    let mut pipeline = match Pipeline::load(&model, config) {
+                        Ok(p) => p,
+                        Err(e) => return fatal(e.to_string()),
+                    };
+                    *pool2.model.lock().unwrap() = Some(pipeline.model_info());
+                    pool2.alive.fetch_add(1, Ordering::SeqCst);
+                    metrics.workers.inc();
+                    if loaded.fetch_add(1, Ordering::SeqCst) + 1 == pool2.workers {
+                        metrics.model_load.set(t0.elapsed().as_secs_f64());
+                        pool2.ready.store(true, Ordering::SeqCst);
+                        tracing::info!(
+                            workers = pool2.workers,
+                            seconds = t0.elapsed().as_secs_f64(),
+                            "model loaded, ready"
+                        );
+                    }
+                    worker(&mut pipeline, &rx, &metrics);
+                    pool2.alive.fetch_sub(1, Ordering::SeqCst);
+                    metrics.workers.dec();
+                })
+                .expect("spawn worker thread");
+        }
+        pool
+    }
+
+    pub fn is_ready(&self) -> bool {
+        self.ready.load(Ordering::SeqCst)
+    }
+
+    pub fn alive(&self) -> usize {
+        self.alive.load(Ordering::SeqCst)
+    }
+
+    /// Queues a job, or refuses at once when the queue is full.
+    pub async fn run(
+        &self,
+        input: FrameInput,
+        opts: Options,
+        want: Want,
+        deadline: Option<Instant>,
+    ) -> Result<Reply, ApiError> {
+        if !self.is_ready() {
+            return Err(ApiError::NotReady("the model is still loading".into()));
+        }
+        opts.validate().map_err(|(f, m)| ApiError::bad(f, m))?;
+        if deadline.is_some_and(|d| d <= Instant::now()) {
+            return Err(ApiError::DeadlineExceeded(
+                "the request's deadline had passed on arrival".into(),
+            ));
+        }
+        let (reply, rx) = oneshot::channel();
+        let job = Job {
+            input,
+            opts,
+            want,
+            deadline,
+            enqueued: Instant::now(),
+            reply,
+        };
+        {
+            let guard = self.tx.lock().unwrap();
+            let Some(tx) = guard.as_ref() else {
+                return Err(ApiError::NotReady("shutting down".into()));
+            };
+            match tx.try_send(job) {
+                Ok(()) => self.metrics.queue_depth.inc(),
+                Err(TrySendError::Full(_)) => {
+                    return Err(ApiError::Overloaded { retry_after_s: 1 })
+                }
+                Err(TrySendError::Disconnected(_)) => {
+                    return Err(ApiError::NotReady("no workers".into()))
+                }
+            }
+        }
+        rx.await
+            .unwrap_or_else(|_| Err(ApiError::Internal("the worker dropped the job".into())))
+    }
+
+    /// Stops taking jobs; workers finish what is queued and exit.
+    pub fn close(&self) {
+        self.tx.lock().unwrap().take();
+    }
+}
+
+fn worker(pipeline: &mut Pipeline, rx: &Mutex<Receiver<Job>>, metrics: &Metrics) {
+    loop {
+        let job = {
+            let guard = rx.lock().unwrap();
+            match guard.recv() {
+                Ok(j) => j,
+                Err(_) => return,
+            }
+        };
+        metrics.queue_depth.dec();
+        if job.reply.is_closed() {
+            // The client went away while the job was queued: no compute for it.
+            metrics.rejections.with_label_values(&["cancelled"]).inc();
+            continue;
+        }
+        if job.deadline.is_some_and(|d| d <= Instant::now()) {
+            let waited = job.enqueued.elapsed().as_secs_f64() * 1e3;
+            let _ = job.reply.send(Err(ApiError::DeadlineExceeded(format!(
+                "the deadline passed after {waited:.0} ms in the queue"
+            ))));
+            continue;
+        }
+        metrics.in_flight.inc();
+        let queue_ms = job.enqueued.elapsed().as_secs_f64() * 1e3;
+        let input = &job.input;
+        let outcome = catch_unwind(AssertUnwindSafe(|| -> Result<Reply, ApiError> {
+            let mut out =
+                pipeline.run_bytes(&input.points, &input.image, &input.calib, &job.opts)?;
+            out.result.timings_ms.queue = queue_ms;
+            out.result.timings_ms.total += queue_ms;
+            let png = match job.want {
+                Want::Result => None,
+                Want::Render => {
+                    let frame = crate::frame::Frame::from_bytes(
+                        &input.points,
+                        &input.image,
+                        &input.calib,
+                        &pipeline.config().limits,
+                    )?;
+                    let img = crate::render::render(&frame, &out.result, &out.labels);
+                    let mut buf = Vec::new();
+                    img.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
+                        .map_err(|e| ApiError::Internal(format!("png encoding: {e}")))?;
+                    Some(buf)
+                }
+            };
+            Ok(Reply {
+                result: out.result,
+                png,
+            })
+        }));
+        metrics.in_flight.dec();
+        let outcome = outcome.unwrap_or_else(|panic| {
+            let msg = panic
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_else(|| "unknown panic".into());
+            tracing::error!(%msg, "a job panicked; the worker goes on");
+            Err(ApiError::Internal(format!(
+                "the pipeline failed on this frame: {msg}"
+            )))
+        });
+        if let Ok(r) = &outcome {
+            metrics.observe_result(&r.result);
+        }
+        let _ = job.reply.send(outcome);
+    }
+}

@@ -1,0 +1,460 @@
+//! The real server on loopback ports, talked to with a real HTTP client and a real gRPC client.
+
+mod common;
+
+use ryolo::proto::ryolo_client::RyoloClient;
+use ryolo::proto::{DetectRequest, Options as PbOptions};
+use ryolo::server::{serve, Bound, ServerConfig};
+use std::time::Duration;
+
+struct Running {
+    http: String,
+    grpc: String,
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    task: tokio::task::JoinHandle<anyhow::Result<()>>,
+}
+
+async fn start(a: &common::Assets, workers: usize, queue: usize, max_body: usize) -> Running {
+    let cfg = ServerConfig {
+        http_addr: "127.0.0.1:0".parse().unwrap(),
+        grpc_addr: "127.0.0.1:0".parse().unwrap(),
+        workers,
+        queue,
+        max_body_bytes: max_body,
+        default_timeout_ms: 30_000,
+        model: a.yolox(),
+        pipeline: Default::default(),
+    };
+    let bound = Bound::bind(&cfg).await.unwrap();
+    let http = format!("http://{}", bound.http.local_addr().unwrap());
+    let grpc = format!("http://{}", bound.grpc.local_addr().unwrap());
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(serve(cfg, bound, async move {
+        let _ = rx.await;
+    }));
+    let c = reqwest::Client::new();
+    for _ in 0..200 {
+        if let Ok(r) = c.get(format!("{http}/readyz")).send().await {
+            if r.status() == 200 {
+                break;
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    Running {
+        http,
+        grpc,
+        stop: Some(tx),
+        task,
+    }
+}
+
+impl Running {
+    async fn stop(mut self) {
+        self.stop.take().unwrap().send(()).unwrap();
+        self.task.await.unwrap().unwrap();
+    }
+}
+
+fn form(a: &common::Assets, id: &str) -> reqwest::multipart::Form {
+    let (p, i, c) = a.bytes(id);
+    reqwest::multipart::Form::new()
+        .part(
+            "points",
+            reqwest::multipart::Part::bytes(p).file_name("p.bin"),
+        )
+        .part(
+            "image",
+            reqwest::multipart::Part::bytes(i).file_name("i.png"),
+        )
+        .part("calib", reqwest::multipart::Part::text(c))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn http_detects_and_refuses_bad_input() {
+    let Some(a) = common::assets() else { return };
+    let srv = start(&a, 1, 8, 4 << 20).await;
+    let c = reqwest::Client::new();
+    let url = format!("{}/v1/detect", srv.http);
+
+    let r = c
+        .post(&url)
+        .multipart(form(&a, "000008"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    assert!(r
+        .headers()
+        .get("server-timing")
+        .unwrap()
+        .to_str()
+        .unwrap()
+        .contains("detection;dur="));
+    let body: ryolo::api::DetectResult = r.json().await.unwrap();
+    let cars = body.objects.iter().filter(|o| o.class == "car").count();
+    assert!(cars >= 5, "{cars} cars");
+
+    // JSON with base64 parts and calibration as matrices gives the same objects.
+    let (p, i, calib_text) = a.bytes("000008");
+    let cal = ryolo::frame::Calib::parse(&calib_text).unwrap();
+    let flat = |m: &[f64], rows: usize, cols: usize| -> Vec<f64> {
+        (0..rows)
+            .flat_map(|r| (0..cols).map(move |c| m[c * rows + r]))
+            .collect()
+    };
+    use base64::Engine;
+    let b64 = |v: &[u8]| base64::engine::general_purpose::STANDARD.encode(v);
+    let json = serde_json::json!({
+        "points": b64(&p), "image": b64(&i),
+        "calib": {"P2": flat(cal.p2.as_slice(), 3, 4), "R0_rect": flat(cal.r0_rect.as_slice(), 3, 3), "Tr_velo_to_cam": flat(cal.tr_velo_to_cam.as_slice(), 3, 4)},
+        "options": {"mode": "ryolo", "point_labels": true}
+    });
+    let r = c.post(&url).json(&json).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let body2: ryolo::api::DetectResult = r.json().await.unwrap();
+    assert_eq!(body2.objects.len(), body.objects.len());
+    assert_eq!(body2.point_labels.as_ref().unwrap().len(), p.len() / 16);
+
+    // Bad inputs: each its status and a message naming the field.
+    let cases: Vec<(reqwest::RequestBuilder, u16, &str)> = vec![
+        (
+            c.post(&url).body("x").header("content-type", "text/plain"),
+            415,
+            "content type",
+        ),
+        (
+            c.post(&url).multipart(
+                reqwest::multipart::Form::new()
+                    .part("points", reqwest::multipart::Part::bytes(p.clone())),
+            ),
+            400,
+            "calib: missing part",
+        ),
+        (
+            c.post(&url)
+                .multipart(form(&a, "000008").part("calib", reqwest::multipart::Part::text("x"))),
+            400,
+            "calib: duplicated part",
+        ),
+        (
+            c.post(&url)
+                .multipart(form(&a, "000008").part("extra", reqwest::multipart::Part::text("x"))),
+            400,
+            "extra: unknown part",
+        ),
+        (
+            c.post(&url).multipart(form(&a, "000008").part(
+                "options",
+                reqwest::multipart::Part::text("{\"mode\":\"fast\"}"),
+            )),
+            400,
+            "options",
+        ),
+        (
+            c.post(&url).multipart(
+                form(&a, "000008")
+                    .part("options", reqwest::multipart::Part::text("{\"colour\":1}")),
+            ),
+            400,
+            "unknown field",
+        ),
+        (
+            c.post(&url).multipart(form(&a, "000008").part(
+                "options",
+                reqwest::multipart::Part::text("{\"score_threshold\":5}"),
+            )),
+            400,
+            "options.score_threshold",
+        ),
+        (
+            c.post(&url)
+                .json(&serde_json::json!({"points": "!!", "image": "", "calib": ""})),
+            400,
+            "points: invalid base64",
+        ),
+        (
+            c.post(&url)
+                .header("content-type", "application/json")
+                .body("{"),
+            400,
+            "invalid JSON",
+        ),
+        (
+            c.post(&url)
+                .multipart(form(&a, "000008"))
+                .header("x-request-timeout-ms", "0"),
+            504,
+            "deadline",
+        ),
+        (
+            c.post(&url).multipart(
+                reqwest::multipart::Form::new()
+                    .part(
+                        "points",
+                        reqwest::multipart::Part::bytes(p[..p.len() - 5].to_vec()),
+                    )
+                    .part("image", reqwest::multipart::Part::bytes(i.clone()))
+                    .part("calib", reqwest::multipart::Part::text(calib_text.clone())),
+            ),
+            400,
+            "points: ",
+        ),
+        (
+            c.post(&url).multipart(
+                reqwest::multipart::Form::new()
+                    .part("points", reqwest::multipart::Part::bytes(p.clone()))
+                    .part(
+                        "image",
+                        reqwest::multipart::Part::bytes(b"not an image".to_vec()),
+                    )
+                    .part("calib", reqwest::multipart::Part::text(calib_text.clone())),
+            ),
+            400,
+            "image: ",
+        ),
+        (
+            c.post(&url).multipart(
+                reqwest::multipart::Form::new()
+                    .part("points", reqwest::multipart::Part::bytes(p.clone()))
+                    .part("image", reqwest::multipart::Part::bytes(i.clone()))
+                    .part(
+                        "calib",
+                        reqwest::multipart::Part::text(
+                            calib_text.replace("6.095593000000e+02", "5.095593000000e+03"),
+                        ),
+                    ),
+            ),
+            422,
+            "calib.P2",
+        ),
+        (
+            c.post(&url).multipart(reqwest::multipart::Form::new().part(
+                "points",
+                reqwest::multipart::Part::bytes(vec![0u8; 5 << 20]),
+            )),
+            413,
+            "",
+        ),
+    ];
+    let n_bad = cases.len();
+    for (req, status, needle) in cases {
+        let r = req.send().await.unwrap();
+        let got = r.status().as_u16();
+        let text = r.text().await.unwrap();
+        assert_eq!(got, status, "{needle}: {text}");
+        assert!(text.contains(needle), "expected {needle:?} in {text}");
+    }
+    // 404 for unknown routes; the server still answers a good request afterwards.
+    assert_eq!(
+        c.get(format!("{}/v2/nothing", srv.http))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        404
+    );
+    let r = c
+        .post(&url)
+        .multipart(form(&a, "000001"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+
+    // Metrics parse and count what was sent.
+    let m = c
+        .get(format!("{}/metrics", srv.http))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let count = |status: &str| -> u64 {
+        m.lines()
+            .filter(|l| {
+                l.starts_with("ryolo_requests_total{")
+                    && l.contains("route=\"/v1/detect\"")
+                    && l.contains(&format!("status=\"{status}\""))
+            })
+            .map(|l| l.rsplit(' ').next().unwrap().parse::<u64>().unwrap())
+            .sum()
+    };
+    assert_eq!(count("200"), 3);
+    assert_eq!(
+        count("400") + count("415") + count("422") + count("504"),
+        (n_bad - 1) as u64
+    );
+    assert!(m.contains("ryolo_stage_duration_seconds_bucket{stage=\"inference\""));
+    assert!(m.contains("ryolo_workers 1"));
+    // Info and OpenAPI.
+    let info: serde_json::Value = c
+        .get(format!("{}/v1/info", srv.http))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(info["limits"]["workers"], 1);
+    let oa: serde_json::Value = c
+        .get(format!("{}/openapi.json", srv.http))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert!(oa["paths"]["/v1/detect"]["post"].is_object());
+    srv.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn overload_gets_fast_429s_and_shutdown_drains() {
+    let Some(a) = common::assets() else { return };
+    let srv = start(&a, 1, 1, 32 << 20).await;
+    let c = reqwest::Client::new();
+    let url = format!("{}/v1/detect", srv.http);
+    let mut tasks = Vec::new();
+    for _ in 0..6 {
+        let (c, url, f) = (c.clone(), url.clone(), form(&a, "000008"));
+        tasks.push(tokio::spawn(async move {
+            let r = c.post(url).multipart(f).send().await.unwrap();
+            (
+                r.status().as_u16(),
+                r.headers()
+                    .get("retry-after")
+                    .map(|v| v.to_str().unwrap().to_string()),
+            )
+        }));
+    }
+    let mut ok = 0;
+    let mut refused = 0;
+    for t in tasks {
+        match t.await.unwrap() {
+            (200, _) => ok += 1,
+            (429, Some(ra)) => {
+                assert_eq!(ra, "1");
+                refused += 1
+            }
+            other => panic!("unexpected {other:?}"),
+        }
+    }
+    assert!(ok >= 1 && refused >= 1, "ok {ok}, refused {refused}");
+    let m = c
+        .get(format!("{}/metrics", srv.http))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(
+        m.contains(&format!(
+            "ryolo_rejections_total{{reason=\"overloaded\"}} {refused}"
+        )),
+        "{m}"
+    );
+
+    // Shutdown while a request is in flight: it is answered, then the server stops.
+    let (c2, url2, f) = (c.clone(), url.clone(), form(&a, "000008"));
+    let inflight = tokio::spawn(async move {
+        c2.post(url2)
+            .multipart(f)
+            .send()
+            .await
+            .unwrap()
+            .status()
+            .as_u16()
+    });
+    tokio::time::sleep(Duration::from_millis(20)).await;
+    srv.stop().await;
+    assert_eq!(inflight.await.unwrap(), 200);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn grpc_detect_stream_and_health() {
+    let Some(a) = common::assets() else { return };
+    let srv = start(&a, 2, 8, 32 << 20).await;
+    let mut client = RyoloClient::connect(srv.grpc.clone())
+        .await
+        .unwrap()
+        .max_decoding_message_size(64 << 20);
+    let req = |id: &str| {
+        let (p, i, c) = a.bytes(id);
+        DetectRequest {
+            frame_id: id.into(),
+            points: p,
+            image: i,
+            calib: c,
+            options: Some(PbOptions {
+                mode: "ryolo".into(),
+                ..Default::default()
+            }),
+        }
+    };
+    let r = client.detect(req("000008")).await.unwrap().into_inner();
+    assert_eq!(r.frame_id, "000008");
+    assert!(r.objects.iter().filter(|o| o.class == "car").count() >= 5);
+    assert!(r.timings_ms["total"] > 0.0);
+    let full: ryolo::api::DetectResult = serde_json::from_str(&r.result_json).unwrap();
+    assert_eq!(full.objects.len(), r.objects.len());
+
+    // Unary errors map to gRPC codes.
+    let mut bad = req("000008");
+    bad.points.truncate(10);
+    let e = client.detect(bad.clone()).await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::InvalidArgument);
+    assert!(e.message().starts_with("points:"), "{}", e.message());
+    let mut opt = req("000008");
+    opt.options = Some(PbOptions {
+        mode: "warp".into(),
+        ..Default::default()
+    });
+    assert_eq!(
+        client.detect(opt).await.unwrap_err().code(),
+        tonic::Code::InvalidArgument
+    );
+
+    // A stream of frames with a bad one in the middle: answered in order, the bad one tagged.
+    bad.frame_id = "broken".into();
+    let reqs = vec![req("000001"), bad, req("000002"), req("000003")];
+    let out: Vec<_> = client
+        .detect_stream(futures::stream::iter(reqs))
+        .await
+        .unwrap()
+        .into_inner()
+        .collect::<Vec<_>>()
+        .await;
+    let ids: Vec<String> = out
+        .iter()
+        .map(|r| r.as_ref().unwrap().frame_id.clone())
+        .collect();
+    assert_eq!(ids, ["000001", "broken", "000002", "000003"]);
+    let broken = out[1].as_ref().unwrap().error.as_ref().unwrap();
+    assert_eq!(broken.status, 400);
+    assert!(out[2].as_ref().unwrap().error.is_none());
+
+    // Standard health service.
+    let ch = tonic::transport::Channel::from_shared(srv.grpc.clone())
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    let mut health = tonic_health::pb::health_client::HealthClient::new(ch);
+    let h = health
+        .check(tonic_health::pb::HealthCheckRequest {
+            service: "ryolo.v1.Ryolo".into(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(
+        h.status,
+        tonic_health::pb::health_check_response::ServingStatus::Serving as i32
+    );
+    srv.stop().await;
+}
+
+use futures::StreamExt;

@@ -228,11 +228,15 @@ async fn http_detects_and_refuses_bad_input() {
             422,
             "calib.P2",
         ),
+        // Its own client: the server answers 413 before reading the body and closes that
+        // connection, which a pooled client would try to reuse.
         (
-            c.post(&url).multipart(reqwest::multipart::Form::new().part(
-                "points",
-                reqwest::multipart::Part::bytes(vec![0u8; 5 << 20]),
-            )),
+            reqwest::Client::new()
+                .post(&url)
+                .multipart(reqwest::multipart::Form::new().part(
+                    "points",
+                    reqwest::multipart::Part::bytes(vec![0u8; 5 << 20]),
+                )),
             413,
             "",
         ),
@@ -368,7 +372,22 @@ async fn overload_gets_fast_429s_and_shutdown_drains() {
             .status()
             .as_u16()
     });
-    tokio::time::sleep(Duration::from_millis(20)).await;
+    // Wait until the server has the job (queued or running), then stop it.
+    let metrics_url = format!("{}/metrics", srv.http);
+    for _ in 0..400 {
+        let m = c
+            .get(&metrics_url)
+            .send()
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        if m.contains("ryolo_jobs_in_flight 1") || m.contains("ryolo_queue_depth 1") {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
     srv.stop().await;
     assert_eq!(inflight.await.unwrap(), 200);
 }

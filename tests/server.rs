@@ -228,14 +228,15 @@ async fn http_detects_and_refuses_bad_input() {
             422,
             "calib.P2",
         ),
-        // Its own client: the server answers 413 before reading the body and closes that
-        // connection, which a pooled client would try to reuse.
+        // Just over the 4 MiB limit, so the unread rest fits the socket buffers and the
+        // client reads the 413 (a far larger body meets a closed connection mid-write); its
+        // own client, as the server closes that connection.
         (
             reqwest::Client::new()
                 .post(&url)
                 .multipart(reqwest::multipart::Form::new().part(
                     "points",
-                    reqwest::multipart::Part::bytes(vec![0u8; 5 << 20]),
+                    reqwest::multipart::Part::bytes(vec![0u8; (4 << 20) + 1000]),
                 )),
             413,
             "",

@@ -91,6 +91,11 @@ async fn http_detects_and_refuses_bad_input() {
         .to_str()
         .unwrap()
         .contains("detection;dur="));
+    assert_eq!(
+        r.headers().get("x-request-id").unwrap().len(),
+        36,
+        "a UUID request id"
+    );
     let body: ryolo::api::DetectResult = r.json().await.unwrap();
     let cars = body.objects.iter().filter(|o| o.class == "car").count();
     assert!(cars >= 5, "{cars} cars");

@@ -1,1 +1,551 @@
-fn main() {}
+//! ryolo-loadtest: an open-loop (fixed arrival rate) or closed-loop (N clients) load generator
+//! for ryolo's HTTP and gRPC front ends, with HDR latency histograms, latency budgets that set
+//! the exit code, and a capacity search. Latency is measured from each request's *scheduled*
+//! start, so queueing in the client is not hidden (no coordinated omission). Rejections (429,
+//! 504, errors) are counted apart, never mixed into the latency figures.
+
+use clap::{Parser, ValueEnum};
+use hdrhistogram::Histogram;
+use ryolo::api::DetectResult;
+use ryolo::proto::ryolo_client::RyoloClient;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq)]
+enum Protocol {
+    Http,
+    Grpc,
+}
+
+#[derive(Parser, Debug, Clone)]
+#[command(name = "ryolo-loadtest", version, about)]
+struct Args {
+    /// Server URL: http://HOST:PORT (HTTP port for --protocol http, gRPC port for grpc).
+    #[arg(long, default_value = "http://127.0.0.1:8080")]
+    url: String,
+    #[arg(long, value_enum, default_value = "http")]
+    protocol: Protocol,
+    /// KITTI-layout folder: frames are sent in turn (velodyne, image_2, calib).
+    #[arg(long)]
+    kitti: PathBuf,
+    /// At most this many frames are loaded (and cycled).
+    #[arg(long, default_value_t = 8)]
+    frames: usize,
+    /// Pipeline mode sent with each request.
+    #[arg(long, default_value = "ryolo")]
+    mode: String,
+    /// Open loop: requests per second (requests start on schedule whatever the earlier did).
+    #[arg(long, conflicts_with = "concurrency")]
+    rate: Option<f64>,
+    /// Closed loop: this many clients, each sending its next request when the last returned.
+    #[arg(long)]
+    concurrency: Option<usize>,
+    /// Run time in seconds (bounded: the run always stops by itself).
+    #[arg(long, default_value_t = 10.0)]
+    duration: f64,
+    /// Stop after this many requests.
+    #[arg(long)]
+    max_requests: Option<u64>,
+    /// Client-side timeout per request (also sent as the request's deadline).
+    #[arg(long, default_value_t = 10_000)]
+    timeout_ms: u64,
+    /// Budget: 99th percentile of successful requests, ms.
+    #[arg(long)]
+    p99_ms: Option<f64>,
+    /// Budget: share of requests that are not 200 (429s included), 0..1.
+    #[arg(long)]
+    max_error_rate: Option<f64>,
+    /// Step the open-loop rate up (from --rate, x1.25 a step) and report the highest rate that
+    /// stays within the budgets.
+    #[arg(long)]
+    find_capacity: bool,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+    /// Write latency over time (each 200: scheduled start vs latency) as an SVG scatter plot.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// Allow a target that is not a loopback address.
+    #[arg(long)]
+    allow_remote: bool,
+}
+
+struct Frame {
+    points: Vec<u8>,
+    image: Vec<u8>,
+    calib: String,
+}
+
+fn load_frames(dir: &std::path::Path, n: usize) -> anyhow::Result<Vec<Frame>> {
+    let root = if dir.join("velodyne").is_dir() {
+        dir.to_path_buf()
+    } else {
+        dir.join("training")
+    };
+    let mut ids: Vec<String> = std::fs::read_dir(root.join("velodyne"))?
+        .filter_map(|e| e.ok()?.path().file_stem()?.to_str().map(String::from))
+        .collect();
+    ids.sort();
+    ids.truncate(n.max(1));
+    ids.iter()
+        .map(|id| {
+            Ok(Frame {
+                points: std::fs::read(root.join("velodyne").join(format!("{id}.bin")))?,
+                image: std::fs::read(root.join("image_2").join(format!("{id}.png")))?,
+                calib: std::fs::read_to_string(root.join("calib").join(format!("{id}.txt")))?,
+            })
+        })
+        .collect()
+}
+
+/// What one request ended as.
+enum Outcome {
+    Ok { timings: Vec<(String, f64)> },
+    Status(u16),
+    Error(String),
+}
+
+#[derive(Default)]
+struct Tally {
+    hist: Option<Histogram<u64>>,
+    status: BTreeMap<String, u64>,
+    stages: BTreeMap<String, Vec<f64>>,
+    sent: u64,
+    over_time: Vec<(f64, f64)>,
+    last_error: Option<String>,
+}
+
+#[derive(Serialize, Debug, Clone)]
+struct Report {
+    protocol: String,
+    mode: String,
+    target_rate: Option<f64>,
+    concurrency: Option<usize>,
+    duration_s: f64,
+    sent: u64,
+    completed: u64,
+    throughput_rps: f64,
+    /// Responses by outcome: "200", "429", "504", other statuses, "error".
+    status: BTreeMap<String, u64>,
+    error_rate: f64,
+    /// Latency of the 200s, ms.
+    latency_ms: BTreeMap<String, f64>,
+    /// Median of the server's own per-stage timings (from the responses), ms.
+    server_stages_ms: BTreeMap<String, f64>,
+    budget_ok: bool,
+    budget_failures: Vec<String>,
+    /// The last transport error seen, if any.
+    last_error: Option<String>,
+    #[serde(skip)]
+    over_time: Vec<(f64, f64)>,
+}
+
+async fn send(client: &Client, frame: &Frame, args: &Args) -> Outcome {
+    let r = match client {
+        Client::Http(c) => {
+            let form = reqwest::multipart::Form::new()
+                .part(
+                    "points",
+                    reqwest::multipart::Part::bytes(frame.points.clone()),
+                )
+                .part(
+                    "image",
+                    reqwest::multipart::Part::bytes(frame.image.clone()),
+                )
+                .part("calib", reqwest::multipart::Part::text(frame.calib.clone()))
+                .part(
+                    "options",
+                    reqwest::multipart::Part::text(format!("{{\"mode\":\"{}\"}}", args.mode)),
+                );
+            match c
+                .post(format!("{}/v1/detect", args.url.trim_end_matches('/')))
+                .header("x-request-timeout-ms", args.timeout_ms.to_string())
+                .timeout(Duration::from_millis(args.timeout_ms))
+                .multipart(form)
+                .send()
+                .await
+            {
+                Ok(resp) if resp.status() == 200 => match resp.json::<DetectResult>().await {
+                    Ok(r) => Ok(r
+                        .timings_ms
+                        .stages()
+                        .iter()
+                        .map(|(k, v)| (k.to_string(), *v))
+                        .collect()),
+                    Err(e) => Err(Outcome::Error(e.to_string())),
+                },
+                Ok(resp) => Err(Outcome::Status(resp.status().as_u16())),
+                Err(e) => Err(Outcome::Error(e.to_string())),
+            }
+        }
+        Client::Grpc(c) => {
+            let mut c = c.clone();
+            let mut req = tonic::Request::new(ryolo::proto::DetectRequest {
+                frame_id: String::new(),
+                points: frame.points.clone(),
+                image: frame.image.clone(),
+                calib: frame.calib.clone(),
+                options: Some(ryolo::proto::Options {
+                    mode: args.mode.clone(),
+                    ..Default::default()
+                }),
+            });
+            req.set_timeout(Duration::from_millis(args.timeout_ms));
+            match c.detect(req).await {
+                Ok(r) => Ok(r.into_inner().timings_ms.into_iter().collect()),
+                Err(s) => Err(match s.code() {
+                    tonic::Code::ResourceExhausted => Outcome::Status(429),
+                    tonic::Code::DeadlineExceeded => Outcome::Status(504),
+                    tonic::Code::Unavailable => Outcome::Status(503),
+                    tonic::Code::InvalidArgument => Outcome::Status(400),
+                    tonic::Code::Internal => Outcome::Status(500),
+                    _ => Outcome::Error(s.to_string()),
+                }),
+            }
+        }
+    };
+    match r {
+        Ok(timings) => Outcome::Ok { timings },
+        Err(o) => o,
+    }
+}
+
+#[derive(Clone)]
+enum Client {
+    Http(reqwest::Client),
+    Grpc(RyoloClient<tonic::transport::Channel>),
+}
+
+fn record(t: &Mutex<Tally>, scheduled: Instant, start: Instant, o: Outcome) {
+    let mut t = t.lock().unwrap();
+    match o {
+        Outcome::Ok { timings, .. } => {
+            // From the scheduled start: waiting in the client counts.
+            let us = scheduled.elapsed().as_micros().max(1) as u64;
+            t.hist.as_mut().unwrap().record(us.min(3_600_000_000)).ok();
+            *t.status.entry("200".into()).or_default() += 1;
+            for (k, v) in timings {
+                t.stages.entry(k).or_default().push(v);
+            }
+            t.over_time.push((
+                scheduled.duration_since(start).as_secs_f64(),
+                us as f64 / 1e3,
+            ));
+        }
+        Outcome::Status(s) => *t.status.entry(s.to_string()).or_default() += 1,
+        Outcome::Error(e) => {
+            *t.status.entry("error".into()).or_default() += 1;
+            t.last_error = Some(e);
+        }
+    }
+}
+
+async fn run_once(
+    args: &Args,
+    frames: Arc<Vec<Frame>>,
+    client: Client,
+    rate: Option<f64>,
+) -> Report {
+    let tally = Arc::new(Mutex::new(Tally {
+        hist: Some(Histogram::new_with_bounds(1, 3_600_000_000, 3).unwrap()),
+        ..Default::default()
+    }));
+    let start = Instant::now();
+    let end = start + Duration::from_secs_f64(args.duration);
+    let max = args.max_requests.unwrap_or(u64::MAX);
+    let mut handles = Vec::new();
+    if let Some(rate) = rate {
+        let period = Duration::from_secs_f64(1.0 / rate.max(1e-3));
+        let mut i: u64 = 0;
+        loop {
+            let scheduled = start + period.mul_f64(i as f64);
+            if scheduled >= end || i >= max {
+                break;
+            }
+            tokio::time::sleep_until(scheduled.into()).await;
+            let (frames, client, tally, args2) =
+                (frames.clone(), client.clone(), tally.clone(), args.clone());
+            let k = i as usize % frames.len();
+            handles.push(tokio::spawn(async move {
+                let o = send(&client, &frames[k], &args2).await;
+                record(&tally, scheduled, start, o);
+            }));
+            i += 1;
+        }
+        tally.lock().unwrap().sent = i;
+    } else {
+        let n = args.concurrency.unwrap_or(1).max(1);
+        let sent = Arc::new(std::sync::atomic::AtomicU64::new(0));
+        for w in 0..n {
+            let (frames, client, tally, args2, sent) = (
+                frames.clone(),
+                client.clone(),
+                tally.clone(),
+                args.clone(),
+                sent.clone(),
+            );
+            handles.push(tokio::spawn(async move {
+                let mut k = w;
+                while Instant::now() < end {
+                    if sent.fetch_add(1, std::sync::atomic::Ordering::SeqCst) >= max {
+                        sent.fetch_sub(1, std::sync::atomic::Ordering::SeqCst);
+                        break;
+                    }
+                    let scheduled = Instant::now();
+                    let o = send(&client, &frames[k % frames.len()], &args2).await;
+                    record(&tally, scheduled, start, o);
+                    k += n;
+                }
+            }));
+        }
+        for h in handles.drain(..) {
+            h.await.ok();
+        }
+        tally.lock().unwrap().sent = sent.load(std::sync::atomic::Ordering::SeqCst);
+    }
+    for h in handles {
+        h.await.ok();
+    }
+    let elapsed = start.elapsed().as_secs_f64();
+    let t = tally.lock().unwrap();
+    let h = t.hist.as_ref().unwrap();
+    let completed: u64 = t.status.values().sum();
+    let ok = t.status.get("200").copied().unwrap_or(0);
+    let mut latency = BTreeMap::new();
+    if ok > 0 {
+        for (name, q) in [("p50", 0.5), ("p90", 0.9), ("p99", 0.99), ("p99.9", 0.999)] {
+            latency.insert(name.to_string(), h.value_at_quantile(q) as f64 / 1e3);
+        }
+        latency.insert("max".into(), h.max() as f64 / 1e3);
+        latency.insert("mean".into(), h.mean() / 1e3);
+    }
+    let server_stages_ms = t
+        .stages
+        .iter()
+        .map(|(k, v)| {
+            let mut v = v.clone();
+            v.sort_by(|a, b| a.total_cmp(b));
+            (k.clone(), v[v.len() / 2])
+        })
+        .collect();
+    let error_rate = if completed > 0 {
+        1.0 - ok as f64 / completed as f64
+    } else {
+        0.0
+    };
+    let mut failures = Vec::new();
+    if let (Some(b), Some(p99)) = (args.p99_ms, latency.get("p99")) {
+        if *p99 > b {
+            failures.push(format!("p99 {p99:.1} ms > {b} ms"));
+        }
+    }
+    if let Some(b) = args.max_error_rate {
+        if error_rate > b {
+            failures.push(format!("error rate {error_rate:.3} > {b}"));
+        }
+    }
+    if ok == 0 {
+        failures.push("no successful request".into());
+    }
+    Report {
+        protocol: format!("{:?}", args.protocol).to_lowercase(),
+        mode: args.mode.clone(),
+        target_rate: rate,
+        concurrency: if rate.is_none() {
+            args.concurrency.or(Some(1))
+        } else {
+            None
+        },
+        duration_s: elapsed,
+        sent: t.sent,
+        completed,
+        throughput_rps: ok as f64 / elapsed,
+        status: t.status.clone(),
+        error_rate,
+        latency_ms: latency,
+        server_stages_ms,
+        budget_ok: failures.is_empty(),
+        budget_failures: failures,
+        last_error: t.last_error.clone(),
+        over_time: t.over_time.clone(),
+    }
+}
+
+fn table(r: &Report) -> String {
+    let mut s = format!(
+        "{} {} | {} | {:.1} s: sent {}, completed {}, ok/s {:.2}, error rate {:.3}\n",
+        r.protocol,
+        r.mode,
+        match (r.target_rate, r.concurrency) {
+            (Some(x), _) => format!("open loop {x:.2} req/s"),
+            (_, Some(c)) => format!("closed loop {c} clients"),
+            _ => String::new(),
+        },
+        r.duration_s,
+        r.sent,
+        r.completed,
+        r.throughput_rps,
+        r.error_rate
+    );
+    s.push_str(&format!("  status: {:?}\n", r.status));
+    s.push_str("  latency ms (200s, from scheduled start): ");
+    s.push_str(
+        &r.latency_ms
+            .iter()
+            .map(|(k, v)| format!("{k} {v:.1}"))
+            .collect::<Vec<_>>()
+            .join(", "),
+    );
+    s.push_str("\n  server stages ms (median): ");
+    s.push_str(
+        &[
+            "queue",
+            "decode",
+            "segmentation",
+            "detection",
+            "fusion",
+            "total",
+        ]
+        .iter()
+        .filter_map(|k| r.server_stages_ms.get(*k).map(|v| format!("{k} {v:.1}")))
+        .collect::<Vec<_>>()
+        .join(", "),
+    );
+    s.push_str(&format!(
+        "\n  budget: {}\n",
+        if r.budget_ok {
+            "ok".to_string()
+        } else {
+            r.budget_failures.join("; ")
+        }
+    ));
+    s
+}
+
+/// A dependency-free SVG scatter plot of latency (ms) against time (s).
+fn svg(points: &[(f64, f64)], title: &str) -> String {
+    let (w, h, m) = (800.0, 400.0, 50.0);
+    let tmax = points.iter().map(|p| p.0).fold(1e-3, f64::max);
+    let lmax = points.iter().map(|p| p.1).fold(1e-3, f64::max) * 1.05;
+    let mut s = format!(
+        "<svg xmlns='http://www.w3.org/2000/svg' width='{w}' height='{h}'><rect width='100%' height='100%' fill='white'/>\
+         <text x='{m}' y='20' font-family='sans-serif' font-size='14'>{title}</text>\
+         <line x1='{m}' y1='{}' x2='{}' y2='{}' stroke='black'/><line x1='{m}' y1='{m}' x2='{m}' y2='{}' stroke='black'/>\
+         <text x='{}' y='{}' font-size='12' text-anchor='end'>{tmax:.1} s</text><text x='5' y='{}' font-size='12'>{lmax:.0} ms</text>",
+        h - m, w - m, h - m, h - m, w - m, h - m + 15.0, m + 5.0
+    );
+    for (t, l) in points {
+        let x = m + t / tmax * (w - 2.0 * m);
+        let y = h - m - l / lmax * (h - 2.0 * m);
+        s.push_str(&format!(
+            "<circle cx='{x:.1}' cy='{y:.1}' r='1.5' fill='steelblue'/>"
+        ));
+    }
+    s.push_str("</svg>\n");
+    s
+}
+
+fn is_loopback(url: &str) -> bool {
+    let host = url
+        .split("://")
+        .nth(1)
+        .unwrap_or(url)
+        .split(['/', ':'])
+        .next()
+        .unwrap_or("");
+    let host = if url.contains("://[") { "::1" } else { host };
+    host == "localhost"
+        || host
+            .parse::<std::net::IpAddr>()
+            .map(|ip| ip.is_loopback())
+            .unwrap_or(false)
+}
+
+async fn main_async(args: Args) -> anyhow::Result<bool> {
+    if !args.allow_remote && !is_loopback(&args.url) {
+        anyhow::bail!(
+            "{} is not a loopback address; pass --allow-remote to load another host",
+            args.url
+        );
+    }
+    if args.rate.is_none() && args.concurrency.is_none() && !args.find_capacity {
+        anyhow::bail!("give --rate R (open loop) or --concurrency N (closed loop)");
+    }
+    let frames = Arc::new(load_frames(&args.kitti, args.frames)?);
+    let client = match args.protocol {
+        Protocol::Http => Client::Http(
+            reqwest::Client::builder()
+                .pool_max_idle_per_host(256)
+                .build()?,
+        ),
+        Protocol::Grpc => Client::Grpc(
+            RyoloClient::connect(args.url.clone())
+                .await?
+                .max_decoding_message_size(64 << 20),
+        ),
+    };
+    if args.find_capacity {
+        let mut rate = args.rate.unwrap_or(1.0);
+        let mut best: Option<Report> = None;
+        let mut steps = Vec::new();
+        for _ in 0..20 {
+            let r = run_once(&args, frames.clone(), client.clone(), Some(rate)).await;
+            if !args.json {
+                print!("{}", table(&r));
+            }
+            steps.push(r.clone());
+            if !r.budget_ok {
+                break;
+            }
+            best = Some(r);
+            rate *= 1.25;
+        }
+        let cap = best.as_ref().and_then(|b| b.target_rate);
+        if args.json {
+            println!(
+                "{}",
+                serde_json::to_string_pretty(
+                    &serde_json::json!({"capacity_rps": cap, "steps": steps})
+                )?
+            );
+        } else {
+            println!(
+                "capacity: {}",
+                cap.map(|c| format!("{c:.2} req/s within the budget"))
+                    .unwrap_or("none".into())
+            );
+        }
+        return Ok(cap.is_some());
+    }
+    let r = run_once(&args, frames, client, args.rate).await;
+    if let Some(p) = &args.plot {
+        let title = format!(
+            "{} {} latency over time (ms, from scheduled start)",
+            r.protocol, r.mode
+        );
+        std::fs::write(p, svg(&r.over_time, &title))?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+    } else {
+        print!("{}", table(&r));
+    }
+    Ok(r.budget_ok)
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    let rt = tokio::runtime::Runtime::new().expect("tokio runtime");
+    match rt.block_on(main_async(args)) {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::from(1),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -81,7 +81,18 @@ pub async fn serve(
         let _ = tx.send(true);
     });
 
-    let app = http::router(state.clone()).layer(tower_http::trace::TraceLayer::new_for_http());
+    // Every request gets an `x-request-id` (the client's, or a new UUID), echoed in the
+    // response and carried by the request's log span.
+    use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
+    let app = http::router(state.clone())
+        .layer(PropagateRequestIdLayer::x_request_id())
+        .layer(
+            tower_http::trace::TraceLayer::new_for_http().make_span_with(|req: &axum::http::Request<axum::body::Body>| {
+                let id = req.headers().get("x-request-id").and_then(|v| v.to_str().ok()).unwrap_or("-");
+                tracing::info_span!("http", method = %req.method(), path = %req.uri().path(), request_id = %id)
+            }),
+        )
+        .layer(SetRequestIdLayer::x_request_id(MakeRequestUuid));
     let http_task = tokio::spawn(async move {
         axum::serve(bound.http, app)
             .with_graceful_shutdown(async move {

@@ -1,0 +1,176 @@
+//! ryolo-loadtest against a real ryolo server on loopback: its counts must match what the
+//! server's /metrics counted, and budgets must set the exit code.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn assets() -> Option<(PathBuf, PathBuf, PathBuf)> {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let kitti = root.join("../shared/data/kitti");
+    let model = std::env::var_os("RYOLO_MODEL")
+        .map(PathBuf::from)
+        .unwrap_or(root.join(".local/models/yolox_nano.onnx"));
+    let lib = std::env::var_os("ORT_DYLIB_PATH")
+        .map(PathBuf::from)
+        .unwrap_or(root.join(".local/lib/libonnxruntime.so"));
+    if kitti.exists() && model.exists() && lib.exists() {
+        return Some((kitti, model, lib));
+    }
+    let msg = format!("test assets missing: {kitti:?} {model:?} {lib:?} (run scripts/setup.sh)");
+    if std::env::var("CI").as_deref() == Ok("true") {
+        panic!("{msg}");
+    }
+    eprintln!("SKIPPED: {msg}");
+    None
+}
+
+fn metric_sum(text: &str, name: &str, filter: &str) -> u64 {
+    text.lines()
+        .filter(|l| l.starts_with(name) && l.contains(filter))
+        .filter_map(|l| l.rsplit(' ').next()?.parse::<f64>().ok())
+        .sum::<f64>() as u64
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn report_counts_match_the_servers_metrics() {
+    let Some((kitti, model, lib)) = assets() else {
+        return;
+    };
+    let cfg = ryolo::server::ServerConfig {
+        http_addr: "127.0.0.1:0".parse().unwrap(),
+        grpc_addr: "127.0.0.1:0".parse().unwrap(),
+        workers: 1,
+        queue: 2,
+        max_body_bytes: 32 << 20,
+        default_timeout_ms: 10_000,
+        model: ryolo::detect::yolox::YoloxConfig {
+            model,
+            ort_lib: lib,
+            intra_threads: 1,
+        },
+        pipeline: Default::default(),
+    };
+    let bound = ryolo::server::Bound::bind(&cfg).await.unwrap();
+    let http = format!("http://{}", bound.http.local_addr().unwrap());
+    let grpc = format!("http://{}", bound.grpc.local_addr().unwrap());
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(ryolo::server::serve(cfg, bound, async move {
+        let _ = rx.await;
+    }));
+    let c = reqwest::Client::new();
+    for _ in 0..200 {
+        if c.get(format!("{http}/readyz"))
+            .send()
+            .await
+            .map(|r| r.status() == 200)
+            .unwrap_or(false)
+        {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+    let bin = env!("CARGO_BIN_EXE_ryolo-loadtest");
+    let run = |args: Vec<String>| {
+        let out = Command::new(bin).args(&args).output().unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stdout).to_string(),
+            String::from_utf8_lossy(&out.stderr).to_string(),
+        )
+    };
+    let k = kitti.display().to_string();
+    // Open loop over HTTP, well past one worker's capacity: some 200s, some fast 429s.
+    let (code, out, err) = run(vec![
+        "--url".into(),
+        http.clone(),
+        "--kitti".into(),
+        k.clone(),
+        "--frames".into(),
+        "3".into(),
+        "--rate".into(),
+        "40".into(),
+        "--duration".into(),
+        "2".into(),
+        "--json".into(),
+    ]);
+    let rep: serde_json::Value =
+        serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out} {err}"));
+    let ok = rep["status"]["200"].as_u64().unwrap_or(0);
+    let refused = rep["status"]["429"].as_u64().unwrap_or(0);
+    assert_eq!(rep["sent"].as_u64().unwrap(), 80);
+    assert_eq!(rep["completed"].as_u64().unwrap(), 80);
+    assert!(ok >= 5 && refused >= 10, "{rep}");
+    assert!(rep["latency_ms"]["p99"].as_f64().unwrap() > 0.0);
+    assert!(rep["server_stages_ms"]["inference"].as_f64().unwrap() > 0.0);
+    assert_eq!(code, Some(0), "no budget given: exit 0");
+
+    let m = c
+        .get(format!("{http}/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert_eq!(metric_sum(&m, "ryolo_requests_total", "status=\"200\""), ok);
+    assert_eq!(
+        metric_sum(&m, "ryolo_requests_total", "status=\"429\""),
+        refused
+    );
+
+    // gRPC, closed loop, with a budget it cannot meet: exit code 1.
+    let (code, out, _) = run(vec![
+        "--url".into(),
+        grpc.clone(),
+        "--protocol".into(),
+        "grpc".into(),
+        "--kitti".into(),
+        k.clone(),
+        "--frames".into(),
+        "2".into(),
+        "--concurrency".into(),
+        "2".into(),
+        "--max-requests".into(),
+        "6".into(),
+        "--duration".into(),
+        "5".into(),
+        "--p99-ms".into(),
+        "0.001".into(),
+        "--json".into(),
+    ]);
+    let rep: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(rep["sent"].as_u64().unwrap(), 6);
+    assert_eq!(rep["status"]["200"].as_u64().unwrap(), 6);
+    assert_eq!(code, Some(1));
+    let m = c
+        .get(format!("{http}/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert_eq!(
+        metric_sum(
+            &m,
+            "ryolo_requests_total",
+            "protocol=\"grpc\",route=\"Detect\""
+        ),
+        6
+    );
+
+    // A non-loopback target is refused.
+    let (code, _, err) = run(vec![
+        "--url".into(),
+        "http://example.invalid:8080".into(),
+        "--kitti".into(),
+        k,
+        "--rate".into(),
+        "1".into(),
+    ]);
+    assert_eq!(code, Some(2));
+    assert!(err.contains("not a loopback"), "{err}");
+
+    tx.send(()).unwrap();
+    server.await.unwrap().unwrap();
+}

@@ -159,19 +159,18 @@ pub fn segment(
     p: &Params,
 ) -> Segmentation {
     let t = Instant::now();
-    let rings = rings::recover_rings(points);
-    let t_rings = ms(t);
-
-    let t = Instant::now();
-    let view = fov::crop(points, &rings.ring, calib, width, height, p);
+    // Rings and the view crop share one pass over the scan: `rings` reports 0 and `fov` the
+    // pass.
+    let (view, n_rings) = fov::crop_with_rings(points, calib, width, height, p);
     let t_fov = ms(t);
+    let t_rings = 0.0;
 
     let t = Instant::now();
     let (ground_model, ground) = ground::remove_ground(&view, p);
     let t_ground = ms(t);
 
     let t = Instant::now();
-    let found = cluster::cluster(&view, &ground, rings.count, p);
+    let found = cluster::cluster(&view, &ground, n_rings, p);
     let mut n_found = found.len();
     let (mut clusters, mut background, oversized) = cluster::filter(found, &view, &ground_model, p);
     // A person against a wall, or a car against a hedge, is joined to it and the whole is too
@@ -188,7 +187,7 @@ pub fn segment(
             link_distance_per_m: p.link_distance_per_m * p.resplit_factor,
             ..p.clone()
         };
-        let again = cluster::cluster(&view, &exclude, rings.count, &tight);
+        let again = cluster::cluster(&view, &exclude, n_rings, &tight);
         n_found += again.len();
         let (more, bg, still_big) = cluster::filter(again, &view, &ground_model, p);
         clusters.extend(more);
@@ -201,7 +200,7 @@ pub fn segment(
     let stats = SegmentStats {
         points: points.len() as u32,
         points_in_view: view.len() as u32,
-        rings: rings.count as u32,
+        rings: n_rings as u32,
         ground_points: ground.iter().filter(|g| **g).count() as u32,
         clusters_found: n_found as u32,
         clusters_kept: clusters.len() as u32,
@@ -385,6 +384,23 @@ mod tests {
             );
         }
         seg
+    }
+
+    #[test]
+    fn one_pass_rings_match_the_two_pass_rings() {
+        fn flat(_: f32, _: f32) -> f32 {
+            -1.73
+        }
+        let pts = scan(flat, &[car(12.0, 2.5, -1.73)], 1500);
+        let cam = camera();
+        let p = Params::default();
+        let (one, n) = fov::crop_with_rings(&pts, &cam, 1242, 375, &p);
+        let r = rings::recover_rings(&pts);
+        let two = fov::crop(&pts, &r.ring, &cam, 1242, 375, &p);
+        assert_eq!(n, r.count);
+        assert_eq!(n, 64);
+        assert_eq!(one.len(), two.len());
+        assert!(one.iter().zip(&two).all(|(a, b)| a.idx == b.idx && a.ring == b.ring));
     }
 
     fn car(cx: f32, cy: f32, bottom: f32) -> SceneBox {

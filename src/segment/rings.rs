@@ -33,7 +33,7 @@ pub fn diamond_angle(y: f32, x: f32) -> f32 {
 }
 
 /// A ring holds at least this many returns (an HDL-64E laser gives ~2000 a sweep).
-const MIN_RING_POINTS: usize = 64;
+pub const MIN_RING_POINTS: usize = 64;
 
 pub fn recover_rings(points: &[[f32; 4]]) -> Rings {
     let mut ring = vec![0u16; points.len()];

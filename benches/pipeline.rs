@@ -32,7 +32,9 @@ fn bench(c: &mut Criterion) {
     g.bench_function("fov", |b| {
         b.iter(|| segment::fov::crop(black_box(pts), &r.ring, &frame.calib, w, h, &p))
     });
-    g.bench_function("fov_with_rings", |b| b.iter(|| segment::fov::crop_with_rings(black_box(pts), &frame.calib, w, h, &p)));
+    g.bench_function("fov_with_rings", |b| {
+        b.iter(|| segment::fov::crop_with_rings(black_box(pts), &frame.calib, w, h, &p))
+    });
     let view = segment::fov::crop(pts, &r.ring, &frame.calib, w, h, &p);
     g.bench_function("ground", |b| {
         b.iter(|| ground::remove_ground(black_box(&view), &p))

@@ -116,7 +116,11 @@ pub fn crop_with_rings(
             v,
         });
     }
-    let count = if points.is_empty() { 0 } else { current as usize + 1 };
+    let count = if points.is_empty() {
+        0
+    } else {
+        current as usize + 1
+    };
     if (8..=256).contains(&count) {
         return (out, count);
     }

@@ -400,7 +400,10 @@ mod tests {
         assert_eq!(n, r.count);
         assert_eq!(n, 64);
         assert_eq!(one.len(), two.len());
-        assert!(one.iter().zip(&two).all(|(a, b)| a.idx == b.idx && a.ring == b.ring));
+        assert!(one
+            .iter()
+            .zip(&two)
+            .all(|(a, b)| a.idx == b.idx && a.ring == b.ring));
     }
 
     fn car(cx: f32, cy: f32, bottom: f32) -> SceneBox {

@@ -298,6 +298,26 @@ async fn http_detects_and_refuses_bad_input() {
     );
     assert!(m.contains("ryolo_stage_duration_seconds_bucket{stage=\"inference\""));
     assert!(m.contains("ryolo_workers 1"));
+    // Prometheus' own linter, where installed (Debian's `prometheus` package).
+    if let Ok(mut child) = std::process::Command::new("promtool")
+        .args(["check", "metrics"])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+    {
+        use std::io::Write;
+        child.stdin.take().unwrap().write_all(m.as_bytes()).unwrap();
+        let out = child.wait_with_output().unwrap();
+        assert!(
+            out.status.success(),
+            "promtool: {}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+    } else {
+        eprintln!("promtool not installed: metrics lint skipped");
+    }
     // Info and OpenAPI.
     let info: serde_json::Value = c
         .get(format!("{}/v1/info", srv.http))

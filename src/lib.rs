@@ -27,6 +27,8 @@ pub mod roi;
 #[cfg(feature = "engine")]
 pub mod segment;
 
+#[cfg(feature = "client")]
+pub mod client;
 #[cfg(feature = "server")]
 pub mod server;
 

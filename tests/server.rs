@@ -255,6 +255,28 @@ async fn http_detects_and_refuses_bad_input() {
         assert_eq!(got, status, "{needle}: {text}");
         assert!(text.contains(needle), "expected {needle:?} in {text}");
     }
+    // The client SDK: typed result, and the server's error body as a typed error.
+    let sdk = ryolo::client::HttpClient::new(&srv.http);
+    let frame = ryolo::client::FrameBytes {
+        points: &p,
+        image: &i,
+        calib: &calib_text,
+    };
+    let typed = sdk.detect(&frame, &Default::default()).await.unwrap();
+    assert_eq!(typed.objects.len(), body.objects.len());
+    let bad = ryolo::client::FrameBytes {
+        points: &p[..7],
+        image: &i,
+        calib: &calib_text,
+    };
+    match sdk.detect(&bad, &Default::default()).await {
+        Err(ryolo::client::ClientError::Server {
+            status: 400,
+            message,
+            ..
+        }) => assert!(message.starts_with("points:"), "{message}"),
+        other => panic!("{:?}", other.map(|r| r.objects.len())),
+    }
     // 404 for unknown routes; the server still answers a good request afterwards.
     assert_eq!(
         c.get(format!("{}/v2/nothing", srv.http))
@@ -291,11 +313,14 @@ async fn http_detects_and_refuses_bad_input() {
             .map(|l| l.rsplit(' ').next().unwrap().parse::<u64>().unwrap())
             .sum()
     };
-    assert_eq!(count("200"), 3);
+    // 200s: two at the start, the SDK's, the one after the bad inputs. 4xx/504 here: the bad
+    // inputs except the 413 (counted under its own status), plus the SDK's bad frame.
+    assert_eq!(count("200"), 4);
     assert_eq!(
         count("400") + count("415") + count("422") + count("504"),
-        (n_bad - 1) as u64
+        n_bad as u64
     );
+    assert_eq!(count("413"), 1);
     assert!(m.contains("ryolo_stage_duration_seconds_bucket{stage=\"inference\""));
     assert!(m.contains("ryolo_workers 1"));
     // Prometheus' own linter, where installed (Debian's `prometheus` package).

@@ -67,6 +67,22 @@ impl Pipeline {
         }
     }
 
+    /// Decodes the three parts of a frame bundle under the configured limits; returns the frame
+    /// and the milliseconds it took.
+    pub fn decode(&self, points: &[u8], image: &[u8], calib: &str) -> Result<(Frame, f64)> {
+        let t = Instant::now();
+        let frame = Frame::from_bytes(points, image, calib, &self.config.limits)?;
+        Ok((frame, ms(t)))
+    }
+
+    /// Runs on a decoded frame and books `decode_ms` into the result's timings.
+    pub fn run_decoded(&mut self, frame: &Frame, decode_ms: f64, opts: &Options) -> Result<Output> {
+        let mut out = self.run(frame, opts)?;
+        out.result.timings_ms.decode = decode_ms;
+        out.result.timings_ms.total += decode_ms;
+        Ok(out)
+    }
+
     /// Decodes the three parts of a frame bundle (timed as `decode`) and runs the pipeline.
     pub fn run_bytes(
         &mut self,
@@ -75,13 +91,8 @@ impl Pipeline {
         calib: &str,
         opts: &Options,
     ) -> Result<Output> {
-        let t = Instant::now();
-        let frame = Frame::from_bytes(points, image, calib, &self.config.limits)?;
-        let decode = ms(t);
-        let mut out = self.run(&frame, opts)?;
-        out.result.timings_ms.decode = decode;
-        out.result.timings_ms.total += decode;
-        Ok(out)
+        let (frame, decode_ms) = self.decode(points, image, calib)?;
+        self.run_decoded(&frame, decode_ms, opts)
     }
 
     pub fn run(&mut self, frame: &Frame, opts: &Options) -> Result<Output> {

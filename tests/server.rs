@@ -255,6 +255,20 @@ async fn http_detects_and_refuses_bad_input() {
         assert_eq!(got, status, "{needle}: {text}");
         assert!(text.contains(needle), "expected {needle:?} in {text}");
     }
+    // The annotated picture: a PNG of the image with the bird's-eye view below it.
+    let r = c
+        .post(format!("{}/v1/render", srv.http))
+        .multipart(form(&a, "000008"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    assert_eq!(r.headers()["content-type"], "image/png");
+    let png = r.bytes().await.unwrap();
+    let img = image::load_from_memory(&png).unwrap();
+    assert_eq!(img.width(), 1242);
+    assert!(img.height() > 375);
+
     // The client SDK: typed result, and the server's error body as a typed error.
     let sdk = ryolo::client::HttpClient::new(&srv.http);
     let frame = ryolo::client::FrameBytes {

@@ -197,19 +197,14 @@ fn worker(pipeline: &mut Pipeline, rx: &Mutex<Receiver<Job>>, metrics: &Metrics)
         let queue_ms = job.enqueued.elapsed().as_secs_f64() * 1e3;
         let input = &job.input;
         let outcome = catch_unwind(AssertUnwindSafe(|| -> Result<Reply, ApiError> {
-            let mut out =
-                pipeline.run_bytes(&input.points, &input.image, &input.calib, &job.opts)?;
+            // Decoded once: the render (when asked) draws the same frame.
+            let (frame, decode_ms) = pipeline.decode(&input.points, &input.image, &input.calib)?;
+            let mut out = pipeline.run_decoded(&frame, decode_ms, &job.opts)?;
             out.result.timings_ms.queue = queue_ms;
             out.result.timings_ms.total += queue_ms;
             let png = match job.want {
                 Want::Result => None,
                 Want::Render => {
-                    let frame = crate::frame::Frame::from_bytes(
-                        &input.points,
-                        &input.image,
-                        &input.calib,
-                        &pipeline.config().limits,
-                    )?;
                     let img = crate::render::render(&frame, &out.result, &out.labels);
                     let mut buf = Vec::new();
                     img.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)

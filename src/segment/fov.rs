@@ -1,6 +1,6 @@
 //! Field-of-view crop: keep the returns in front of the camera that project into the image.
 
-use super::rings::{self, diamond_angle, MIN_RING_POINTS};
+use super::rings::{self, diamond_angle, RingTracker};
 use super::{fast_atan2, Params, ViewPoint};
 use crate::frame::Calib;
 
@@ -93,7 +93,7 @@ pub fn crop_with_rings(
 ) -> (Vec<ViewPoint>, usize) {
     let proj = Projector::new(calib, width, height, p);
     let mut out = Vec::with_capacity(points.len() / 4);
-    let (mut current, mut start, mut prev) = (0u16, 0usize, f32::NAN);
+    let mut tracker = RingTracker::default();
     for (i, pt) in points.iter().enumerate() {
         let (x, y) = (pt[0], pt[1]);
         if x == 0.0 && y == 0.0 {
@@ -106,15 +106,12 @@ pub fn crop_with_rings(
         } else {
             2.5
         };
-        if prev - a > 2.0 && i - start >= MIN_RING_POINTS {
-            current = current.saturating_add(1);
-            start = i;
-        }
-        prev = a;
-        if let Some(vp) = proj.view_point(i, pt, current) {
+        let ring = tracker.step(i, a);
+        if let Some(vp) = proj.view_point(i, pt, ring) {
             out.push(vp);
         }
     }
+    let current = tracker.current();
     let count = if points.is_empty() {
         0
     } else {

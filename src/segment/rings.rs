@@ -33,29 +33,58 @@ pub fn diamond_angle(y: f32, x: f32) -> f32 {
 }
 
 /// A ring holds at least this many returns (an HDL-64E laser gives ~2000 a sweep).
-pub const MIN_RING_POINTS: usize = 64;
+const MIN_RING_POINTS: usize = 64;
 
-pub fn recover_rings(points: &[[f32; 4]]) -> Rings {
-    let mut ring = vec![0u16; points.len()];
-    let mut current: u16 = 0;
-    let mut start = 0usize;
-    let mut prev = f32::NAN;
-    for (i, p) in points.iter().enumerate() {
-        if p[0] == 0.0 && p[1] == 0.0 {
-            ring[i] = current;
-            continue;
+/// The ring-change rule, fed one azimuth stand-in (`diamond_angle`) per return in scan order.
+#[derive(Debug, Clone, Copy)]
+pub struct RingTracker {
+    current: u16,
+    start: usize,
+    prev: f32,
+}
+
+impl Default for RingTracker {
+    fn default() -> Self {
+        RingTracker {
+            current: 0,
+            start: 0,
+            prev: f32::NAN,
         }
-        let a = diamond_angle(p[1], p[0]);
+    }
+}
+
+impl RingTracker {
+    /// The ring of return `i` whose azimuth stand-in is `a`.
+    #[inline]
+    pub fn step(&mut self, i: usize, a: f32) -> u16 {
         // A fall-back sooner than MIN_RING_POINTS after the last seam is jitter at the seam
         // (a return just either side of straight ahead): a few seam returns may land in the
         // neighbouring ring, which is harmless, where a spurious ring would not be.
-        if prev - a > 2.0 && i - start >= MIN_RING_POINTS {
-            current = current.saturating_add(1);
-            start = i;
+        if self.prev - a > 2.0 && i - self.start >= MIN_RING_POINTS {
+            self.current = self.current.saturating_add(1);
+            self.start = i;
         }
-        ring[i] = current;
-        prev = a;
+        self.prev = a;
+        self.current
     }
+
+    /// The ring of the last return (returns at the origin take it without moving the sweep).
+    pub fn current(&self) -> u16 {
+        self.current
+    }
+}
+
+pub fn recover_rings(points: &[[f32; 4]]) -> Rings {
+    let mut ring = vec![0u16; points.len()];
+    let mut tracker = RingTracker::default();
+    for (i, p) in points.iter().enumerate() {
+        ring[i] = if p[0] == 0.0 && p[1] == 0.0 {
+            tracker.current()
+        } else {
+            tracker.step(i, diamond_angle(p[1], p[0]))
+        };
+    }
+    let current = tracker.current();
     let count = if points.is_empty() {
         0
     } else {

@@ -270,19 +270,7 @@ async fn detect(
     headers: HeaderMap,
     req: Request,
 ) -> Response {
-    let t0 = Instant::now();
-    match run(&state, &headers, req, Want::Result).await {
-        Ok(reply) => {
-            record(&state, "/v1/detect", StatusCode::OK, t0, None);
-            let mut resp = Json(&reply.result).into_response();
-            resp.headers_mut().extend(timing_headers(&reply.result));
-            resp
-        }
-        Err(e) => {
-            record(&state, "/v1/detect", e.status(), t0, Some(&e));
-            e.into_response()
-        }
-    }
+    respond(&state, "/v1/detect", &headers, req, Want::Result).await
 }
 
 async fn render(
@@ -290,20 +278,31 @@ async fn render(
     headers: HeaderMap,
     req: Request,
 ) -> Response {
+    respond(&state, "/v1/render", &headers, req, Want::Render).await
+}
+
+/// Both POST routes: run the frame, count it, answer with the result JSON or the PNG, and
+/// the stage timings as headers.
+async fn respond(
+    state: &State,
+    route: &str,
+    headers: &HeaderMap,
+    req: Request,
+    want: Want,
+) -> Response {
     let t0 = Instant::now();
-    match run(&state, &headers, req, Want::Render).await {
+    match run(state, headers, req, want).await {
         Ok(reply) => {
-            record(&state, "/v1/render", StatusCode::OK, t0, None);
-            let mut resp = (
-                [(header::CONTENT_TYPE, "image/png")],
-                reply.png.unwrap_or_default(),
-            )
-                .into_response();
+            record(state, route, StatusCode::OK, t0, None);
+            let mut resp = match reply.png {
+                Some(png) => ([(header::CONTENT_TYPE, "image/png")], png).into_response(),
+                None => Json(&reply.result).into_response(),
+            };
             resp.headers_mut().extend(timing_headers(&reply.result));
             resp
         }
         Err(e) => {
-            record(&state, "/v1/render", e.status(), t0, Some(&e));
+            record(state, route, e.status(), t0, Some(&e));
             e.into_response()
         }
     }

@@ -6,7 +6,8 @@
 
 use clap::{Parser, ValueEnum};
 use hdrhistogram::Histogram;
-use ryolo::api::DetectResult;
+use ryolo::api::Options;
+use ryolo::client::ClientError;
 use ryolo::proto::ryolo_client::RyoloClient;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -147,38 +148,23 @@ struct Report {
 async fn send(client: &Client, frame: &Frame, args: &Args) -> Outcome {
     let r = match client {
         Client::Http(c) => {
-            let form = reqwest::multipart::Form::new()
-                .part(
-                    "points",
-                    reqwest::multipart::Part::bytes(frame.points.clone()),
-                )
-                .part(
-                    "image",
-                    reqwest::multipart::Part::bytes(frame.image.clone()),
-                )
-                .part("calib", reqwest::multipart::Part::text(frame.calib.clone()))
-                .part(
-                    "options",
-                    reqwest::multipart::Part::text(format!("{{\"mode\":\"{}\"}}", args.mode)),
-                );
-            match c
-                .post(format!("{}/v1/detect", args.url.trim_end_matches('/')))
-                .header("x-request-timeout-ms", args.timeout_ms.to_string())
-                .timeout(Duration::from_millis(args.timeout_ms))
-                .multipart(form)
-                .send()
-                .await
-            {
-                Ok(resp) if resp.status() == 200 => match resp.json::<DetectResult>().await {
-                    Ok(r) => Ok(r
-                        .timings_ms
-                        .stages()
-                        .iter()
-                        .map(|(k, v)| (k.to_string(), *v))
-                        .collect()),
-                    Err(e) => Err(Outcome::Error(e.to_string())),
-                },
-                Ok(resp) => Err(Outcome::Status(resp.status().as_u16())),
+            let bundle = ryolo::client::FrameBytes {
+                points: &frame.points,
+                image: &frame.image,
+                calib: &frame.calib,
+            };
+            let opts = Options {
+                mode: args.mode.parse().unwrap_or_default(),
+                ..Options::default()
+            };
+            match c.detect(&bundle, &opts).await {
+                Ok(r) => Ok(r
+                    .timings_ms
+                    .stages()
+                    .iter()
+                    .map(|(k, v)| (k.to_string(), *v))
+                    .collect()),
+                Err(ClientError::Server { status, .. }) => Err(Outcome::Status(status)),
                 Err(e) => Err(Outcome::Error(e.to_string())),
             }
         }
@@ -216,7 +202,7 @@ async fn send(client: &Client, frame: &Frame, args: &Args) -> Outcome {
 
 #[derive(Clone)]
 enum Client {
-    Http(reqwest::Client),
+    Http(ryolo::client::HttpClient),
     Grpc(RyoloClient<tonic::transport::Channel>),
 }
 
@@ -472,16 +458,21 @@ async fn main_async(args: Args) -> anyhow::Result<bool> {
             args.url
         );
     }
+    args.mode
+        .parse::<ryolo::api::Mode>()
+        .map_err(|e| anyhow::anyhow!(e))?;
     if args.rate.is_none() && args.concurrency.is_none() && !args.find_capacity {
         anyhow::bail!("give --rate R (open loop) or --concurrency N (closed loop)");
     }
     let frames = Arc::new(load_frames(&args.kitti, args.frames)?);
     let client = match args.protocol {
-        Protocol::Http => Client::Http(
-            reqwest::Client::builder()
-                .pool_max_idle_per_host(256)
-                .build()?,
-        ),
+        Protocol::Http => {
+            // No retries: a 429 is a result to count, not something to hide.
+            let mut c = ryolo::client::HttpClient::new(&args.url);
+            c.retries = 0;
+            c.timeout = Duration::from_millis(args.timeout_ms);
+            Client::Http(c)
+        }
         Protocol::Grpc => Client::Grpc(
             RyoloClient::connect(args.url.clone())
                 .await?

@@ -1,8 +1,11 @@
 //! Client SDK for ryolo's HTTP API (feature `client`): typed results, a timeout that is also
 //! sent as the request's deadline, and retries with exponential backoff on 429 and 503.
-//! It needs only `api`: no pipeline, no ONNX Runtime. (gRPC clients use `proto::ryolo_client`.)
+//! It needs only `api` and the generated proto types: no pipeline, no ONNX Runtime.
+//! `HttpClient` speaks the JSON/multipart API, `GrpcClient` the `ryolo.v1.Ryolo` service
+//! (one frame, or many over one `DetectStream`).
 
 use crate::api::{DetectResult, Options};
+use crate::proto;
 use std::time::Duration;
 
 #[derive(Debug, thiserror::Error)]
@@ -16,6 +19,11 @@ pub enum ClientError {
     },
     #[error("transport: {0}")]
     Transport(#[from] reqwest::Error),
+    #[error("gRPC transport: {0}")]
+    GrpcTransport(#[from] tonic::transport::Error),
+    /// The server's answer could not be read as a result.
+    #[error("bad response: {0}")]
+    Decode(String),
 }
 
 impl ClientError {
@@ -24,6 +32,8 @@ impl ClientError {
         match self {
             ClientError::Server { status, .. } => matches!(status, 429 | 503),
             ClientError::Transport(e) => e.is_connect() || e.is_timeout(),
+            ClientError::GrpcTransport(_) => true,
+            ClientError::Decode(_) => false,
         }
     }
 }
@@ -116,5 +126,142 @@ impl HttpClient {
             code: e["code"].as_str().unwrap_or("unknown").to_string(),
             message: e["message"].as_str().unwrap_or("").to_string(),
         })
+    }
+}
+
+/// HTTP-style status of a gRPC code, so both clients report errors alike (and `retryable`
+/// means the same: 429 overloaded, 503 unavailable).
+fn grpc_status(code: tonic::Code) -> u16 {
+    use tonic::Code::*;
+    match code {
+        InvalidArgument => 400,
+        FailedPrecondition => 422,
+        OutOfRange | ResourceExhausted => 429,
+        NotFound => 404,
+        DeadlineExceeded => 504,
+        Unavailable => 503,
+        Cancelled => 499,
+        _ => 500,
+    }
+}
+
+impl From<tonic::Status> for ClientError {
+    fn from(s: tonic::Status) -> ClientError {
+        let status = s
+            .metadata()
+            .get("ryolo-status")
+            .and_then(|v| v.to_str().ok()?.parse().ok())
+            .unwrap_or_else(|| grpc_status(s.code()));
+        ClientError::Server {
+            status,
+            code: format!("{:?}", s.code()),
+            message: s.message().to_string(),
+        }
+    }
+}
+
+/// The typed result of a `DetectResponse`: the full JSON result, with the point labels from
+/// their bytes field; a per-frame `error` (DetectStream) becomes `ClientError::Server`.
+pub fn from_response(r: proto::DetectResponse) -> Result<DetectResult, ClientError> {
+    if let Some(e) = r.error {
+        return Err(ClientError::Server {
+            status: e.status as u16,
+            code: e.code,
+            message: e.message,
+        });
+    }
+    let mut out: DetectResult = serde_json::from_str(&r.result_json)
+        .map_err(|e| ClientError::Decode(format!("result_json: {e}")))?;
+    if !r.point_labels.is_empty() {
+        out.point_labels = Some(r.point_labels);
+    }
+    Ok(out)
+}
+
+/// The proto form of `Options`.
+pub fn to_proto_options(o: &Options) -> proto::Options {
+    proto::Options {
+        mode: o.mode.as_str().to_string(),
+        score_threshold: Some(o.score_threshold),
+        nms_threshold: Some(o.nms_threshold),
+        gate: o.gate,
+        point_labels: o.point_labels,
+        max_regions: Some(o.max_regions as u32),
+    }
+}
+
+/// gRPC client: same timeout and retry rules as `HttpClient`.
+#[derive(Clone, Debug)]
+pub struct GrpcClient {
+    inner: proto::ryolo_client::RyoloClient<tonic::transport::Channel>,
+    pub timeout: Duration,
+    pub retries: u32,
+}
+
+impl GrpcClient {
+    /// Connects to `url` (`http://host:port`), failing if the server cannot be reached.
+    pub async fn connect(url: impl Into<String>) -> Result<GrpcClient, ClientError> {
+        let inner = proto::ryolo_client::RyoloClient::connect(url.into()).await?;
+        Ok(GrpcClient {
+            // Results carry per-point labels: ~120k bytes a scan, more than tonic's 4 MB
+            // default allows for several in one message only in odd cases, so allow 64 MB.
+            inner: inner.max_decoding_message_size(64 << 20),
+            timeout: Duration::from_secs(30),
+            retries: 3,
+        })
+    }
+
+    pub async fn detect(
+        &self,
+        frame: &FrameBytes<'_>,
+        options: &Options,
+    ) -> Result<DetectResult, ClientError> {
+        let mut delay = Duration::from_millis(100);
+        let mut attempt = 0;
+        loop {
+            let mut req = tonic::Request::new(proto::DetectRequest {
+                frame_id: String::new(),
+                points: frame.points.to_vec(),
+                image: frame.image.to_vec(),
+                calib: frame.calib.to_string(),
+                options: Some(to_proto_options(options)),
+            });
+            req.set_timeout(self.timeout);
+            let r = self
+                .inner
+                .clone()
+                .detect(req)
+                .await
+                .map_err(ClientError::from)
+                .and_then(|r| from_response(r.into_inner()));
+            match r {
+                Err(e) if e.retryable() && attempt < self.retries => {
+                    attempt += 1;
+                    tokio::time::sleep(delay).await;
+                    delay *= 2;
+                }
+                other => return other,
+            }
+        }
+    }
+
+    /// Opens a `DetectStream`: frames sent on the returned sender are answered, in order and
+    /// tagged with their `frame_id`, on the returned stream. No retries here: a caller that
+    /// streams decides what to resend (see `ryolo label`).
+    pub async fn stream(
+        &self,
+        depth: usize,
+    ) -> Result<
+        (
+            tokio::sync::mpsc::Sender<proto::DetectRequest>,
+            tonic::Streaming<proto::DetectResponse>,
+        ),
+        ClientError,
+    > {
+        let (tx, rx) = tokio::sync::mpsc::channel(depth.max(1));
+        let stream =
+            futures::stream::unfold(rx, |mut rx| async move { rx.recv().await.map(|r| (r, rx)) });
+        let resp = self.inner.clone().detect_stream(stream).await?;
+        Ok((tx, resp.into_inner()))
     }
 }

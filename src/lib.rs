@@ -29,6 +29,8 @@ pub mod segment;
 
 #[cfg(feature = "client")]
 pub mod client;
+#[cfg(all(feature = "engine", feature = "client"))]
+pub mod label;
 #[cfg(feature = "server")]
 pub mod server;
 

@@ -27,6 +27,246 @@ enum Cmd {
     Eval(EvalArgs),
     /// Serve the pipeline over HTTP and gRPC.
     Serve(ServeArgs),
+    /// Label many frames (a whole drive): KITTI label_2, per-point labels and JSON per frame;
+    /// in-process or on ryolo servers; resumable, shardable. Exit 0: all done, 1: some frames
+    /// failed (listed in the summary), 2: could not start.
+    Label(LabelArgs),
+}
+
+#[derive(Args)]
+struct LabelArgs {
+    /// KITTI-layout folder (DIR/velodyne, image_2, calib; or DIR/training/...).
+    #[arg(long)]
+    kitti: Option<PathBuf>,
+    /// Comma-separated frame ids (default: every scan in DIR/velodyne).
+    #[arg(long, value_delimiter = ',', conflicts_with = "frames_file")]
+    frames: Vec<String>,
+    /// Frame list: a line per frame, `ID` (with --kitti) or `POINTS IMAGE CALIB` (paths
+    /// relative to the list's folder); `-` reads standard input.
+    #[arg(long)]
+    frames_file: Option<PathBuf>,
+    /// Output folder (label_2/, labels/, json/, summary.json).
+    #[arg(long)]
+    out: PathBuf,
+    /// This worker's part of the sorted frame list, I/N (0-based).
+    #[arg(long, conflicts_with = "shards")]
+    shard: Option<ryolo::label::Shard>,
+    /// Number of shards; this worker's index comes from JOB_COMPLETION_INDEX (a Kubernetes
+    /// Indexed Job sets it).
+    #[arg(long, env = "RYOLO_SHARDS")]
+    shards: Option<usize>,
+    /// A ryolo server's gRPC URL (repeatable); without it the pipeline runs in-process.
+    #[arg(long = "server", value_name = "URL")]
+    servers: Vec<String>,
+    /// Frames in flight on each server's stream.
+    #[arg(long, default_value_t = 4)]
+    depth: usize,
+    /// In-process pipelines, each a thread with its own ONNX Runtime session
+    /// (default: cores / intra-threads).
+    #[arg(long)]
+    workers: Option<usize>,
+    /// Retries of a frame refused with 429/503 or lost on a broken stream, and reconnects to
+    /// a server before it is given up.
+    #[arg(long, default_value_t = 5)]
+    retries: u32,
+    /// First retry delay in ms (doubles each time).
+    #[arg(long, default_value_t = 200)]
+    backoff_ms: u64,
+    #[arg(long, default_value = "ryolo")]
+    mode: Mode,
+    #[arg(long, default_value_t = Options::default().score_threshold)]
+    score_threshold: f32,
+    /// Label frames again even if their outputs exist.
+    #[arg(long)]
+    force: bool,
+    /// No progress bar, only errors and the summary.
+    #[arg(long)]
+    quiet: bool,
+    /// One JSON line per frame on stderr instead of the progress bar.
+    #[arg(long)]
+    log_json: bool,
+    #[command(flatten)]
+    model: ModelArgs,
+}
+
+fn label_jobs(a: &LabelArgs) -> anyhow::Result<Vec<ryolo::label::Job>> {
+    use ryolo::label::{kitti_jobs, list_jobs};
+    Ok(match (&a.frames_file, &a.kitti) {
+        (Some(f), kitti) => {
+            let (text, base) = if f.as_os_str() == "-" {
+                (
+                    std::io::read_to_string(std::io::stdin())?,
+                    std::env::current_dir()?,
+                )
+            } else {
+                (
+                    std::fs::read_to_string(f)
+                        .map_err(|e| anyhow::anyhow!("--frames-file {}: {e}", f.display()))?,
+                    f.parent().map(PathBuf::from).unwrap_or_default(),
+                )
+            };
+            list_jobs(&text, &base, kitti.as_deref())?
+        }
+        (None, Some(dir)) => kitti_jobs(dir, &a.frames)?,
+        (None, None) => anyhow::bail!("give --kitti DIR, or --frames-file F"),
+    })
+}
+
+fn label_shard(a: &LabelArgs) -> anyhow::Result<ryolo::label::Shard> {
+    if let Some(s) = a.shard {
+        return Ok(s);
+    }
+    let Some(count) = a.shards else {
+        return Ok(Default::default());
+    };
+    let index = std::env::var("JOB_COMPLETION_INDEX").map_err(|_| {
+        anyhow::anyhow!("--shards {count} needs JOB_COMPLETION_INDEX (or use --shard I/N)")
+    })?;
+    format!("{index}/{count}")
+        .parse()
+        .map_err(|e: String| anyhow::anyhow!("JOB_COMPLETION_INDEX: {e}"))
+}
+
+fn label(a: LabelArgs) -> anyhow::Result<ExitCode> {
+    use ryolo::label::{self as lb, Outcome, Status};
+    let setup = |e: anyhow::Error| -> anyhow::Result<ExitCode> {
+        eprintln!("error: {e:#}");
+        Ok(ExitCode::from(2))
+    };
+    let filter =
+        tracing_subscriber::EnvFilter::try_from_env("RYOLO_LOG").unwrap_or_else(|_| "warn".into());
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .init();
+    let (jobs, shard, out) = match (|| {
+        let shard = label_shard(&a)?;
+        let jobs = shard.select(label_jobs(&a)?);
+        let out = lb::OutDir::create(&a.out)?;
+        anyhow::Ok((jobs, shard, out))
+    })() {
+        Ok(v) => v,
+        Err(e) => return setup(e),
+    };
+    let config = match a.model.config() {
+        Ok(c) => c,
+        Err(e) => return setup(e),
+    };
+    let opts = Options {
+        mode: a.mode,
+        score_threshold: a.score_threshold,
+        ..Options::default()
+    };
+    if let Err((field, msg)) = opts.validate() {
+        return setup(anyhow::anyhow!("{field}: {msg}"));
+    }
+
+    let bar = if a.quiet || a.log_json {
+        indicatif::ProgressBar::hidden()
+    } else {
+        let b = indicatif::ProgressBar::new(jobs.len() as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:30} {pos}/{len} frames  {per_sec}  ETA {eta}  {msg}",
+            )
+            .expect("template"),
+        );
+        b
+    };
+    let (log_json, quiet) = (a.log_json, a.quiet);
+    let report = {
+        let bar = bar.clone();
+        move |o: &Outcome| {
+            bar.inc(1);
+            if log_json {
+                let (status, objects, ms, error) = match &o.status {
+                    Status::Done { objects, ms } => ("labelled", Some(objects), Some(ms), None),
+                    Status::Skipped => ("skipped", None, None, None),
+                    Status::Failed(e) => ("failed", None, None, Some(e)),
+                };
+                eprintln!(
+                    "{}",
+                    serde_json::json!({"frame": o.id, "status": status, "objects": objects, "ms": ms, "attempts": o.attempts, "error": error})
+                );
+            } else if let Status::Failed(e) = &o.status {
+                if quiet {
+                    eprintln!("frame {} failed: {e}", o.id);
+                } else {
+                    bar.println(format!("frame {} failed: {e}", o.id));
+                }
+            }
+        }
+    };
+    let t0 = std::time::Instant::now();
+    let (todo, mut outcomes) = lb::pending(jobs, &out, a.force, &report);
+    let backend;
+    if a.servers.is_empty() {
+        backend = "in-process".to_string();
+        let cores = std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1);
+        let workers = a
+            .workers
+            .unwrap_or((cores / a.model.intra_threads.max(1)).max(1))
+            .clamp(1, todo.len().max(1));
+        let mut pipelines = Vec::new();
+        if !todo.is_empty() {
+            for _ in 0..workers {
+                match Pipeline::load(&a.model.yolox(), config.clone()) {
+                    Ok(p) => pipelines.push(p),
+                    Err(e) => return setup(e.into()),
+                }
+            }
+        }
+        outcomes.extend(lb::run_local(
+            &todo,
+            &out,
+            pipelines,
+            &opts,
+            &config.limits,
+            &report,
+        ));
+    } else {
+        backend = a.servers.join(",");
+        let cfg = lb::RemoteConfig {
+            servers: a.servers.clone(),
+            depth: a.depth,
+            retries: a.retries,
+            backoff: std::time::Duration::from_millis(a.backoff_ms),
+        };
+        let rt = tokio::runtime::Runtime::new()?;
+        let out = std::sync::Arc::new(out.clone());
+        outcomes.extend(rt.block_on(lb::run_remote(
+            todo,
+            out,
+            cfg,
+            opts,
+            std::sync::Arc::new(report),
+        )));
+    }
+    bar.finish_and_clear();
+    let summary = lb::Summary::new(shard, backend, &outcomes, t0.elapsed());
+    let json = serde_json::to_string_pretty(&summary)?;
+    out.atomic_write(
+        &out.root.join(lb::Summary::file_name(shard)),
+        json.as_bytes(),
+    )?;
+    println!("{json}");
+    if !quiet {
+        eprintln!(
+            "{} labelled, {} skipped, {} failed in {:.1} s ({:.2} frames/s)",
+            summary.labelled,
+            summary.skipped,
+            summary.failed,
+            summary.elapsed_s,
+            summary.frames_per_s
+        );
+    }
+    Ok(if summary.failed > 0 {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    })
 }
 
 #[derive(Args)]
@@ -282,12 +522,13 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match cli.cmd {
-        Cmd::Detect(a) => detect(a),
-        Cmd::Eval(a) => eval(a),
-        Cmd::Serve(a) => serve(a),
+        Cmd::Detect(a) => detect(a).map(|_| ExitCode::SUCCESS),
+        Cmd::Eval(a) => eval(a).map(|_| ExitCode::SUCCESS),
+        Cmd::Serve(a) => serve(a).map(|_| ExitCode::SUCCESS),
+        Cmd::Label(a) => label(a),
     };
     match r {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE

@@ -99,8 +99,13 @@ impl ApiError {
         }
     }
 
+    /// The gRPC status, with the HTTP-style status in `ryolo-status` metadata: gRPC codes
+    /// are coarser (RESOURCE_EXHAUSTED is both "too large" and "overloaded") and clients must
+    /// know which of the two to retry.
     pub fn to_status(&self) -> tonic::Status {
-        tonic::Status::new(self.grpc_code(), self.message())
+        let mut md = tonic::metadata::MetadataMap::new();
+        md.insert("ryolo-status", self.status().as_u16().into());
+        tonic::Status::with_metadata(self.grpc_code(), self.message(), md)
     }
 
     pub fn to_proto(&self) -> crate::proto::Error {

@@ -70,7 +70,12 @@ fn to_proto(frame_id: String, r: &api::DetectResult) -> proto::DetectResponse {
             .map(|(k, v)| (k.to_string(), *v))
             .collect(),
         point_labels: r.point_labels.clone().unwrap_or_default(),
-        result_json: serde_json::to_string(r).unwrap_or_default(),
+        // The labels travel once, as bytes: the JSON copy would be ~4 bytes a point.
+        result_json: serde_json::to_string(&api::DetectResult {
+            point_labels: None,
+            ..r.clone()
+        })
+        .unwrap_or_default(),
         error: None,
     }
 }

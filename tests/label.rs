@@ -1,0 +1,354 @@
+//! `ryolo label` as a fleet user runs it: the real binary on real KITTI frames, in-process and
+//! against a real server on loopback; resume, kill -9, shards, unreachable servers.
+
+mod common;
+
+use ryolo::api::{label, DetectResult};
+use ryolo::frame::parse_labels;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+fn bin(a: &common::Assets) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_ryolo"));
+    c.env("RYOLO_MODEL", &a.model)
+        .env("ORT_DYLIB_PATH", &a.ort_lib)
+        .env_remove("JOB_COMPLETION_INDEX")
+        .env_remove("RYOLO_SHARDS");
+    c
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("ryolo-label-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn run(c: &mut Command) -> (Output, serde_json::Value) {
+    let out = c.output().expect("ryolo runs");
+    let summary = serde_json::from_slice(&out.stdout).unwrap_or_default();
+    (out, summary)
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn files(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+/// Every finished frame (JSON present) has all three outputs, each complete and readable;
+/// returns the finished ids.
+fn check_outputs(a: &common::Assets, out: &Path) -> Vec<String> {
+    let mut ids = Vec::new();
+    for f in files(&out.join("json")) {
+        let id = f
+            .strip_suffix(".json")
+            .expect("only .json files")
+            .to_string();
+        let r: DetectResult =
+            serde_json::from_slice(&std::fs::read(out.join("json").join(&f)).unwrap())
+                .unwrap_or_else(|e| panic!("{f}: {e}"));
+        let lines = std::fs::read_to_string(out.join("label_2").join(format!("{id}.txt"))).unwrap();
+        let labels = parse_labels(&lines).unwrap_or_else(|e| panic!("{id}: {e}"));
+        let detected = r.objects.iter().filter(|o| o.score.is_some()).count();
+        assert!(labels.len() <= detected, "{id}: a line per detected object");
+        let points = std::fs::read(out.join("labels").join(format!("{id}.label"))).unwrap();
+        let scan = std::fs::metadata(a.paths(&id).velodyne).unwrap().len() as usize;
+        assert_eq!(points.len(), scan / 16, "{id}: one label byte per point");
+        assert!(points.iter().all(|&v| v <= label::OTHER));
+        ids.push(id);
+    }
+    ids
+}
+
+#[test]
+fn labels_frames_in_process_resumes_and_survives_kill() {
+    let Some(a) = common::assets() else { return };
+    let out = tmp("local");
+    let frames = "000008,000142,000001";
+    let (o, s) = run(bin(&a)
+        .args(["label", "--quiet", "--workers", "2", "--frames", frames])
+        .arg("--kitti")
+        .arg(&a.kitti)
+        .arg("--out")
+        .arg(&out));
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(s["labelled"], 3, "{s}");
+    assert_eq!(check_outputs(&a, &out), ["000001", "000008", "000142"]);
+    assert_eq!(files(&out.join(".tmp")), Vec::<String>::new());
+
+    // The KITTI lines are the detector's cars: most of 000008's labelled cars are there.
+    let mine =
+        parse_labels(&std::fs::read_to_string(out.join("label_2/000008.txt")).unwrap()).unwrap();
+    let gt = a.paths("000008").labels().unwrap();
+    let gt_cars: Vec<_> = gt.iter().filter(|g| g.kind == "Car").collect();
+    let found = gt_cars
+        .iter()
+        .filter(|g| {
+            mine.iter()
+                .any(|m| m.kind == "Car" && common::iou(&m.bbox, &g.bbox) >= 0.5)
+        })
+        .count();
+    assert!(found >= 5, "{found} of {} cars", gt_cars.len());
+    // 3D fields: fused cars carry a camera-frame location in front of the camera.
+    assert!(mine
+        .iter()
+        .filter(|m| m.kind == "Car")
+        .any(|m| m.location[2] > 2.0 && m.dimensions[2] > 1.0));
+    // Points of the nearest car's box carry the car label.
+    let labels = std::fs::read(out.join("labels/000008.label")).unwrap();
+    let cars = labels.iter().filter(|&&v| v == label::CAR).count();
+    assert!(cars > 500, "{cars} car points");
+
+    // A rerun skips every finished frame and rewrites nothing.
+    let before = std::fs::metadata(out.join("json/000008.json"))
+        .unwrap()
+        .modified()
+        .unwrap();
+    let (o, s) = run(bin(&a)
+        .args(["label", "--quiet", "--frames", frames])
+        .arg("--kitti")
+        .arg(&a.kitti)
+        .arg("--out")
+        .arg(&out));
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        (s["labelled"].as_u64(), s["skipped"].as_u64()),
+        (Some(0), Some(3)),
+        "{s}"
+    );
+    let after = std::fs::metadata(out.join("json/000008.json"))
+        .unwrap()
+        .modified()
+        .unwrap();
+    assert_eq!(before, after);
+
+    // kill -9 in the middle of a whole drive: what is there is whole, a rerun finishes it.
+    let all = tmp("kill");
+    let mut child = bin(&a)
+        .args(["label", "--quiet", "--workers", "1"])
+        .arg("--kitti")
+        .arg(&a.kitti)
+        .arg("--out")
+        .arg(&all)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while files(&all.join("json")).len() < 3 && t0.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let partial = check_outputs(&a, &all);
+    assert!(
+        partial.len() >= 3 && partial.len() < 22,
+        "{} finished before the kill",
+        partial.len()
+    );
+    let (o, s) = run(bin(&a)
+        .args(["label", "--quiet"])
+        .arg("--kitti")
+        .arg(&a.kitti)
+        .arg("--out")
+        .arg(&all));
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(s["skipped"].as_u64(), Some(partial.len() as u64), "{s}");
+    assert_eq!(
+        s["labelled"].as_u64(),
+        Some(22 - partial.len() as u64),
+        "{s}"
+    );
+    assert_eq!(check_outputs(&a, &all).len(), 22);
+
+    // A frame that fails is reported and the others are labelled; exit code 1.
+    let (o, s) = run(bin(&a)
+        .args(["label", "--quiet", "--frames", "000008,999999"])
+        .arg("--kitti")
+        .arg(&a.kitti)
+        .arg("--out")
+        .arg(&out));
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert_eq!(s["failed"], 1, "{s}");
+    assert!(
+        s["failures"][0]["error"]
+            .as_str()
+            .unwrap()
+            .contains("999999.bin"),
+        "{s}"
+    );
+    assert!(stderr(&o).contains("frame 999999 failed"), "{}", stderr(&o));
+
+    for d in [out, all] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
+
+#[test]
+fn shards_split_a_drive_without_overlap_or_gap() {
+    let Some(a) = common::assets() else { return };
+    let out = tmp("shards");
+    let frames = "000001,000008,000142,000002,000003";
+    let mut labelled = 0;
+    for i in 0..3 {
+        let mut c = bin(&a);
+        c.args(["label", "--quiet", "--frames", frames])
+            .arg("--kitti")
+            .arg(&a.kitti)
+            .arg("--out")
+            .arg(&out);
+        // Shard 2 comes the way a Kubernetes Indexed Job gives it.
+        if i == 2 {
+            c.args(["--shards", "3"]).env("JOB_COMPLETION_INDEX", "2");
+        } else {
+            c.arg("--shard").arg(format!("{i}/3"));
+        }
+        let (o, s) = run(&mut c);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert_eq!(s["skipped"], 0, "shards overlap: {s}");
+        labelled += s["labelled"].as_u64().unwrap();
+        assert!(out.join(format!("summary-{i}-of-3.json")).is_file());
+    }
+    assert_eq!(labelled, 5);
+    assert_eq!(check_outputs(&a, &out).len(), 5);
+
+    // Setup errors exit 2 with the reason.
+    for args in [
+        vec!["--shard", "3/3"],
+        vec!["--shards", "2"],
+        vec!["--frames", "000001,000001"],
+    ] {
+        let (o, _) = run(bin(&a)
+            .arg("label")
+            .args(&args)
+            .arg("--kitti")
+            .arg(&a.kitti)
+            .arg("--out")
+            .arg(&out));
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        let e = stderr(&o);
+        assert!(
+            e.contains("shard") || e.contains("JOB_COMPLETION_INDEX") || e.contains("listed twice"),
+            "{args:?}: {e}"
+        );
+    }
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn labels_on_servers_over_grpc_streams() {
+    let Some(a) = common::assets() else { return };
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let cfg = ryolo::server::ServerConfig {
+        http_addr: "127.0.0.1:0".parse().unwrap(),
+        grpc_addr: "127.0.0.1:0".parse().unwrap(),
+        workers: 2,
+        queue: 4,
+        max_body_bytes: 32 << 20,
+        default_timeout_ms: 30_000,
+        model: a.yolox(),
+        pipeline: Default::default(),
+    };
+    let (grpc, stop, task) = rt.block_on(async {
+        let bound = ryolo::server::Bound::bind(&cfg).await.unwrap();
+        let grpc = format!("http://{}", bound.grpc.local_addr().unwrap());
+        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+        let task = tokio::spawn(ryolo::server::serve(cfg, bound, async move {
+            let _ = rx.await;
+        }));
+        (grpc, tx, task)
+    });
+    let frames = "000001,000008,000142,000002";
+    let remote = tmp("remote");
+    // One server is down: its lane gives up, the live one labels every frame.
+    let (o, s) = run(bin(&a)
+        .args([
+            "label",
+            "--log-json",
+            "--retries",
+            "2",
+            "--backoff-ms",
+            "20",
+            "--frames",
+            frames,
+        ])
+        .args(["--server", "http://127.0.0.1:1", "--server", &grpc])
+        .arg("--kitti")
+        .arg(&a.kitti)
+        .arg("--out")
+        .arg(&remote));
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(s["labelled"], 4, "{s}");
+    let log: Vec<serde_json::Value> = stderr(&o)
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .filter(|v: &serde_json::Value| v.get("frame").is_some())
+        .collect();
+    assert_eq!(log.len(), 4, "a JSON log line per frame: {}", stderr(&o));
+    assert!(log.iter().all(|v| v["status"] == "labelled"));
+
+    // The same frames in-process give the same labels.
+    let local = tmp("remote-local");
+    let (o, _) = run(bin(&a)
+        .args(["label", "--quiet", "--frames", frames])
+        .arg("--kitti")
+        .arg(&a.kitti)
+        .arg("--out")
+        .arg(&local));
+    assert!(o.status.success(), "{}", stderr(&o));
+    for id in check_outputs(&a, &remote) {
+        for f in [format!("labels/{id}.label"), format!("label_2/{id}.txt")] {
+            assert_eq!(
+                std::fs::read(remote.join(&f)).unwrap(),
+                std::fs::read(local.join(&f)).unwrap(),
+                "{f}"
+            );
+        }
+    }
+
+    // No server reachable: every frame fails with the reason, exit 1, no hang.
+    let dead = tmp("dead");
+    let t0 = Instant::now();
+    let (o, s) = run(bin(&a)
+        .args([
+            "label",
+            "--quiet",
+            "--retries",
+            "1",
+            "--backoff-ms",
+            "10",
+            "--frames",
+            frames,
+        ])
+        .args(["--server", "http://127.0.0.1:1"])
+        .arg("--kitti")
+        .arg(&a.kitti)
+        .arg("--out")
+        .arg(&dead));
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert_eq!(s["failed"], 4, "{s}");
+    assert!(
+        s["failures"][0]["error"]
+            .as_str()
+            .unwrap()
+            .contains("no server"),
+        "{s}"
+    );
+    assert!(t0.elapsed() < Duration::from_secs(20));
+
+    stop.send(()).unwrap();
+    rt.block_on(task).unwrap().unwrap();
+    for d in [remote, local, dead] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}

@@ -4,6 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/setup.sh
+./scripts/dev-tools.sh
 export ORT_DYLIB_PATH="$PWD/.local/lib/libonnxruntime.so"
 export RYOLO_MODEL="$PWD/.local/models/yolox_nano.onnx"
 cargo test --workspace --all-targets "$@"

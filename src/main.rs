@@ -31,6 +31,45 @@ enum Cmd {
     /// in-process or on ryolo servers; resumable, shardable. Exit 0: all done, 1: some frames
     /// failed (listed in the summary), 2: could not start.
     Label(LabelArgs),
+    /// Exit 0 if a ryolo server answers ready (for container HEALTHCHECKs: no curl needed).
+    Healthcheck(HealthArgs),
+}
+
+#[derive(Args)]
+struct HealthArgs {
+    /// URL to GET; success is HTTP 200.
+    #[arg(
+        long,
+        env = "RYOLO_HEALTH_URL",
+        default_value = "http://127.0.0.1:8080/readyz"
+    )]
+    url: String,
+    #[arg(long, default_value_t = 2000)]
+    timeout_ms: u64,
+}
+
+fn healthcheck(a: HealthArgs) -> anyhow::Result<ExitCode> {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    let r = rt.block_on(async {
+        reqwest::Client::new()
+            .get(&a.url)
+            .timeout(std::time::Duration::from_millis(a.timeout_ms))
+            .send()
+            .await
+    });
+    match r {
+        Ok(r) if r.status().is_success() => Ok(ExitCode::SUCCESS),
+        Ok(r) => {
+            eprintln!("{}: HTTP {}", a.url, r.status());
+            Ok(ExitCode::FAILURE)
+        }
+        Err(e) => {
+            eprintln!("{}: {e}", a.url);
+            Ok(ExitCode::FAILURE)
+        }
+    }
 }
 
 #[derive(Args)]
@@ -526,6 +565,7 @@ fn main() -> ExitCode {
         Cmd::Eval(a) => eval(a).map(|_| ExitCode::SUCCESS),
         Cmd::Serve(a) => serve(a).map(|_| ExitCode::SUCCESS),
         Cmd::Label(a) => label(a),
+        Cmd::Healthcheck(a) => healthcheck(a),
     };
     match r {
         Ok(code) => code,

@@ -357,6 +357,50 @@ async fn http_detects_and_refuses_bad_input() {
     } else {
         eprintln!("promtool not installed: metrics lint skipped");
     }
+    // The Grafana dashboard and the alerts only use metrics and labels this server exports.
+    for f in [
+        "deploy/grafana/dashboards/ryolo.json",
+        "deploy/prometheus/alerts.yml",
+    ] {
+        let text =
+            std::fs::read_to_string(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(f))
+                .unwrap();
+        let mut names = 0;
+        for (i, _) in text.match_indices("ryolo_") {
+            let name: String = text[i..]
+                .chars()
+                .take_while(|c| c.is_ascii_lowercase() || *c == '_')
+                .collect();
+            let family = ["_bucket", "_sum", "_count"]
+                .iter()
+                .find_map(|s| name.strip_suffix(s))
+                .unwrap_or(&name);
+            assert!(
+                m.contains(&format!("# TYPE {family} ")),
+                "{f} uses {name}, not exported"
+            );
+            names += 1;
+        }
+        assert!(names >= 4, "{f}: {names} metrics");
+        for (i, _) in text.match_indices(['{', '(']) {
+            // Label names in selectors and `by (...)`.
+            let rest = &text[i + 1..];
+            let label: String = rest
+                .chars()
+                .take_while(|c| c.is_ascii_lowercase() || *c == '_')
+                .collect();
+            let after = &rest[label.len()..];
+            if ["=~", "=\"", "=\\\""]
+                .iter()
+                .any(|op| after.starts_with(op))
+            {
+                assert!(
+                    m.contains(&format!("{label}=\"")),
+                    "{f} selects on label {label}, not exported"
+                );
+            }
+        }
+    }
     // Info and OpenAPI.
     let info: serde_json::Value = c
         .get(format!("{}/v1/info", srv.http))

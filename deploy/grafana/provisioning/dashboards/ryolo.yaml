@@ -1,0 +1,7 @@
+apiVersion: 1
+providers:
+  - name: ryolo
+    type: file
+    disableDeletion: true
+    options:
+      path: /var/lib/grafana/dashboards

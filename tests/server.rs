@@ -189,8 +189,8 @@ async fn http_detects_and_refuses_bad_input() {
             c.post(&url)
                 .multipart(form(&a, "000008"))
                 .header("x-request-timeout-ms", "0"),
-            504,
-            "deadline",
+            400,
+            "x-request-timeout-ms: 0",
         ),
         (
             c.post(&url).multipart(
@@ -586,3 +586,40 @@ async fn grpc_detect_stream_and_health() {
 }
 
 use futures::StreamExt;
+
+/// schemathesis (scripts/dev-tools.sh) against the running server's own /openapi.json: no
+/// 5xx, every status, content type, header and body as documented, negative data refused.
+/// (`positive_data_acceptance` is left out: a schema cannot say what a valid LiDAR scan is,
+/// so "schema-valid" random bytes are rightly refused.)
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn schemathesis_finds_no_server_error_or_schema_break() {
+    let Some(a) = common::assets() else { return };
+    let st = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(".local/venv/bin/st");
+    if !st.is_file() {
+        let msg = "schemathesis not installed (run scripts/dev-tools.sh)";
+        assert!(std::env::var("CI").as_deref() != Ok("true"), "{msg}");
+        eprintln!("SKIPPED: {msg}");
+        return;
+    }
+    let srv = start(&a, 2, 8, 4 << 20).await;
+    let url = format!("{}/openapi.json", srv.http);
+    // A blocking child process: run it off the runtime threads that serve the requests.
+    let out = tokio::task::spawn_blocking(move || {
+        std::process::Command::new(&st)
+            .args(["run", &url, "--checks", "all"])
+            .args(["--exclude-checks", "positive_data_acceptance"])
+            .args(["--max-examples", "60", "--workers", "2", "--no-color"])
+            .output()
+            .unwrap()
+    })
+    .await
+    .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "schemathesis failed:\n{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("passed"), "{text}");
+    srv.stop().await;
+}

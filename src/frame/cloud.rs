@@ -10,6 +10,28 @@ pub struct PointCloud {
 impl PointCloud {
     /// Parses a KITTI velodyne `.bin`: float32 little-endian `x, y, z, reflectance`, 16 bytes a point.
     pub fn from_kitti_bin(bytes: &[u8], max_points: usize) -> Result<PointCloud> {
+        let n = Self::check_kitti_bin_size(bytes, max_points)?;
+        let mut points = Vec::with_capacity(n);
+        for (i, chunk) in bytes.chunks_exact(16).enumerate() {
+            let f = |k: usize| f32::from_le_bytes(chunk[4 * k..4 * k + 4].try_into().unwrap());
+            let p = [f(0), f(1), f(2), f(3)];
+            if let Some(k) = p.iter().position(|v| !v.is_finite()) {
+                return Err(Error::invalid(
+                    "points",
+                    format!(
+                        "point {i} has a non-finite {} ({})",
+                        ["x", "y", "z", "reflectance"][k],
+                        p[k]
+                    ),
+                ));
+            }
+            points.push(p);
+        }
+        Ok(PointCloud { points })
+    }
+
+    /// The size checks of `from_kitti_bin` alone (no pass over the values): the point count.
+    pub fn check_kitti_bin_size(bytes: &[u8], max_points: usize) -> Result<usize> {
         if bytes.is_empty() {
             return Err(Error::invalid("points", "empty point cloud (0 bytes)"));
         }
@@ -30,23 +52,7 @@ impl PointCloud {
                 max_points as u64,
             ));
         }
-        let mut points = Vec::with_capacity(n);
-        for (i, chunk) in bytes.chunks_exact(16).enumerate() {
-            let f = |k: usize| f32::from_le_bytes(chunk[4 * k..4 * k + 4].try_into().unwrap());
-            let p = [f(0), f(1), f(2), f(3)];
-            if let Some(k) = p.iter().position(|v| !v.is_finite()) {
-                return Err(Error::invalid(
-                    "points",
-                    format!(
-                        "point {i} has a non-finite {} ({})",
-                        ["x", "y", "z", "reflectance"][k],
-                        p[k]
-                    ),
-                ));
-            }
-            points.push(p);
-        }
-        Ok(PointCloud { points })
+        Ok(n)
     }
 
     pub fn from_points(points: Vec<[f32; 4]>) -> PointCloud {

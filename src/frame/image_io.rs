@@ -6,6 +6,24 @@ use std::io::Cursor;
 /// `max_pixels` before any pixel is decoded, and the decoder's own allocation limit is set too,
 /// so a small file that claims a huge image (a decompression bomb) is refused cheaply.
 pub fn decode_image(bytes: &[u8], max_pixels: u64) -> Result<RgbImage> {
+    let (format, w, h) = image_header(bytes, max_pixels)?;
+    let pixels = w as u64 * h as u64;
+    let mut reader = ImageReader::with_format(Cursor::new(bytes), format);
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(w);
+    limits.max_image_height = Some(h);
+    // Decoded RGBA16 is the worst case the decoder may allocate (8 bytes a pixel) plus slack.
+    limits.max_alloc = Some(pixels * 8 + (1 << 20));
+    reader.limits(limits);
+    let img = reader
+        .decode()
+        .map_err(|e| Error::invalid("image", format!("cannot decode {format:?}: {e}")))?;
+    Ok(img.into_rgb8())
+}
+
+/// Format and size from the header alone (microseconds), with the checks of `decode_image`
+/// that need no pixel: signature, PNG/JPEG, non-zero size, pixel limit.
+pub fn image_header(bytes: &[u8], max_pixels: u64) -> Result<(ImageFormat, u32, u32)> {
     if bytes.is_empty() {
         return Err(Error::invalid("image", "empty image (0 bytes)"));
     }
@@ -31,17 +49,7 @@ pub fn decode_image(bytes: &[u8], max_pixels: u64) -> Result<RgbImage> {
             max_pixels,
         ));
     }
-    let mut reader = ImageReader::with_format(Cursor::new(bytes), format);
-    let mut limits = image::Limits::default();
-    limits.max_image_width = Some(w);
-    limits.max_image_height = Some(h);
-    // Decoded RGBA16 is the worst case the decoder may allocate (8 bytes a pixel) plus slack.
-    limits.max_alloc = Some(pixels * 8 + (1 << 20));
-    reader.limits(limits);
-    let img = reader
-        .decode()
-        .map_err(|e| Error::invalid("image", format!("cannot decode {format:?}: {e}")))?;
-    Ok(img.into_rgb8())
+    Ok((format, w, h))
 }
 
 #[cfg(test)]

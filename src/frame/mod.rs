@@ -8,7 +8,7 @@ mod labels;
 
 pub use calib::Calib;
 pub use cloud::PointCloud;
-pub use image_io::decode_image;
+pub use image_io::{decode_image, image_header};
 pub use labels::{parse_labels, LabelObject};
 
 use crate::error::{Error, Result};
@@ -54,6 +54,15 @@ impl Frame {
         };
         frame.check()?;
         Ok(frame)
+    }
+
+    /// The checks of `from_bytes` that cost microseconds (sizes, image header, calibration,
+    /// their agreement), without decoding pixels or reading every point: a server runs them
+    /// on arrival, so a bad request is answered at once and never waits in the queue.
+    pub fn precheck(points: &[u8], image: &[u8], calib: &str, limits: &Limits) -> Result<()> {
+        PointCloud::check_kitti_bin_size(points, limits.max_points)?;
+        let (_, w, h) = image_header(image, limits.max_image_pixels)?;
+        Calib::parse(calib)?.check_image_size(w, h)
     }
 
     /// Checks that the calibration fits the image (the principal point lies inside it): a

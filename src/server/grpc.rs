@@ -80,7 +80,8 @@ fn to_proto(frame_id: String, r: &api::DetectResult) -> proto::DetectResponse {
     }
 }
 
-/// `grpc-timeout`: an integer and a unit (H M S m u n).
+/// `grpc-timeout`: an integer and a unit (H M S m u n); clamped to `MAX_TIMEOUT` (gRPC clients
+/// send huge values to mean "none").
 fn grpc_deadline(md: &tonic::metadata::MetadataMap, default_ms: u64) -> Option<Instant> {
     let parsed = md
         .get("grpc-timeout")
@@ -89,8 +90,8 @@ fn grpc_deadline(md: &tonic::metadata::MetadataMap, default_ms: u64) -> Option<I
             let (num, unit) = s.split_at(s.len().checked_sub(1)?);
             let n: u64 = num.parse().ok()?;
             Some(match unit {
-                "H" => Duration::from_secs(n * 3600),
-                "M" => Duration::from_secs(n * 60),
+                "H" => Duration::from_secs(n.saturating_mul(3600)),
+                "M" => Duration::from_secs(n.saturating_mul(60)),
                 "S" => Duration::from_secs(n),
                 "m" => Duration::from_millis(n),
                 "u" => Duration::from_micros(n),
@@ -99,8 +100,8 @@ fn grpc_deadline(md: &tonic::metadata::MetadataMap, default_ms: u64) -> Option<I
             })
         });
     match parsed {
-        Some(d) => Some(Instant::now() + d),
-        None if default_ms > 0 => Some(Instant::now() + Duration::from_millis(default_ms)),
+        Some(d) => Some(super::deadline_after(d)),
+        None if default_ms > 0 => Some(super::deadline_after(Duration::from_millis(default_ms))),
         None => None,
     }
 }
@@ -177,7 +178,7 @@ impl Ryolo for Service {
                     let t0 = Instant::now();
                     let id = req.frame_id.clone();
                     let dl = (default_ms > 0)
-                        .then(|| Instant::now() + Duration::from_millis(default_ms));
+                        .then(|| super::deadline_after(Duration::from_millis(default_ms)));
                     let r = one(&state, req, dl).await;
                     record(&state, "DetectStream", t0, r.as_ref().err());
                     Ok(r.unwrap_or_else(|e| proto::DetectResponse {

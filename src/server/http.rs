@@ -193,24 +193,28 @@ fn multipart_error(e: axum::extract::multipart::MultipartError) -> ApiError {
     }
 }
 
-/// `x-request-timeout-ms`, else the server's default.
+/// `x-request-timeout-ms` (1 ms or more; values beyond `MAX_TIMEOUT` are clamped to it), else
+/// the server's default (0: none).
 fn deadline(headers: &HeaderMap, default_ms: u64) -> Result<Option<Instant>, ApiError> {
     let ms = match headers.get("x-request-timeout-ms") {
-        Some(v) => v
-            .to_str()
-            .ok()
-            .and_then(|s| s.trim().parse::<i64>().ok())
-            .ok_or_else(|| ApiError::bad("x-request-timeout-ms", "not an integer"))?,
-        None => default_ms as i64,
+        Some(v) => {
+            let ms = v
+                .to_str()
+                .ok()
+                .and_then(|s| s.trim().parse::<i128>().ok())
+                .ok_or_else(|| ApiError::bad("x-request-timeout-ms", "not an integer"))?;
+            if ms <= 0 {
+                return Err(ApiError::bad(
+                    "x-request-timeout-ms",
+                    format!("{ms}: the timeout must be at least 1 ms"),
+                ));
+            }
+            ms.min(u64::MAX as i128) as u64
+        }
+        None if default_ms == 0 => return Ok(None),
+        None => default_ms,
     };
-    if ms == 0 && headers.get("x-request-timeout-ms").is_none() {
-        return Ok(None);
-    }
-    Ok(Some(if ms <= 0 {
-        Instant::now() - Duration::from_millis(1)
-    } else {
-        Instant::now() + Duration::from_millis(ms as u64)
-    }))
+    Ok(Some(super::deadline_after(Duration::from_millis(ms))))
 }
 
 async fn run(

@@ -11,6 +11,7 @@ use crate::detect::yolox::YoloxConfig;
 use crate::pipeline::Config as PipelineConfig;
 use std::net::SocketAddr;
 use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 #[derive(Debug, Clone)]
 pub struct ServerConfig {
@@ -167,4 +168,13 @@ pub async fn signal() {
     {
         let _ = ctrl_c.await;
     }
+}
+
+/// The longest deadline a request may ask for; longer ones are clamped (and an `Instant` that
+/// far out could overflow).
+pub const MAX_TIMEOUT: Duration = Duration::from_secs(24 * 3600);
+
+/// `now + d`, with `d` clamped to `MAX_TIMEOUT`.
+pub fn deadline_after(d: Duration) -> Instant {
+    Instant::now() + d.min(MAX_TIMEOUT)
 }

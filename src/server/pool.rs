@@ -48,6 +48,7 @@ pub struct Pool {
     pub queue: usize,
     metrics: Arc<Metrics>,
     pub model: Arc<Mutex<Option<crate::api::ModelInfo>>>,
+    limits: crate::frame::Limits,
 }
 
 impl Pool {
@@ -71,6 +72,7 @@ impl Pool {
             queue,
             metrics: metrics.clone(),
             model: Arc::new(Mutex::new(None)),
+            limits: config.limits,
         });
         let loaded = Arc::new(AtomicUsize::new(0));
         let t0 = Instant::now();
@@ -132,6 +134,7 @@ impl Pool {
             return Err(ApiError::NotReady("the model is still loading".into()));
         }
         opts.validate().map_err(|(f, m)| ApiError::bad(f, m))?;
+        crate::frame::Frame::precheck(&input.points, &input.image, &input.calib, &self.limits)?;
         if deadline.is_some_and(|d| d <= Instant::now()) {
             return Err(ApiError::DeadlineExceeded(
                 "the request's deadline had passed on arrival".into(),

@@ -2,6 +2,8 @@
 //! against a real server on loopback; resume, kill -9, shards, unreachable servers.
 
 mod common;
+#[path = "common/server.rs"]
+mod srv;
 
 use ryolo::api::{label, DetectResult};
 use ryolo::frame::parse_labels;
@@ -249,25 +251,8 @@ fn shards_split_a_drive_without_overlap_or_gap() {
 fn labels_on_servers_over_grpc_streams() {
     let Some(a) = common::assets() else { return };
     let rt = tokio::runtime::Runtime::new().unwrap();
-    let cfg = ryolo::server::ServerConfig {
-        http_addr: "127.0.0.1:0".parse().unwrap(),
-        grpc_addr: "127.0.0.1:0".parse().unwrap(),
-        workers: 2,
-        queue: 4,
-        max_body_bytes: 32 << 20,
-        default_timeout_ms: 30_000,
-        model: a.yolox(),
-        pipeline: Default::default(),
-    };
-    let (grpc, stop, task) = rt.block_on(async {
-        let bound = ryolo::server::Bound::bind(&cfg).await.unwrap();
-        let grpc = format!("http://{}", bound.grpc.local_addr().unwrap());
-        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-        let task = tokio::spawn(ryolo::server::serve(cfg, bound, async move {
-            let _ = rx.await;
-        }));
-        (grpc, tx, task)
-    });
+    let server = rt.block_on(srv::start(&a, 2, 4, 32 << 20));
+    let grpc = server.grpc.clone();
     let frames = "000001,000008,000142,000002";
     let remote = tmp("remote");
     // One server is down: its lane gives up, the live one labels every frame.
@@ -346,8 +331,7 @@ fn labels_on_servers_over_grpc_streams() {
     );
     assert!(t0.elapsed() < Duration::from_secs(20));
 
-    stop.send(()).unwrap();
-    rt.block_on(task).unwrap().unwrap();
+    rt.block_on(server.stop());
     for d in [remote, local, dead] {
         std::fs::remove_dir_all(d).unwrap();
     }

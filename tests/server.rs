@@ -1,60 +1,14 @@
 //! The real server on loopback ports, talked to with a real HTTP client and a real gRPC client.
 
 mod common;
+#[path = "common/server.rs"]
+mod srv;
 
 use ryolo::proto::ryolo_client::RyoloClient;
 use ryolo::proto::{DetectRequest, Options as PbOptions};
-use ryolo::server::{serve, Bound, ServerConfig};
 use std::time::Duration;
 
-struct Running {
-    http: String,
-    grpc: String,
-    stop: Option<tokio::sync::oneshot::Sender<()>>,
-    task: tokio::task::JoinHandle<anyhow::Result<()>>,
-}
-
-async fn start(a: &common::Assets, workers: usize, queue: usize, max_body: usize) -> Running {
-    let cfg = ServerConfig {
-        http_addr: "127.0.0.1:0".parse().unwrap(),
-        grpc_addr: "127.0.0.1:0".parse().unwrap(),
-        workers,
-        queue,
-        max_body_bytes: max_body,
-        default_timeout_ms: 30_000,
-        model: a.yolox(),
-        pipeline: Default::default(),
-    };
-    let bound = Bound::bind(&cfg).await.unwrap();
-    let http = format!("http://{}", bound.http.local_addr().unwrap());
-    let grpc = format!("http://{}", bound.grpc.local_addr().unwrap());
-    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-    let task = tokio::spawn(serve(cfg, bound, async move {
-        let _ = rx.await;
-    }));
-    let c = reqwest::Client::new();
-    for _ in 0..200 {
-        if let Ok(r) = c.get(format!("{http}/readyz")).send().await {
-            if r.status() == 200 {
-                break;
-            }
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
-    Running {
-        http,
-        grpc,
-        stop: Some(tx),
-        task,
-    }
-}
-
-impl Running {
-    async fn stop(mut self) {
-        self.stop.take().unwrap().send(()).unwrap();
-        self.task.await.unwrap().unwrap();
-    }
-}
+use srv::start;
 
 fn form(a: &common::Assets, id: &str) -> reqwest::multipart::Form {
     let (p, i, c) = a.bytes(id);

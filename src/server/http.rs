@@ -23,7 +23,10 @@ pub fn router(state: Arc<State>) -> Router {
         .route("/metrics", get(metrics))
         .route("/v1/info", get(info))
         .route("/openapi.json", get(openapi))
-        .fallback(|| async {
+        .fallback(move |req: Request| async move {
+            // Read (and drop) the body first, up to the limit: a client still sending a scan
+            // to a mistyped URL then gets the 404, not a reset connection.
+            let _ = axum::body::to_bytes(req.into_body(), limit).await;
             ApiError::bad("path", "no such route (see /openapi.json)")
                 .with_status(StatusCode::NOT_FOUND)
         })
@@ -77,12 +80,47 @@ fn b64(field: &str, s: &str) -> Result<bytes::Bytes, ApiError> {
         .map_err(|e| ApiError::bad(field, format!("invalid base64: {e}")))
 }
 
-fn parse_options(bytes: &[u8]) -> Result<Options, ApiError> {
-    serde_json::from_slice(bytes)
-        .map_err(|e| ApiError::bad("options", format!("invalid options JSON: {e}")))
+/// JSON with the path of a wrong field in the error (`options.point_labels`, not just
+/// "line 1 column 22").
+fn from_json<T: serde::de::DeserializeOwned>(bytes: &[u8], what: &str) -> Result<T, ApiError> {
+    let de = &mut serde_json::Deserializer::from_slice(bytes);
+    serde_path_to_error::deserialize(de).map_err(
+        |e: serde_path_to_error::Error<serde_json::Error>| {
+            let path = e.path().to_string();
+            // Broken or cut-off JSON is the document's fault, not the field's where it broke.
+            let broken = e.inner().is_syntax() || e.inner().is_eof();
+            let field = if broken || path == "." || path.is_empty() {
+                what.to_string()
+            } else if what == "body" {
+                path
+            } else {
+                format!("{what}.{path}")
+            };
+            let e = e.into_inner();
+            match what {
+                "body" => ApiError::bad(field, format!("invalid JSON: {e}")),
+                _ => ApiError::bad(field, format!("invalid {what} JSON: {e}")),
+            }
+        },
+    )
 }
 
-async fn bundle(req: Request) -> Result<Bundle, ApiError> {
+fn parse_options(bytes: &[u8]) -> Result<Options, ApiError> {
+    from_json(bytes, "options")
+}
+
+async fn bundle(req: Request, max_body: usize) -> Result<Bundle, ApiError> {
+    // A declared length over the limit is refused before a byte of the body is read.
+    let declared = req
+        .headers()
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok()?.parse::<u64>().ok());
+    if let Some(n) = declared.filter(|&n| n > max_body as u64) {
+        return Err(ApiError::TooLarge {
+            field: "body".into(),
+            message: format!("{n} bytes exceeds the limit of {max_body}"),
+        });
+    }
     let ct = req
         .headers()
         .get(header::CONTENT_TYPE)
@@ -131,14 +169,14 @@ async fn bundle(req: Request) -> Result<Bundle, ApiError> {
                 .unwrap_or_default(),
         })
     } else if ct.starts_with("application/json") {
-        let body = axum::body::to_bytes(req.into_body(), usize::MAX)
+        // Bounded: a chunked body with no length stops at the limit too.
+        let body = axum::body::to_bytes(req.into_body(), max_body)
             .await
             .map_err(|e| ApiError::TooLarge {
                 field: "body".into(),
-                message: e.to_string(),
+                message: format!("{e} (limit {max_body} bytes)"),
             })?;
-        let j: JsonBody = serde_json::from_slice(&body)
-            .map_err(|e| ApiError::bad("body", format!("invalid JSON: {e}")))?;
+        let j: JsonBody = from_json(&body, "body")?;
         let calib = match j.calib {
             CalibJson::Text(t) => t,
             CalibJson::Matrices {
@@ -223,8 +261,12 @@ async fn run(
     req: Request,
     want: Want,
 ) -> Result<super::pool::Reply, ApiError> {
-    let dl = deadline(headers, state.config.default_timeout_ms)?;
-    let b = bundle(req).await?;
+    // The deadline counts from arrival, but a bad header is reported after the body is read:
+    // answering before it would make the server close a connection the client is still
+    // writing to, and the client would see a reset instead of the 400.
+    let dl = deadline(headers, state.config.default_timeout_ms);
+    let b = bundle(req, state.config.max_body_bytes).await?;
+    let dl = dl?;
     state.pool.run(b.input, b.opts, want, dl).await
 }
 

@@ -1,0 +1,63 @@
+//! A real server on loopback ports for the integration tests (needs features server+client).
+#![allow(dead_code)]
+
+use super::common::Assets;
+use ryolo::server::{serve, Bound, ServerConfig};
+use std::time::Duration;
+
+pub struct Running {
+    pub http: String,
+    pub grpc: String,
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    task: tokio::task::JoinHandle<anyhow::Result<()>>,
+}
+
+pub fn config(a: &Assets, workers: usize, queue: usize, max_body: usize) -> ServerConfig {
+    ServerConfig {
+        http_addr: "127.0.0.1:0".parse().unwrap(),
+        grpc_addr: "127.0.0.1:0".parse().unwrap(),
+        workers,
+        queue,
+        max_body_bytes: max_body,
+        default_timeout_ms: 30_000,
+        model: a.yolox(),
+        pipeline: Default::default(),
+    }
+}
+
+pub async fn start(a: &Assets, workers: usize, queue: usize, max_body: usize) -> Running {
+    start_with(config(a, workers, queue, max_body)).await
+}
+
+/// Binds loopback ports, serves, and returns once /readyz says ready.
+pub async fn start_with(cfg: ServerConfig) -> Running {
+    let bound = Bound::bind(&cfg).await.unwrap();
+    let http = format!("http://{}", bound.http.local_addr().unwrap());
+    let grpc = format!("http://{}", bound.grpc.local_addr().unwrap());
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(serve(cfg, bound, async move {
+        let _ = rx.await;
+    }));
+    let c = reqwest::Client::new();
+    for _ in 0..200 {
+        if let Ok(r) = c.get(format!("{http}/readyz")).send().await {
+            if r.status() == 200 {
+                break;
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    Running {
+        http,
+        grpc,
+        stop: Some(tx),
+        task,
+    }
+}
+
+impl Running {
+    pub async fn stop(mut self) {
+        self.stop.take().unwrap().send(()).unwrap();
+        self.task.await.unwrap().unwrap();
+    }
+}

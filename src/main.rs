@@ -368,6 +368,7 @@ fn serve(a: ServeArgs) -> anyhow::Result<()> {
         default_timeout_ms: a.default_timeout_ms,
         model: a.model.yolox(),
         pipeline,
+        detector: None,
     };
     // Fail fast on a missing model or runtime, with a clear message and exit code 2.
     for (what, path) in [

@@ -15,7 +15,7 @@ pub struct Service {
     pub state: Arc<State>,
 }
 
-fn options(o: Option<proto::Options>) -> Result<Options, ApiError> {
+pub(crate) fn options(o: Option<proto::Options>) -> Result<Options, ApiError> {
     let d = Options::default();
     let Some(o) = o else { return Ok(d) };
     Ok(Options {

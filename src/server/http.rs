@@ -43,9 +43,9 @@ impl ApiError {
 }
 
 /// The parsed body: the three parts and the options.
-struct Bundle {
-    input: FrameInput,
-    opts: Options,
+pub(crate) struct Bundle {
+    pub(crate) input: FrameInput,
+    pub(crate) opts: Options,
 }
 
 /// JSON body: binary fields base64; calibration as KITTI text or as matrices.
@@ -109,7 +109,7 @@ fn parse_options(bytes: &[u8]) -> Result<Options, ApiError> {
     from_json(bytes, "options")
 }
 
-async fn bundle(req: Request, max_body: usize) -> Result<Bundle, ApiError> {
+pub(crate) async fn bundle(req: Request, max_body: usize) -> Result<Bundle, ApiError> {
     // A declared length over the limit is refused before a byte of the body is read.
     let declared = req
         .headers()

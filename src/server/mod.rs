@@ -13,6 +13,19 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+/// Builds a worker's detector instead of loading YOLOX from `ServerConfig::model`: for
+/// embedding other backends, and for fault-injection tests.
+#[derive(Clone)]
+pub struct DetectorFactory(
+    pub Arc<dyn Fn() -> crate::Result<Box<dyn crate::detect::Detector>> + Send + Sync>,
+);
+
+impl std::fmt::Debug for DetectorFactory {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("DetectorFactory")
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct ServerConfig {
     pub http_addr: SocketAddr,
@@ -24,6 +37,8 @@ pub struct ServerConfig {
     pub default_timeout_ms: u64,
     pub model: YoloxConfig,
     pub pipeline: PipelineConfig,
+    /// `None`: each worker loads YOLOX from `model`.
+    pub detector: Option<DetectorFactory>,
 }
 
 pub struct State {
@@ -64,6 +79,7 @@ pub async fn serve(
         cfg.workers,
         cfg.queue,
         cfg.model.clone(),
+        cfg.detector.clone(),
         cfg.pipeline.clone(),
         metrics.clone(),
         fatal,
@@ -177,4 +193,55 @@ pub const MAX_TIMEOUT: Duration = Duration::from_secs(24 * 3600);
 /// `now + d`, with `d` clamped to `MAX_TIMEOUT`.
 pub fn deadline_after(d: Duration) -> Instant {
     Instant::now() + d.min(MAX_TIMEOUT)
+}
+
+/// Entry points for the fuzz targets in `fuzz/`: each front end's request decoding followed by
+/// the admission checks, as a request meets them. Not a stable API.
+#[doc(hidden)]
+pub mod fuzzing {
+    use super::{grpc, http, pool};
+    use crate::frame::{Frame, Limits};
+
+    fn admit(input: &pool::FrameInput, opts: &crate::api::Options) -> Result<(), String> {
+        opts.validate().map_err(|(f, m)| format!("{f}: {m}"))?;
+        Frame::precheck(
+            &input.points,
+            &input.image,
+            &input.calib,
+            &Limits::default(),
+        )
+        .map_err(|e| e.to_string())
+    }
+
+    /// An HTTP body with its content type, through the multipart/JSON decoding.
+    pub fn http_request(content_type: &str, body: &[u8]) -> Result<(), String> {
+        thread_local! {
+            static RT: tokio::runtime::Runtime = tokio::runtime::Builder::new_current_thread()
+                .build()
+                .expect("runtime");
+        }
+        let req = axum::http::Request::builder()
+            .method("POST")
+            .uri("/v1/detect")
+            .header("content-type", content_type)
+            .body(axum::body::Body::from(body.to_vec()))
+            .map_err(|e| e.to_string())?;
+        let b = RT
+            .with(|rt| rt.block_on(http::bundle(req, 32 << 20)))
+            .map_err(|e| e.message())?;
+        admit(&b.input, &b.opts)
+    }
+
+    /// A protobuf `DetectRequest`, through prost and the option conversion.
+    pub fn grpc_request(bytes: &[u8]) -> Result<(), String> {
+        let r = <crate::proto::DetectRequest as prost::Message>::decode(bytes)
+            .map_err(|e| e.to_string())?;
+        let opts = grpc::options(r.options).map_err(|e| e.message())?;
+        let input = pool::FrameInput {
+            points: r.points.into(),
+            image: r.image.into(),
+            calib: r.calib,
+        };
+        admit(&input, &opts)
+    }
 }

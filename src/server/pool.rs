@@ -58,6 +58,7 @@ impl Pool {
         workers: usize,
         queue: usize,
         model: YoloxConfig,
+        detector: Option<super::DetectorFactory>,
         config: Config,
         metrics: Arc<Metrics>,
         on_fatal: Arc<dyn Fn(String) + Send + Sync>,
@@ -77,9 +78,10 @@ impl Pool {
         let loaded = Arc::new(AtomicUsize::new(0));
         let t0 = Instant::now();
         for k in 0..workers {
-            let (rx, model, config, metrics, pool2, loaded, fatal) = (
+            let (rx, model, detector, config, metrics, pool2, loaded, fatal) = (
                 rx.clone(),
                 model.clone(),
+                detector.clone(),
                 config.clone(),
                 metrics.clone(),
                 pool.clone(),
@@ -89,7 +91,11 @@ impl Pool {
             std::thread::Builder::new()
                 .name(format!("ryolo-worker-{k}"))
                 .spawn(move || {
-                    let mut pipeline = match Pipeline::load(&model, config) {
+                    let made = match &detector {
+                        Some(make) => (make.0)().map(|d| Pipeline::new(d, config)),
+                        None => Pipeline::load(&model, config),
+                    };
+                    let mut pipeline = match made {
                         Ok(p) => p,
                         Err(e) => return fatal(e.to_string()),
                     };

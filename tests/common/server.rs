@@ -22,6 +22,7 @@ pub fn config(a: &Assets, workers: usize, queue: usize, max_body: usize) -> Serv
         default_timeout_ms: 30_000,
         model: a.yolox(),
         pipeline: Default::default(),
+        detector: None,
     }
 }
 

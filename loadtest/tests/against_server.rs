@@ -49,6 +49,7 @@ async fn report_counts_match_the_servers_metrics() {
             intra_threads: 1,
         },
         pipeline: Default::default(),
+        detector: None,
     };
     let bound = ryolo::server::Bound::bind(&cfg).await.unwrap();
     let http = format!("http://{}", bound.http.local_addr().unwrap());

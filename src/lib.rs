@@ -29,6 +29,9 @@ pub mod segment;
 
 #[cfg(feature = "client")]
 pub mod client;
+#[cfg(feature = "server")]
+#[doc(hidden)]
+pub mod fuzzing;
 #[cfg(all(feature = "engine", feature = "client"))]
 pub mod label;
 #[cfg(feature = "server")]

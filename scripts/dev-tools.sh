@@ -3,7 +3,8 @@
 # kubernetes-validate (offline Kubernetes schemas), schemathesis (property-based API tests),
 # grpcio + grpcio-tools (examples/python, stubs generated from proto/).
 # promtool comes from Debian's `prometheus` package where apt can install it; the tests that
-# use it skip with a message when it is absent. Idempotent.
+# use it skip with a message when it is absent. cargo-deny (supply-chain check) from crates.io.
+# Idempotent.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 venv=.local/venv
@@ -20,4 +21,8 @@ if ! command -v promtool >/dev/null && [ "$(id -u)" = 0 ] && command -v apt-get 
     { apt-get update >/dev/null 2>&1 && apt-get install -y --no-install-recommends prometheus >/dev/null 2>&1; }; } ||
     say "could not install promtool; its checks will be skipped"
 fi
-say "ready: $PWD/$venv/bin"
+if ! command -v cargo-deny >/dev/null; then
+  say "installing cargo-deny (cargo install --locked: a few minutes, once)"
+  cargo install --locked --quiet cargo-deny
+fi
+say "ready: $PWD/$venv/bin, cargo-deny"

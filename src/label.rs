@@ -520,6 +520,9 @@ pub struct RemoteConfig {
     pub retries: u32,
     /// First backoff; doubles each retry.
     pub backoff: Duration,
+    /// Longest wait for the next answer on a stream before it counts as broken (a server
+    /// that hangs must not hang the run).
+    pub timeout: Duration,
 }
 
 struct Pending {
@@ -703,7 +706,16 @@ impl Lane {
                 tokio::time::sleep(Duration::from_millis(20)).await;
                 continue;
             }
-            match rx.message().await {
+            let next = match tokio::time::timeout(self.cfg.timeout, rx.message()).await {
+                Ok(m) => m,
+                Err(_) => {
+                    break Err(format!(
+                        "no answer within {} ms",
+                        self.cfg.timeout.as_millis()
+                    ))
+                }
+            };
+            match next {
                 Ok(Some(resp)) => {
                     let (p, t0) = inflight.pop_front().expect("a frame in flight");
                     if resp.frame_id != p.job.id {

@@ -111,6 +111,10 @@ struct LabelArgs {
     /// First retry delay in ms (doubles each time).
     #[arg(long, default_value_t = 200)]
     backoff_ms: u64,
+    /// Longest wait for a server's next answer before its stream counts as broken (its frames
+    /// are retried).
+    #[arg(long, default_value_t = 60_000)]
+    timeout_ms: u64,
     #[arg(long, default_value = "ryolo")]
     mode: Mode,
     #[arg(long, default_value_t = Options::default().score_threshold)]
@@ -272,6 +276,7 @@ fn label(a: LabelArgs) -> anyhow::Result<ExitCode> {
             depth: a.depth,
             retries: a.retries,
             backoff: std::time::Duration::from_millis(a.backoff_ms),
+            timeout: std::time::Duration::from_millis(a.timeout_ms),
         };
         let rt = tokio::runtime::Runtime::new()?;
         let out = std::sync::Arc::new(out.clone());

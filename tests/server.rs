@@ -577,3 +577,57 @@ async fn schemathesis_finds_no_server_error_or_schema_break() {
     assert!(text.contains("passed"), "{text}");
     srv.stop().await;
 }
+
+/// The README's Python example (grpcio, stubs generated from proto/ at start) against the
+/// running server.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn python_grpc_example_detects() {
+    let Some(a) = common::assets() else { return };
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let py = root.join(".local/venv/bin/python");
+    let has_grpc = py.is_file()
+        && std::process::Command::new(&py)
+            .args(["-c", "import grpc, grpc_tools"])
+            .status()
+            .is_ok_and(|s| s.success());
+    if !has_grpc {
+        let msg = "grpcio/grpcio-tools not installed (run scripts/dev-tools.sh)";
+        assert!(std::env::var("CI").as_deref() != Ok("true"), "{msg}");
+        eprintln!("SKIPPED: {msg}");
+        return;
+    }
+    let srv = start(&a, 1, 4, 32 << 20).await;
+    let addr = srv.grpc.trim_start_matches("http://").to_string();
+    let kitti = a
+        .paths("000008")
+        .velodyne
+        .parent()
+        .unwrap()
+        .parent()
+        .unwrap()
+        .to_path_buf();
+    let script = root.join("examples/python/detect.py");
+    let out = tokio::task::spawn_blocking(move || {
+        std::process::Command::new(&py)
+            .arg(script)
+            .args(["--server", &addr, "--frame", "000008", "--kitti"])
+            .arg(kitti)
+            .output()
+            .unwrap()
+    })
+    .await
+    .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.lines().filter(|l| l.starts_with("car ")).count() >= 5,
+        "{text}"
+    );
+    let last: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+    assert_eq!(last["frame"], "000008");
+    srv.stop().await;
+}

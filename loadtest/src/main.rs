@@ -73,6 +73,81 @@ struct Args {
     /// Allow a target that is not a loopback address.
     #[arg(long)]
     allow_remote: bool,
+    /// The server's /metrics URL: its resident memory (process_resident_memory_bytes) is
+    /// sampled during the run and reported (a soak test's leak check).
+    #[arg(long)]
+    metrics_url: Option<String>,
+    /// Seconds between memory samples.
+    #[arg(long, default_value_t = 5.0)]
+    sample_every: f64,
+    /// Budget: growth of the server's resident memory over the run, MiB (last sample minus
+    /// the first taken after the first tenth of the run, when allocators have warmed up).
+    #[arg(long, requires = "metrics_url")]
+    max_rss_growth_mb: Option<f64>,
+}
+
+/// The server's resident memory over the run.
+#[derive(Serialize, Debug, Clone, Default)]
+struct Memory {
+    /// (seconds from start, MiB)
+    samples: Vec<(f64, f64)>,
+    baseline_mb: f64,
+    last_mb: f64,
+    max_mb: f64,
+    growth_mb: f64,
+}
+
+async fn resident_mb(url: &str) -> Option<f64> {
+    let text = reqwest::get(url).await.ok()?.text().await.ok()?;
+    text.lines()
+        .find_map(|l| l.strip_prefix("process_resident_memory_bytes "))?
+        .trim()
+        .parse::<f64>()
+        .ok()
+        .map(|b| b / (1024.0 * 1024.0))
+}
+
+/// Samples until `stop` flips; returns the samples.
+async fn sample_memory(
+    url: String,
+    every: Duration,
+    stop: Arc<std::sync::atomic::AtomicBool>,
+) -> Vec<(f64, f64)> {
+    let t0 = Instant::now();
+    let mut v = Vec::new();
+    loop {
+        if let Some(mb) = resident_mb(&url).await {
+            v.push((t0.elapsed().as_secs_f64(), mb));
+        }
+        if stop.load(std::sync::atomic::Ordering::SeqCst) {
+            return v;
+        }
+        tokio::time::sleep(every).await;
+        if stop.load(std::sync::atomic::Ordering::SeqCst) {
+            // One last sample at the end of the run.
+            if let Some(mb) = resident_mb(&url).await {
+                v.push((t0.elapsed().as_secs_f64(), mb));
+            }
+            return v;
+        }
+    }
+}
+
+fn memory_report(samples: Vec<(f64, f64)>, duration: f64) -> Memory {
+    let base = samples
+        .iter()
+        .find(|(t, _)| *t >= duration / 10.0)
+        .or(samples.first())
+        .map(|s| s.1)
+        .unwrap_or(0.0);
+    let last = samples.last().map(|s| s.1).unwrap_or(0.0);
+    Memory {
+        baseline_mb: base,
+        last_mb: last,
+        max_mb: samples.iter().map(|s| s.1).fold(0.0, f64::max),
+        growth_mb: last - base,
+        samples,
+    }
 }
 
 struct Frame {
@@ -141,6 +216,9 @@ struct Report {
     budget_failures: Vec<String>,
     /// The last transport error seen, if any.
     last_error: Option<String>,
+    /// The server's resident memory, with --metrics-url.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    memory: Option<Memory>,
     #[serde(skip)]
     over_time: Vec<(f64, f64)>,
 }
@@ -242,6 +320,14 @@ async fn run_once(
     }));
     let start = Instant::now();
     let end = start + Duration::from_secs_f64(args.duration);
+    let sampling_stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let sampler = args.metrics_url.clone().map(|url| {
+        tokio::spawn(sample_memory(
+            url,
+            Duration::from_secs_f64(args.sample_every.max(0.1)),
+            sampling_stop.clone(),
+        ))
+    });
     let max = args.max_requests.unwrap_or(u64::MAX);
     let mut handles = Vec::new();
     if let Some(rate) = rate {
@@ -297,6 +383,11 @@ async fn run_once(
         h.await.ok();
     }
     let elapsed = start.elapsed().as_secs_f64();
+    sampling_stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    let memory = match sampler {
+        Some(h) => Some(memory_report(h.await.unwrap_or_default(), elapsed)),
+        None => None,
+    };
     let t = tally.lock().unwrap();
     let h = t.hist.as_ref().unwrap();
     let completed: u64 = t.status.values().sum();
@@ -337,6 +428,16 @@ async fn run_once(
     if ok == 0 {
         failures.push("no successful request".into());
     }
+    if let (Some(b), Some(m)) = (args.max_rss_growth_mb, &memory) {
+        if m.samples.len() < 2 {
+            failures.push("no memory samples from --metrics-url".into());
+        } else if m.growth_mb > b {
+            failures.push(format!(
+                "resident memory grew {:.1} MiB > {b} MiB",
+                m.growth_mb
+            ));
+        }
+    }
     Report {
         protocol: format!("{:?}", args.protocol).to_lowercase(),
         mode: args.mode.clone(),
@@ -357,6 +458,7 @@ async fn run_once(
         budget_ok: failures.is_empty(),
         budget_failures: failures,
         last_error: t.last_error.clone(),
+        memory,
         over_time: t.over_time.clone(),
     }
 }
@@ -401,6 +503,16 @@ fn table(r: &Report) -> String {
         .collect::<Vec<_>>()
         .join(", "),
     );
+    if let Some(m) = &r.memory {
+        s.push_str(&format!(
+            "\n  server memory MiB: {:.1} after warm-up, {:.1} at the end (growth {:+.1}), max {:.1}, {} samples",
+            m.baseline_mb,
+            m.last_mb,
+            m.growth_mb,
+            m.max_mb,
+            m.samples.len()
+        ));
+    }
     s.push_str(&format!(
         "\n  budget: {}\n",
         if r.budget_ok {

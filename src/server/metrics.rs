@@ -17,6 +17,23 @@ pub struct Metrics {
     pub model_load: Gauge,
     pub frames: IntCounterVec,
     pub build: IntGaugeVec,
+    /// Resident memory, read from /proc at each scrape (Linux), so soak tests and dashboards
+    /// see leaks; the standard name, as Prometheus' process collectors use it.
+    pub resident: IntGauge,
+}
+
+/// VmRSS of this process in bytes (Linux; `None` elsewhere).
+pub fn resident_bytes() -> Option<i64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let kb: i64 = s
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))?
+        .trim()
+        .trim_end_matches("kB")
+        .trim()
+        .parse()
+        .ok()?;
+    Some(kb * 1024)
 }
 
 impl Metrics {
@@ -75,6 +92,11 @@ impl Metrics {
             &["version"],
         )
         .unwrap();
+        let resident = IntGauge::new(
+            "process_resident_memory_bytes",
+            "Resident memory size in bytes",
+        )
+        .unwrap();
         for c in [
             Box::new(requests.clone()) as Box<dyn prometheus::core::Collector>,
             Box::new(latency.clone()),
@@ -86,6 +108,7 @@ impl Metrics {
             Box::new(model_load.clone()),
             Box::new(frames.clone()),
             Box::new(build.clone()),
+            Box::new(resident.clone()),
         ] {
             registry.register(c).unwrap();
         }
@@ -102,10 +125,14 @@ impl Metrics {
             model_load,
             frames,
             build,
+            resident,
         }
     }
 
     pub fn render(&self) -> String {
+        if let Some(b) = resident_bytes() {
+            self.resident.set(b);
+        }
         let mut buf = Vec::new();
         TextEncoder::new()
             .encode(&self.registry.gather(), &mut buf)

@@ -38,6 +38,27 @@ impl ClientError {
     }
 }
 
+/// Runs `attempt` until it succeeds, fails for good, or `retries` retries of retryable
+/// failures (429, 503, connection) are spent; backoff 100 ms, doubling.
+async fn with_retries<F, Fut>(retries: u32, mut attempt: F) -> Result<DetectResult, ClientError>
+where
+    F: FnMut() -> Fut,
+    Fut: std::future::Future<Output = Result<DetectResult, ClientError>>,
+{
+    let mut delay = Duration::from_millis(100);
+    let mut tries = 0;
+    loop {
+        match attempt().await {
+            Err(e) if e.retryable() && tries < retries => {
+                tries += 1;
+                tokio::time::sleep(delay).await;
+                delay *= 2;
+            }
+            other => return other,
+        }
+    }
+}
+
 #[derive(Clone, Debug)]
 pub struct HttpClient {
     base: String,
@@ -69,18 +90,7 @@ impl HttpClient {
         frame: &FrameBytes<'_>,
         options: &Options,
     ) -> Result<DetectResult, ClientError> {
-        let mut delay = Duration::from_millis(100);
-        let mut attempt = 0;
-        loop {
-            match self.detect_once(frame, options).await {
-                Err(e) if e.retryable() && attempt < self.retries => {
-                    attempt += 1;
-                    tokio::time::sleep(delay).await;
-                    delay *= 2;
-                }
-                other => return other,
-            }
-        }
+        with_retries(self.retries, || self.detect_once(frame, options)).await
     }
 
     async fn detect_once(
@@ -203,8 +213,8 @@ impl GrpcClient {
     pub async fn connect(url: impl Into<String>) -> Result<GrpcClient, ClientError> {
         let inner = proto::ryolo_client::RyoloClient::connect(url.into()).await?;
         Ok(GrpcClient {
-            // Results carry per-point labels: ~120k bytes a scan, more than tonic's 4 MB
-            // default allows for several in one message only in odd cases, so allow 64 MB.
+            // A result with point labels is ~1 byte a point plus its JSON; tonic's 4 MB default
+            // would refuse the answer for a scan near the server's point limit.
             inner: inner.max_decoding_message_size(64 << 20),
             timeout: Duration::from_secs(30),
             retries: 3,
@@ -216,9 +226,7 @@ impl GrpcClient {
         frame: &FrameBytes<'_>,
         options: &Options,
     ) -> Result<DetectResult, ClientError> {
-        let mut delay = Duration::from_millis(100);
-        let mut attempt = 0;
-        loop {
+        with_retries(self.retries, || async {
             let mut req = tonic::Request::new(proto::DetectRequest {
                 frame_id: String::new(),
                 points: frame.points.to_vec(),
@@ -227,22 +235,14 @@ impl GrpcClient {
                 options: Some(to_proto_options(options)),
             });
             req.set_timeout(self.timeout);
-            let r = self
-                .inner
+            self.inner
                 .clone()
                 .detect(req)
                 .await
                 .map_err(ClientError::from)
-                .and_then(|r| from_response(r.into_inner()));
-            match r {
-                Err(e) if e.retryable() && attempt < self.retries => {
-                    attempt += 1;
-                    tokio::time::sleep(delay).await;
-                    delay *= 2;
-                }
-                other => return other,
-            }
-        }
+                .and_then(|r| from_response(r.into_inner()))
+        })
+        .await
     }
 
     /// Opens a `DetectStream`: frames sent on the returned sender are answered, in order and

@@ -9,6 +9,7 @@ mod srv;
 use ryolo::detect::yolox::Yolox;
 use ryolo::detect::{Detector, RawDetection};
 use ryolo::server::DetectorFactory;
+use srv::form;
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::Arc;
@@ -46,12 +47,12 @@ impl Detector for Faulty {
     }
 }
 
-fn form(a: &common::Assets, id: &str) -> reqwest::multipart::Form {
-    let (p, i, c) = a.bytes(id);
-    reqwest::multipart::Form::new()
-        .part("points", reqwest::multipart::Part::bytes(p))
-        .part("image", reqwest::multipart::Part::bytes(i))
-        .part("calib", reqwest::multipart::Part::text(c))
+async fn post(c: &reqwest::Client, url: &str, a: &common::Assets) -> reqwest::Response {
+    c.post(url)
+        .multipart(form(a, "000008"))
+        .send()
+        .await
+        .unwrap()
 }
 
 async fn metric(http: &str, name: &str) -> f64 {
@@ -86,12 +87,7 @@ async fn a_panicking_or_failing_detector_fails_only_its_job() {
     for (m, n, needle) in [(PANIC, 4, "injected panic"), (FAIL, 2, "injected failure")] {
         mode.store(m, Ordering::SeqCst);
         for _ in 0..n {
-            let r = c
-                .post(&url)
-                .multipart(form(&a, "000008"))
-                .send()
-                .await
-                .unwrap();
+            let r = post(&c, &url, &a).await;
             assert_eq!(r.status(), 500);
             let body = r.text().await.unwrap();
             assert!(
@@ -103,12 +99,7 @@ async fn a_panicking_or_failing_detector_fails_only_its_job() {
     assert_eq!(metric(&server.http, "ryolo_workers").await, 2.0);
     mode.store(OK, Ordering::SeqCst);
     for _ in 0..2 {
-        let r = c
-            .post(&url)
-            .multipart(form(&a, "000008"))
-            .send()
-            .await
-            .unwrap();
+        let r = post(&c, &url, &a).await;
         assert_eq!(r.status(), 200);
         let body: ryolo::api::DetectResult = r.json().await.unwrap();
         assert!(body.objects.iter().filter(|o| o.class == "car").count() >= 5);
@@ -170,12 +161,7 @@ async fn not_ready_until_the_model_is_loaded() {
         200,
         "alive meanwhile"
     );
-    let r = c
-        .post(format!("{http}/v1/detect"))
-        .multipart(form(&a, "000008"))
-        .send()
-        .await
-        .unwrap();
+    let r = post(&c, &format!("{http}/v1/detect"), &a).await;
     assert_eq!(r.status(), 503);
     assert!(r.text().await.unwrap().contains("still loading"));
     let ch = tonic::transport::Channel::from_shared(grpc.clone())
@@ -210,12 +196,7 @@ async fn not_ready_until_the_model_is_loaded() {
         assert!(t0.elapsed() < Duration::from_secs(60), "never ready");
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
-    let r = c
-        .post(format!("{http}/v1/detect"))
-        .multipart(form(&a, "000008"))
-        .send()
-        .await
-        .unwrap();
+    let r = post(&c, &format!("{http}/v1/detect"), &a).await;
     assert_eq!(r.status(), 200);
     tx.send(()).unwrap();
     task.await.unwrap().unwrap();

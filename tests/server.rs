@@ -8,21 +8,7 @@ use ryolo::proto::ryolo_client::RyoloClient;
 use ryolo::proto::{DetectRequest, Options as PbOptions};
 use std::time::Duration;
 
-use srv::start;
-
-fn form(a: &common::Assets, id: &str) -> reqwest::multipart::Form {
-    let (p, i, c) = a.bytes(id);
-    reqwest::multipart::Form::new()
-        .part(
-            "points",
-            reqwest::multipart::Part::bytes(p).file_name("p.bin"),
-        )
-        .part(
-            "image",
-            reqwest::multipart::Part::bytes(i).file_name("i.png"),
-        )
-        .part("calib", reqwest::multipart::Part::text(c))
-}
+use srv::{form, start};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn http_detects_and_refuses_bad_input() {
@@ -557,17 +543,11 @@ async fn schemathesis_finds_no_server_error_or_schema_break() {
     }
     let srv = start(&a, 2, 8, 4 << 20).await;
     let url = format!("{}/openapi.json", srv.http);
-    // A blocking child process: run it off the runtime threads that serve the requests.
-    let out = tokio::task::spawn_blocking(move || {
-        std::process::Command::new(&st)
-            .args(["run", &url, "--checks", "all"])
-            .args(["--exclude-checks", "positive_data_acceptance"])
-            .args(["--max-examples", "60", "--workers", "2", "--no-color"])
-            .output()
-            .unwrap()
-    })
-    .await
-    .unwrap();
+    let mut cmd = std::process::Command::new(&st);
+    cmd.args(["run", &url, "--checks", "all"])
+        .args(["--exclude-checks", "positive_data_acceptance"])
+        .args(["--max-examples", "60", "--workers", "2", "--no-color"]);
+    let out = srv::output(cmd).await;
     let text = String::from_utf8_lossy(&out.stdout).into_owned();
     assert!(
         out.status.success(),
@@ -607,16 +587,11 @@ async fn python_grpc_example_detects() {
         .unwrap()
         .to_path_buf();
     let script = root.join("examples/python/detect.py");
-    let out = tokio::task::spawn_blocking(move || {
-        std::process::Command::new(&py)
-            .arg(script)
-            .args(["--server", &addr, "--frame", "000008", "--kitti"])
-            .arg(kitti)
-            .output()
-            .unwrap()
-    })
-    .await
-    .unwrap();
+    let mut cmd = std::process::Command::new(&py);
+    cmd.arg(script)
+        .args(["--server", &addr, "--frame", "000008", "--kitti"])
+        .arg(kitti);
+    let out = srv::output(cmd).await;
     let text = String::from_utf8_lossy(&out.stdout).into_owned();
     assert!(
         out.status.success(),

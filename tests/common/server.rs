@@ -62,3 +62,25 @@ impl Running {
         self.task.await.unwrap().unwrap();
     }
 }
+
+/// The multipart body of a KITTI frame, as a client uploads it.
+pub fn form(a: &Assets, id: &str) -> reqwest::multipart::Form {
+    let (p, i, c) = a.bytes(id);
+    reqwest::multipart::Form::new()
+        .part(
+            "points",
+            reqwest::multipart::Part::bytes(p).file_name("p.bin"),
+        )
+        .part(
+            "image",
+            reqwest::multipart::Part::bytes(i).file_name("i.png"),
+        )
+        .part("calib", reqwest::multipart::Part::text(c))
+}
+
+/// Runs a child process to completion off the runtime threads that serve the requests.
+pub async fn output(mut cmd: std::process::Command) -> std::process::Output {
+    tokio::task::spawn_blocking(move || cmd.output().expect("the tool runs"))
+        .await
+        .unwrap()
+}

@@ -109,6 +109,10 @@ fn parse_options(bytes: &[u8]) -> Result<Options, ApiError> {
     from_json(bytes, "options")
 }
 
+/// How far over the body limit a declared length may be and still be read (and dropped)
+/// before the 413.
+const DRAIN_SLACK: u64 = 16 << 20;
+
 pub(crate) async fn bundle(req: Request, max_body: usize) -> Result<Bundle, ApiError> {
     // A declared length over the limit is refused before a byte of the body is read.
     let declared = req
@@ -116,6 +120,12 @@ pub(crate) async fn bundle(req: Request, max_body: usize) -> Result<Bundle, ApiE
         .get(header::CONTENT_LENGTH)
         .and_then(|v| v.to_str().ok()?.parse::<u64>().ok());
     if let Some(n) = declared.filter(|&n| n > max_body as u64) {
+        // A body a little over the limit is read and dropped first, so the client (still
+        // writing it) reads the 413 instead of a reset; a far larger one is refused at once.
+        if n <= max_body as u64 + DRAIN_SLACK {
+            let mut data = req.into_body().into_data_stream();
+            while let Some(Ok(_)) = futures::StreamExt::next(&mut data).await {}
+        }
         return Err(ApiError::TooLarge {
             field: "body".into(),
             message: format!("{n} bytes exceeds the limit of {max_body}"),

@@ -149,6 +149,12 @@ pub fn filter(
     let mut background = Vec::new();
     let mut oversized = Vec::new();
     for members in found {
+        // Most components are a few stray returns: background, without computing an extent
+        // or copying their indices (the same verdict the checks below would give).
+        if members.len() < p.min_points {
+            background.extend_from_slice(&members);
+            continue;
+        }
         let mut min = [f32::INFINITY; 3];
         let mut max = [f32::NEG_INFINITY; 3];
         let mut ibox = [

@@ -3,7 +3,7 @@
 //! Each takes arbitrary bytes, must not panic, and asserts what must hold of what it accepts.
 //! Not a stable API.
 
-use crate::frame::{decode_image, parse_labels, Calib, Frame, Limits, PointCloud};
+use crate::frame::{decode_image, parse_labels, Calib, Limits, PointCloud};
 use crate::server::{grpc, http, pool};
 
 /// KITTI velodyne `.bin`.
@@ -47,15 +47,9 @@ pub fn image(data: &[u8]) {
     }
 }
 
+/// The server's own admission checks, as a request meets them.
 fn admit(input: &pool::FrameInput, opts: &crate::api::Options) {
-    if opts.validate().is_ok() {
-        let _ = Frame::precheck(
-            &input.points,
-            &input.image,
-            &input.calib,
-            &Limits::default(),
-        );
-    }
+    let _ = pool::admit(input, opts, &Limits::default());
 }
 
 const CONTENT_TYPES: [&str; 4] = [

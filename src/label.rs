@@ -537,7 +537,6 @@ struct Pending {
 struct Queue {
     waiting: Mutex<VecDeque<Pending>>,
     unfinished: AtomicUsize,
-    lanes_alive: AtomicUsize,
 }
 
 impl Queue {
@@ -577,7 +576,6 @@ pub async fn run_remote(
                 .collect(),
         ),
         unfinished: AtomicUsize::new(n),
-        lanes_alive: AtomicUsize::new(cfg.servers.len()),
     });
     let results = Arc::new(Mutex::new(Vec::with_capacity(n)));
     let opts = Options {
@@ -671,7 +669,6 @@ impl Lane {
                 }
             }
         }
-        self.queue.lanes_alive.fetch_sub(1, Ordering::SeqCst);
     }
 
     /// Streams frames until the work is done (Ok) or the connection fails (Err, with every

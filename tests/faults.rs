@@ -56,12 +56,7 @@ async fn post(c: &reqwest::Client, url: &str, a: &common::Assets) -> reqwest::Re
 }
 
 async fn metric(http: &str, name: &str) -> f64 {
-    let m = reqwest::get(format!("{http}/metrics"))
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let m = srv::metrics_text(http).await;
     m.lines()
         .find(|l| l.starts_with(&format!("{name} ")))
         .and_then(|l| l.rsplit(' ').next()?.parse().ok())

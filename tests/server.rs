@@ -249,14 +249,7 @@ async fn http_detects_and_refuses_bad_input() {
     assert_eq!(r.status(), 200);
 
     // Metrics parse and count what was sent.
-    let m = c
-        .get(format!("{}/metrics", srv.http))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let m = srv::metrics_text(&srv.http).await;
     let count = |status: &str| -> u64 {
         m.lines()
             .filter(|l| {
@@ -395,14 +388,7 @@ async fn overload_gets_fast_429s_and_shutdown_drains() {
         }
     }
     assert!(ok >= 1 && refused >= 1, "ok {ok}, refused {refused}");
-    let m = c
-        .get(format!("{}/metrics", srv.http))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let m = srv::metrics_text(&srv.http).await;
     assert!(
         m.contains(&format!(
             "ryolo_rejections_total{{reason=\"overloaded\"}} {refused}"

@@ -105,14 +105,7 @@ async fn report_counts_match_the_servers_metrics() {
     assert!(rep["server_stages_ms"]["inference"].as_f64().unwrap() > 0.0);
     assert_eq!(code, Some(0), "no budget given: exit 0");
 
-    let m = c
-        .get(format!("{http}/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let m = metrics_text(&c, &http).await;
     assert_eq!(metric_sum(&m, "ryolo_requests_total", "status=\"200\""), ok);
     assert_eq!(
         metric_sum(&m, "ryolo_requests_total", "status=\"429\""),
@@ -143,14 +136,7 @@ async fn report_counts_match_the_servers_metrics() {
     assert_eq!(rep["sent"].as_u64().unwrap(), 6);
     assert_eq!(rep["status"]["200"].as_u64().unwrap(), 6);
     assert_eq!(code, Some(1));
-    let m = c
-        .get(format!("{http}/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let m = metrics_text(&c, &http).await;
     assert_eq!(
         metric_sum(
             &m,
@@ -174,4 +160,14 @@ async fn report_counts_match_the_servers_metrics() {
 
     tx.send(()).unwrap();
     server.await.unwrap().unwrap();
+}
+
+async fn metrics_text(c: &reqwest::Client, http: &str) -> String {
+    c.get(format!("{http}/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap()
 }

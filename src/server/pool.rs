@@ -40,6 +40,19 @@ struct Job {
     reply: oneshot::Sender<Result<Reply, ApiError>>,
 }
 
+/// The checks a request passes before it may wait in the queue: its options, and the parts'
+/// sizes, image header and calibration (microseconds; the pixels and points are decoded on
+/// the worker).
+pub fn admit(
+    input: &FrameInput,
+    opts: &Options,
+    limits: &crate::frame::Limits,
+) -> Result<(), ApiError> {
+    opts.validate().map_err(|(f, m)| ApiError::bad(f, m))?;
+    crate::frame::Frame::precheck(&input.points, &input.image, &input.calib, limits)?;
+    Ok(())
+}
+
 pub struct Pool {
     tx: Mutex<Option<SyncSender<Job>>>,
     ready: Arc<AtomicBool>,
@@ -139,8 +152,7 @@ impl Pool {
         if !self.is_ready() {
             return Err(ApiError::NotReady("the model is still loading".into()));
         }
-        opts.validate().map_err(|(f, m)| ApiError::bad(f, m))?;
-        crate::frame::Frame::precheck(&input.points, &input.image, &input.calib, &self.limits)?;
+        admit(&input, &opts, &self.limits)?;
         if deadline.is_some_and(|d| d <= Instant::now()) {
             return Err(ApiError::DeadlineExceeded(
                 "the request's deadline had passed on arrival".into(),

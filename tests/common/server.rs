@@ -84,3 +84,13 @@ pub async fn output(mut cmd: std::process::Command) -> std::process::Output {
         .await
         .unwrap()
 }
+
+/// The server's /metrics text.
+pub async fn metrics_text(http: &str) -> String {
+    reqwest::get(format!("{http}/metrics"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap()
+}

@@ -35,13 +35,14 @@ fn bench(c: &mut Criterion) {
     g.bench_function("fov_with_rings", |b| {
         b.iter(|| segment::fov::crop_with_rings(black_box(pts), &frame.calib, w, h, &p))
     });
-    let view = segment::fov::crop(pts, &r.ring, &frame.calib, w, h, &p);
+    // The view as the pipeline has it: sorted by ring and azimuth.
+    let (view, n_rings) = segment::fov::crop_with_rings(pts, &frame.calib, w, h, &p);
     g.bench_function("ground", |b| {
         b.iter(|| ground::remove_ground(black_box(&view), &p))
     });
     let (_, gmask) = ground::remove_ground(&view, &p);
     g.bench_function("clusters", |b| {
-        b.iter(|| segment::cluster::cluster(black_box(&view), &gmask, r.count, &p))
+        b.iter(|| segment::cluster::cluster(black_box(&view), &gmask, n_rings, &p))
     });
     g.bench_function("whole_segmentation", |b| {
         b.iter(|| segment::segment(black_box(pts), &frame.calib, w, h, &p))

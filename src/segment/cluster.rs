@@ -40,44 +40,112 @@ fn close(a: &ViewPoint, b: &ViewPoint, p: &Params) -> bool {
     dx * dx + dy * dy + dz * dz < thr * thr
 }
 
-/// Returns the clusters as lists of view-point indices.
-pub fn cluster(view: &[ViewPoint], ground: &[bool], n_rings: usize, p: &Params) -> Vec<Vec<u32>> {
-    let n_rings = n_rings.max(1);
-    // Counting sort of the non-ground returns by ring.
-    let mut start = vec![0usize; n_rings + 1];
-    for (vp, g) in view.iter().zip(ground) {
-        if !g {
-            start[(vp.ring as usize).min(n_rings - 1) + 1] += 1;
+/// A set of view returns grouped by ring, each ring in azimuth order: what the per-ring
+/// segmentation and the cross-ring merge walk.
+#[derive(Debug, Clone)]
+pub struct RingOrder {
+    /// View indices; ring r is `order[start[r]..start[r + 1]]`.
+    order: Vec<u32>,
+    start: Vec<usize>,
+}
+
+impl RingOrder {
+    /// The view returns not flagged in `skip` (e.g. ground). `crop_with_rings` gives a view
+    /// sorted by ring and azimuth, so the counting sort keeps each ring in order and the
+    /// per-ring check finds nothing to do; any other view is sorted here.
+    pub fn new(view: &[ViewPoint], skip: &[bool], n_rings: usize) -> RingOrder {
+        let n_rings = n_rings.max(1);
+        let ring_of = |vp: &ViewPoint| (vp.ring as usize).min(n_rings - 1);
+        let mut start = vec![0usize; n_rings + 1];
+        for (vp, s) in view.iter().zip(skip) {
+            if !s {
+                start[ring_of(vp) + 1] += 1;
+            }
         }
-    }
-    for r in 0..n_rings {
-        start[r + 1] += start[r];
-    }
-    let mut fill = start.clone();
-    let mut order = vec![0u32; start[n_rings]];
-    for (i, (vp, g)) in view.iter().zip(ground).enumerate() {
-        if !g {
-            let r = (vp.ring as usize).min(n_rings - 1);
-            order[fill[r]] = i as u32;
-            fill[r] += 1;
+        for r in 0..n_rings {
+            start[r + 1] += start[r];
         }
-    }
-    // Azimuth order within each ring. The scan order is nearly that already (the seam straight
-    // ahead splits it in two runs), which the sort detects and merges cheaply.
-    for r in 0..n_rings {
-        order[start[r]..start[r + 1]].sort_unstable_by(|&a, &b| {
-            view[a as usize]
-                .azimuth
-                .total_cmp(&view[b as usize].azimuth)
-        });
+        let mut fill = start.clone();
+        let mut order = vec![0u32; start[n_rings]];
+        for (i, (vp, s)) in view.iter().zip(skip).enumerate() {
+            if !s {
+                let r = ring_of(vp);
+                order[fill[r]] = i as u32;
+                fill[r] += 1;
+            }
+        }
+        let az = |i: &u32| view[*i as usize].azimuth;
+        for r in 0..n_rings {
+            let ring = &mut order[start[r]..start[r + 1]];
+            if !ring.is_sorted_by(|a, b| az(a) <= az(b)) {
+                ring.sort_by(|a, b| az(a).total_cmp(&az(b)));
+            }
+        }
+        RingOrder { order, start }
     }
 
+    /// The members for which `keep[view index]` holds, in the same order.
+    pub fn subset(&self, keep: &[bool]) -> RingOrder {
+        let mut order = Vec::new();
+        let mut start = Vec::with_capacity(self.start.len());
+        start.push(0);
+        for r in 0..self.start.len() - 1 {
+            let ring = &self.order[self.start[r]..self.start[r + 1]];
+            order.extend(ring.iter().filter(|&&i| keep[i as usize]));
+            start.push(order.len());
+        }
+        RingOrder { order, start }
+    }
+
+    fn ring(&self, r: usize) -> std::ops::Range<usize> {
+        self.start[r]..self.start[r + 1]
+    }
+
+    fn n_rings(&self) -> usize {
+        self.start.len() - 1
+    }
+}
+
+/// Connected sets of view returns, stored flat: component c is
+/// `members[start[c]..start[c + 1]]`.
+#[derive(Debug, Clone, Default)]
+pub struct Components {
+    members: Vec<u32>,
+    start: Vec<usize>,
+}
+
+impl Components {
+    pub fn len(&self) -> usize {
+        self.start.len().saturating_sub(1)
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    pub fn get(&self, c: usize) -> &[u32] {
+        &self.members[self.start[c]..self.start[c + 1]]
+    }
+    pub fn iter(&self) -> impl Iterator<Item = &[u32]> {
+        (0..self.len()).map(|c| self.get(c))
+    }
+}
+
+/// Clusters the non-ground returns (`ground[i]` false) of the view.
+pub fn cluster(view: &[ViewPoint], ground: &[bool], n_rings: usize, p: &Params) -> Components {
+    components(view, &RingOrder::new(view, ground, n_rings), p)
+}
+
+/// Segments each ring, merges segments across rings, returns the connected sets.
+pub fn components(view: &[ViewPoint], ro: &RingOrder, p: &Params) -> Components {
+    let order = &ro.order;
+    let n_rings = ro.n_rings();
     // Segments within each ring: `seg[k]` for `order[k]`.
     let mut seg = vec![0u32; order.len()];
     let mut n_seg = 0u32;
     for r in 0..n_rings {
-        for k in start[r]..start[r + 1] {
-            if k == start[r] || !close(&view[order[k - 1] as usize], &view[order[k] as usize], p) {
+        let ring = ro.ring(r);
+        for k in ring.clone() {
+            if k == ring.start || !close(&view[order[k - 1] as usize], &view[order[k] as usize], p)
+            {
                 n_seg += 1;
             }
             seg[k] = n_seg - 1;
@@ -92,47 +160,58 @@ pub fn cluster(view: &[ViewPoint], ground: &[bool], n_rings: usize, p: &Params) 
             if r2 >= n_rings {
                 continue;
             }
-            let (a0, a1) = (start[r], start[r + 1]);
-            let (b0, b1) = (start[r2], start[r2 + 1]);
-            if a0 == a1 || b0 == b1 {
+            let (a, b) = (ro.ring(r), ro.ring(r2));
+            if a.is_empty() || b.is_empty() {
                 continue;
             }
-            let mut j = b0;
-            for k in a0..a1 {
-                let a = &view[order[k] as usize];
-                while j + 1 < b1 && view[order[j + 1] as usize].azimuth <= a.azimuth {
+            // Segments are long runs, so consecutive returns mostly test the same pair of
+            // segments: once a pair is joined, its further pairs are skipped unmeasured.
+            let mut joined = (u32::MAX, u32::MAX);
+            let mut j = b.start;
+            for k in a {
+                let pa = &view[order[k] as usize];
+                while j + 1 < b.end && view[order[j + 1] as usize].azimuth <= pa.azimuth {
                     j += 1;
                 }
-                // Candidates: the last return at or left of `a` and the next one.
+                // Candidates: the last return at or left of `pa` and the next one.
                 for jj in [j, j + 1] {
-                    if jj < b1 && seg_root_differs(&mut uf, seg[k], seg[jj]) {
-                        let b = &view[order[jj] as usize];
-                        if close(a, b, p) {
-                            uf.union(seg[k], seg[jj]);
-                        }
+                    if jj >= b.end || joined == (seg[k], seg[jj]) {
+                        continue;
+                    }
+                    if close(pa, &view[order[jj] as usize], p) {
+                        uf.union(seg[k], seg[jj]);
+                        joined = (seg[k], seg[jj]);
                     }
                 }
             }
         }
     }
 
-    // Components -> clusters.
+    // Components, numbered by first appearance, then a counting sort into one flat list.
     let mut comp_of_root = vec![u32::MAX; n_seg as usize];
-    let mut clusters: Vec<Vec<u32>> = Vec::new();
+    let mut comp_of = vec![0u32; order.len()];
+    let mut sizes: Vec<usize> = Vec::new();
     for k in 0..order.len() {
         let root = uf.find(seg[k]) as usize;
         if comp_of_root[root] == u32::MAX {
-            comp_of_root[root] = clusters.len() as u32;
-            clusters.push(Vec::new());
+            comp_of_root[root] = sizes.len() as u32;
+            sizes.push(0);
         }
-        clusters[comp_of_root[root] as usize].push(order[k]);
+        comp_of[k] = comp_of_root[root];
+        sizes[comp_of[k] as usize] += 1;
     }
-    clusters
-}
-
-#[inline]
-fn seg_root_differs(uf: &mut UnionFind, a: u32, b: u32) -> bool {
-    uf.find(a) != uf.find(b)
+    let mut start = Vec::with_capacity(sizes.len() + 1);
+    start.push(0usize);
+    for s in &sizes {
+        start.push(start.last().unwrap() + s);
+    }
+    let mut fill = start.clone();
+    let mut members = vec![0u32; order.len()];
+    for (k, &c) in comp_of.iter().enumerate() {
+        members[fill[c as usize]] = order[k];
+        fill[c as usize] += 1;
+    }
+    Components { members, start }
 }
 
 /// Computes each cluster's extent and drops background: too few points, too low, too tall,
@@ -140,7 +219,7 @@ fn seg_root_differs(uf: &mut UnionFind, a: u32, b: u32) -> bool {
 /// indices of the removed clusters' points, view indices of the clusters removed only for
 /// their size: those may hold a road user standing against a wall or hedge).
 pub fn filter(
-    found: Vec<Vec<u32>>,
+    found: &Components,
     view: &[ViewPoint],
     grid: &GroundGrid,
     p: &Params,
@@ -148,11 +227,11 @@ pub fn filter(
     let mut kept = Vec::new();
     let mut background = Vec::new();
     let mut oversized = Vec::new();
-    for members in found {
+    for members in found.iter() {
         // Most components are a few stray returns: background, without computing an extent
         // or copying their indices (the same verdict the checks below would give).
         if members.len() < p.min_points {
-            background.extend_from_slice(&members);
+            background.extend_from_slice(members);
             continue;
         }
         let mut min = [f32::INFINITY; 3];
@@ -165,7 +244,7 @@ pub fn filter(
         ];
         let mut dist = f32::INFINITY;
         let (mut sx, mut sy) = (0.0f32, 0.0f32);
-        for &i in &members {
+        for &i in members {
             let vp = &view[i as usize];
             for (k, v) in [vp.x, vp.y, vp.z].into_iter().enumerate() {
                 min[k] = min[k].min(v);
@@ -185,7 +264,7 @@ pub fn filter(
         let ground_z = grid.height_at(sx / n, sy / n);
         let c = Cluster {
             points: members.iter().map(|&i| view[i as usize].idx).collect(),
-            view_points: members,
+            view_points: members.to_vec(),
             min,
             max,
             ground_z,

@@ -1,6 +1,6 @@
 //! Field-of-view crop: keep the returns in front of the camera that project into the image.
 
-use super::rings::{self, diamond_angle, RingTracker};
+use super::rings::{self, RingTracker};
 use super::{fast_atan2, Params, ViewPoint};
 use crate::frame::Calib;
 
@@ -12,6 +12,9 @@ struct Projector {
     m: [[f32; 4]; 3],
     w: f32,
     h: f32,
+    /// The largest f32 below `w` and `h`.
+    w_below: f32,
+    h_below: f32,
     rmin2: f32,
     rmax2: f32,
 }
@@ -22,43 +25,55 @@ impl Projector {
             m: calib.image_rows(),
             w: width as f32,
             h: height as f32,
+            w_below: f32::from_bits((width as f32).to_bits().saturating_sub(1)),
+            h_below: f32::from_bits((height as f32).to_bits().saturating_sub(1)),
             rmin2: p.min_range_m * p.min_range_m,
             rmax2: p.max_range_m * p.max_range_m,
         }
     }
 
+    /// In front, in range, inside the image: every test is evaluated (no short circuit) so
+    /// that a block of returns is tested without branches, in SIMD lanes.
     #[inline]
-    fn view_point(&self, i: usize, pt: &[f32; 4], ring: u16) -> Option<ViewPoint> {
-        let [x, y, z, _] = *pt;
-        // Behind the sensor: never in view of a forward camera; skips half the scan cheaply.
-        if x <= 0.0 {
-            return None;
-        }
-        let r2 = x * x + y * y;
-        if r2 < self.rmin2 || r2 > self.rmax2 {
-            return None;
-        }
+    fn in_view(&self, x: f32, y: f32, z: f32) -> bool {
         let m = &self.m;
+        let r2 = x * x + y * y;
         let d = m[2][0] * x + m[2][1] * y + m[2][2] * z + m[2][3];
-        if d < MIN_DEPTH_M {
-            return None;
-        }
-        let u = (m[0][0] * x + m[0][1] * y + m[0][2] * z + m[0][3]) / d;
-        let v = (m[1][0] * x + m[1][1] * y + m[1][2] * z + m[1][3]) / d;
-        if !(u >= 0.0 && u < self.w && v >= 0.0 && v < self.h) {
-            return None;
-        }
-        Some(ViewPoint {
+        // u = nu / d in [0, w) is nu in [0, w d) once d > 0: no division for the returns
+        // that miss (most of those in front of the sensor).
+        let nu = m[0][0] * x + m[0][1] * y + m[0][2] * z + m[0][3];
+        let nv = m[1][0] * x + m[1][1] * y + m[1][2] * z + m[1][3];
+        // Behind the sensor (x <= 0) is never in view of a forward camera.
+        (x > 0.0)
+            & (r2 >= self.rmin2)
+            & (r2 <= self.rmax2)
+            & (d >= MIN_DEPTH_M)
+            & (nu >= 0.0)
+            & (nu < self.w * d)
+            & (nv >= 0.0)
+            & (nv < self.h * d)
+    }
+
+    /// The view point of a return that passed `in_view`.
+    #[inline]
+    fn view_point(&self, i: usize, pt: &[f32; 4], ring: u16) -> ViewPoint {
+        let [x, y, z, _] = *pt;
+        let m = &self.m;
+        let inv = 1.0 / (m[2][0] * x + m[2][1] * y + m[2][2] * z + m[2][3]);
+        let nu = m[0][0] * x + m[0][1] * y + m[0][2] * z + m[0][3];
+        let nv = m[1][0] * x + m[1][1] * y + m[1][2] * z + m[1][3];
+        // Rounding of the product may land exactly on the far edge: keep u < w, v < h.
+        ViewPoint {
             idx: i as u32,
             x,
             y,
             z,
-            range: r2.sqrt(),
+            range: (x * x + y * y).sqrt(),
             azimuth: fast_atan2(y, x),
             ring,
-            u,
-            v,
-        })
+            u: (nu * inv).min(self.w_below),
+            v: (nv * inv).min(self.h_below),
+        }
     }
 }
 
@@ -76,14 +91,17 @@ pub fn crop(
     points
         .iter()
         .enumerate()
-        .filter_map(|(i, pt)| proj.view_point(i, pt, ring[i]))
+        .filter(|(_, pt)| proj.in_view(pt[0], pt[1], pt[2]))
+        .map(|(i, pt)| proj.view_point(i, pt, ring[i]))
         .collect()
 }
 
 /// Ring recovery and the view crop in one pass over the scan (the scan is ~2 MB: reading it
-/// once matters). Rings follow `rings::recover_rings`; behind the sensor only the quadrant of a
-/// return is needed, since the seam where rings change lies straight ahead. Falls back to the
-/// two-pass path (with elevation rings) when the scan order does not look like a sweep.
+/// once matters). Rings follow `rings::recover_rings`. The view comes out sorted by ring, then
+/// azimuth, which the clustering needs: each ring's sweep enters the view at straight ahead,
+/// runs left out of it, and re-enters from the right, so its view returns are two ascending
+/// runs that one rotation puts in order (`sort_ring`). Falls back to the two-pass path (with
+/// elevation rings) when the scan order does not look like a sweep.
 pub fn crop_with_rings(
     points: &[[f32; 4]],
     calib: &Calib,
@@ -94,32 +112,99 @@ pub fn crop_with_rings(
     let proj = Projector::new(calib, width, height, p);
     let mut out = Vec::with_capacity(points.len() / 4);
     let mut tracker = RingTracker::default();
-    for (i, pt) in points.iter().enumerate() {
-        let (x, y) = (pt[0], pt[1]);
-        if x == 0.0 && y == 0.0 {
-            continue;
-        }
-        let a = if x > 0.0 {
-            diamond_angle(y, x)
-        } else if y >= 0.0 {
-            1.5
+    let mut ring_start = 0usize;
+    let mut last_ring = 0u16;
+    // Groups of 8 returns: the per-return tests run branch-free over a group (the compiler
+    // puts them in SIMD lanes), skipping the projection when the whole group is behind the
+    // sensor; only a group holding a return in view or a possible ring change is walked one
+    // return at a time. A sweep crosses the view and its seam in runs, so most groups are not.
+    const LANES: usize = 8;
+    for (g, group) in points.chunks(LANES).enumerate() {
+        let mut seen = [false; LANES];
+        if let Ok(group) = <&[[f32; 4]; LANES]>::try_from(group) {
+            let (mut x, mut y, mut z) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
+            for (k, pt) in group.iter().enumerate() {
+                (x[k], y[k], z[k]) = (pt[0], pt[1], pt[2]);
+            }
+            let mut any_seen = false;
+            if x.iter().fold(false, |f, &x| f | (x > 0.0)) {
+                for k in 0..LANES {
+                    seen[k] = proj.in_view(x[k], y[k], z[k]);
+                    any_seen |= seen[k];
+                }
+            }
+            if !any_seen && tracker.pass_quiet(&x, &y) {
+                continue;
+            }
         } else {
-            2.5
-        };
-        let ring = tracker.step(i, a);
-        if let Some(vp) = proj.view_point(i, pt, ring) {
-            out.push(vp);
+            for (v, pt) in seen.iter_mut().zip(group) {
+                *v = proj.in_view(pt[0], pt[1], pt[2]);
+            }
+        }
+        for (k, pt) in group.iter().enumerate() {
+            let i = g * LANES + k;
+            let ring = tracker.step(i, pt[0], pt[1]);
+            if ring != last_ring {
+                sort_ring(&mut out[ring_start..]);
+                ring_start = out.len();
+                last_ring = ring;
+            }
+            if seen[k] {
+                out.push(proj.view_point(i, pt, ring));
+            }
         }
     }
-    let current = tracker.current();
+    sort_ring(&mut out[ring_start..]);
     let count = if points.is_empty() {
         0
     } else {
-        current as usize + 1
+        tracker.current() as usize + 1
     };
     if (8..=256).contains(&count) {
         return (out, count);
     }
     let r = rings::recover_rings(points);
-    (crop(points, &r.ring, calib, width, height, p), r.count)
+    let mut view = crop(points, &r.ring, calib, width, height, p);
+    view.sort_by(|a, b| a.ring.cmp(&b.ring).then(a.azimuth.total_cmp(&b.azimuth)));
+    (view, r.count)
+}
+
+/// Puts one ring's view returns in azimuth order: rotates the run that entered from the right
+/// in front; returns that seam jitter left out of place go to a stable sort, which is
+/// near-linear on nearly sorted input (and O(n log n) on any).
+fn sort_ring(ring: &mut [ViewPoint]) {
+    if let Some(k) = ring.windows(2).position(|w| w[1].azimuth < w[0].azimuth) {
+        ring.rotate_left(k + 1);
+        if !ring.is_sorted_by(|a, b| a.azimuth <= b.azimuth) {
+            ring.sort_by(|a, b| a.azimuth.total_cmp(&b.azimuth));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn vp(azimuth: f32) -> ViewPoint {
+        ViewPoint {
+            azimuth,
+            ..ViewPoint::default()
+        }
+    }
+
+    #[test]
+    fn sort_ring_orders_sweeps_and_anything_else() {
+        let az = |r: &[ViewPoint]| r.iter().map(|p| p.azimuth).collect::<Vec<_>>();
+        // A sweep: 0 .. 0.7 (left), then -0.7 .. -0.1 (from the right), one seam return.
+        let mut ring: Vec<ViewPoint> = [-0.01, 0.0, 0.3, 0.7, -0.7, -0.3, -0.1]
+            .into_iter()
+            .map(vp)
+            .collect();
+        sort_ring(&mut ring);
+        assert_eq!(az(&ring), [-0.7, -0.3, -0.1, -0.01, 0.0, 0.3, 0.7]);
+        let mut ring: Vec<ViewPoint> = [3.0, 1.0, 2.0, 0.5, 0.4, 2.5].into_iter().map(vp).collect();
+        sort_ring(&mut ring);
+        assert_eq!(az(&ring), [0.4, 0.5, 1.0, 2.0, 2.5, 3.0]);
+        sort_ring(&mut []);
+    }
 }

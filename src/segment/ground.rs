@@ -29,7 +29,8 @@ const FACE_STEP_M: f32 = 0.12;
 /// The estimated ground height over the view.
 #[derive(Debug, Clone, Default)]
 pub struct GroundGrid {
-    sector_rad: f32,
+    /// Sectors per radian (1 / sector width): the per-point lookup multiplies.
+    per_rad: f32,
     n_sectors: usize,
     /// Range bin edges (metres), ascending.
     edges: Vec<f32>,
@@ -63,7 +64,7 @@ impl GroundGrid {
         let n_sectors = (std::f32::consts::PI / sector_rad).ceil() as usize;
         let n_bins = edges.len() - 1;
         GroundGrid {
-            sector_rad,
+            per_rad: 1.0 / sector_rad,
             n_sectors,
             edges,
             bin_lut,
@@ -78,9 +79,11 @@ impl GroundGrid {
 
     #[inline]
     fn cell(&self, azimuth: f32, range: f32) -> usize {
-        let s = (((azimuth + FRAC_PI_2) / self.sector_rad) as usize).min(self.n_sectors - 1);
-        let k = ((range * 4.0) as usize).min(self.bin_lut.len() - 1);
-        s * self.n_bins() + self.bin_lut[k] as usize
+        // u32 casts: the float-to-int conversion saturates (no UB, NaN -> 0) and is cheaper
+        // than to usize; the mins keep the index in the grid.
+        let s = (((azimuth + FRAC_PI_2) * self.per_rad) as u32).min(self.n_sectors as u32 - 1);
+        let k = ((range * 4.0) as u32).min(self.bin_lut.len() as u32 - 1);
+        s as usize * self.n_bins() + self.bin_lut[k as usize] as usize
     }
 
     /// Ground height (z, Velodyne frame) under the point (x, y).
@@ -121,12 +124,26 @@ pub fn remove_ground(view: &[ViewPoint], p: &Params) -> (GroundGrid, Vec<bool>) 
         }
     }
 
+    // Only the sectors the view covers (a camera sees about half of them).
+    let (s_lo, s_hi) = cells.iter().fold((usize::MAX, 0), |(lo, hi), &c| {
+        let s = c as usize / n_bins;
+        (lo.min(s), hi.max(s))
+    });
+    let sectors = if s_lo <= s_hi { s_lo..s_hi + 1 } else { 0..0 };
+    // The sectors either side of a cell, at the same range, within the grid.
+    let beside = |s: usize, b: usize| {
+        [-2i32, -1, 1, 2].into_iter().filter_map(move |ds| {
+            let t = s as i32 + ds;
+            (t >= 0 && t < grid.n_sectors as i32).then(|| t as usize * n_bins + b)
+        })
+    };
+
     let grade = p.max_ground_slope_deg.to_radians().tan();
     let mut accepted = vec![false; n_cells];
     // Observed grade at each cell (from the accepted ground before it), so that points far
     // into a cell on a slope are compared with the ground under them, not at the cell's start.
     let mut slope = vec![0.0f32; n_cells];
-    for s in 0..grid.n_sectors {
+    for s in sectors.clone() {
         let (mut g, mut r) = (-p.sensor_height_m, 0.0f32);
         let mut last_slope = 0.0f32;
         for b in 0..n_bins {
@@ -154,50 +171,37 @@ pub fn remove_ground(view: &[ViewPoint], p: &Params) -> (GroundGrid, Vec<bool>) 
     // A cell far above its neighbours at the same range is no ground: the foot of a wall seen
     // over an occluder's shadow, or a bumper, where the sectors beside it see the road.
     let first = grid.height.clone();
-    for s in 0..grid.n_sectors {
+    let was_accepted = accepted.clone();
+    for s in sectors.clone() {
         for b in 0..n_bins {
             let c = s * n_bins + b;
-            if !accepted[c] {
+            if !was_accepted[c] {
                 continue;
             }
-            let nb: Vec<f32> = [-2i32, -1, 1, 2]
-                .iter()
-                .filter_map(|ds| {
-                    let t = s as i32 + ds;
-                    let cc =
-                        (t >= 0 && t < grid.n_sectors as i32).then(|| t as usize * n_bins + b)?;
-                    accepted[cc].then(|| first[cc])
-                })
-                .collect();
-            // The lowest neighbour: a shadow may span several sectors, the road beside it not.
-            if nb.len() >= 2 {
-                let low = nb.iter().copied().fold(f32::INFINITY, f32::min);
-                if first[c] - low > STEP_M {
-                    accepted[c] = false;
-                }
+            // The lowest accepted neighbour: a shadow may span several sectors, the road
+            // beside it not.
+            let (mut n, mut low) = (0, f32::INFINITY);
+            for cc in beside(s, b).filter(|&cc| was_accepted[cc]) {
+                n += 1;
+                low = low.min(first[cc]);
+            }
+            if n >= 2 && first[c] - low > STEP_M {
+                accepted[c] = false;
             }
         }
     }
     // Cells without accepted ground of their own take the mean of accepted neighbours at the
     // same range (two sectors either side): beside a car the road is usually visible.
-    let carried = grid.height.clone();
-    for s in 0..grid.n_sectors {
+    for s in sectors {
         for b in 0..n_bins {
             let c = s * n_bins + b;
             if accepted[c] {
                 continue;
             }
             let (mut sum, mut n) = (0.0f32, 0);
-            for ds in [-2i32, -1, 1, 2] {
-                let t = s as i32 + ds;
-                if t < 0 || t >= grid.n_sectors as i32 {
-                    continue;
-                }
-                let cc = t as usize * n_bins + b;
-                if accepted[cc] {
-                    sum += carried[cc];
-                    n += 1;
-                }
+            for cc in beside(s, b).filter(|&cc| accepted[cc]) {
+                sum += first[cc];
+                n += 1;
             }
             if n > 0 {
                 grid.height[c] = sum / n as f32;

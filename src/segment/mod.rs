@@ -170,26 +170,28 @@ pub fn segment(
     let t_ground = ms(t);
 
     let t = Instant::now();
-    let found = cluster::cluster(&view, &ground, n_rings, p);
+    let ring_order = cluster::RingOrder::new(&view, &ground, n_rings);
+    let found = cluster::components(&view, &ring_order, p);
     let mut n_found = found.len();
-    let (mut clusters, mut background, oversized) = cluster::filter(found, &view, &ground_model, p);
+    let (mut clusters, mut background, oversized) =
+        cluster::filter(&found, &view, &ground_model, p);
     // A person against a wall, or a car against a hedge, is joined to it and the whole is too
     // big. Cut what was too big again with half the link distance: the gap between a road user
     // and a wall is wider than the spacing of returns on either, so they part and the wall
     // stays whole (and is dropped again).
     if !oversized.is_empty() {
-        let mut exclude = vec![true; view.len()];
+        let mut keep = vec![false; view.len()];
         for &i in &oversized {
-            exclude[i as usize] = false;
+            keep[i as usize] = true;
         }
         let tight = Params {
             link_distance_m: p.link_distance_m * p.resplit_factor,
             link_distance_per_m: p.link_distance_per_m * p.resplit_factor,
             ..p.clone()
         };
-        let again = cluster::cluster(&view, &exclude, n_rings, &tight);
+        let again = cluster::components(&view, &ring_order.subset(&keep), &tight);
         n_found += again.len();
-        let (more, bg, still_big) = cluster::filter(again, &view, &ground_model, p);
+        let (more, bg, still_big) = cluster::filter(&again, &view, &ground_model, p);
         clusters.extend(more);
         background.extend(bg);
         background.extend(still_big);
@@ -400,10 +402,15 @@ mod tests {
         assert_eq!(n, r.count);
         assert_eq!(n, 64);
         assert_eq!(one.len(), two.len());
+        // The one-pass view comes sorted by ring, then azimuth (what clustering walks) ...
         assert!(one
-            .iter()
-            .zip(&two)
-            .all(|(a, b)| a.idx == b.idx && a.ring == b.ring));
+            .windows(2)
+            .all(|w| (w[0].ring, w[0].azimuth) <= (w[1].ring, w[1].azimuth)));
+        // ... and holds the same returns with the same rings as the two-pass one.
+        let mut one: Vec<(u32, u16)> = one.iter().map(|v| (v.idx, v.ring)).collect();
+        one.sort_unstable();
+        let two: Vec<(u32, u16)> = two.iter().map(|v| (v.idx, v.ring)).collect();
+        assert_eq!(one, two);
     }
 
     fn car(cx: f32, cy: f32, bottom: f32) -> SceneBox {

@@ -15,32 +15,70 @@ pub struct Rings {
     pub from_elevation: bool,
 }
 
-/// A monotonic stand-in for the counter-clockwise angle in [0, 4) ("diamond angle"): the ring
-/// test needs only its order, and it costs one division instead of an atan2.
-#[inline]
-pub fn diamond_angle(y: f32, x: f32) -> f32 {
-    if y >= 0.0 {
-        if x >= 0.0 {
-            y / (x + y)
-        } else {
-            1.0 - x / (y - x)
-        }
-    } else if x < 0.0 {
-        2.0 - y / (-x - y)
-    } else {
-        3.0 + x / (x - y)
-    }
+/// A return's place on the sweep, as far as the ring-change rule needs it. The rule is
+/// "the counter-clockwise angle in [0, 360) falls back by more than half a turn"; on quarter
+/// turns Q1 (front left) .. Q4 (front right), with the back half read as 135 deg (left) and
+/// 225 deg (right), that fall-back happens exactly for the pairs in `RING_CHANGE`, and the two
+/// half-quarter tests it needs are sign comparisons: no division or atan2 per return.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+enum Sweep {
+    /// No return yet, or one at the origin (no azimuth).
+    None = 0,
+    /// Front left, under 45 deg (y < x).
+    Q1Low = 1,
+    /// Front left, 45-90 deg.
+    Q1High = 2,
+    /// Back left (x <= 0, y >= 0).
+    Q2 = 3,
+    /// Back right (x <= 0, y < 0).
+    Q3 = 4,
+    /// Front right, 270-315 deg.
+    Q4Early = 5,
+    /// Front right, past 315 deg (x > -y).
+    Q4Late = 6,
 }
+
+/// `Sweep` as a number, computed without branches (so a block of returns vectorises); 0 for a
+/// return at the origin, which has no azimuth.
+#[inline]
+pub fn sweep_code(x: f32, y: f32) -> u8 {
+    let front = (x > 0.0) as u8;
+    let right = (y < 0.0) as u8;
+    let origin = (x == 0.0) & (y == 0.0);
+    // Front: Q1Low 1 / Q1High 2 (y >= x) on the left, Q4Early 5 / Q4Late 6 (x > -y) on the
+    // right. Back: Q2 3 on the left, Q3 4 on the right.
+    let front_code = (1 + (y >= x) as u8) * (1 - right) + (5 + (x > -y) as u8) * right;
+    let back_code = 3 + right;
+    let code = front_code * front + back_code * (1 - front);
+    code * (!origin) as u8
+}
+
+/// `RING_CHANGE[prev] >> next & 1`: the angle falls back by more than 180 deg from `prev` to
+/// `next`. Q4 -> Q1 always does; Q4 past 315 -> back left (135) does; back right (225) -> Q1
+/// under 45 does. Everything else is the sweep moving on (or jitter within a quarter).
+const RING_CHANGE: [u8; 7] = {
+    const fn bit(s: Sweep) -> u8 {
+        1 << s as u8
+    }
+    let q1 = bit(Sweep::Q1Low) | bit(Sweep::Q1High);
+    let mut t = [0u8; 7];
+    t[Sweep::Q3 as usize] = bit(Sweep::Q1Low);
+    t[Sweep::Q4Early as usize] = q1;
+    t[Sweep::Q4Late as usize] = q1 | bit(Sweep::Q2);
+    t
+};
 
 /// A ring holds at least this many returns (an HDL-64E laser gives ~2000 a sweep).
 const MIN_RING_POINTS: usize = 64;
 
-/// The ring-change rule, fed one azimuth stand-in (`diamond_angle`) per return in scan order.
+/// The ring-change rule, fed the (x, y) of each return in scan order.
 #[derive(Debug, Clone, Copy)]
 pub struct RingTracker {
     current: u16,
     start: usize,
-    prev: f32,
+    /// `sweep_code` of the last return (0 before the first).
+    prev: u8,
 }
 
 impl Default for RingTracker {
@@ -48,27 +86,60 @@ impl Default for RingTracker {
         RingTracker {
             current: 0,
             start: 0,
-            prev: f32::NAN,
+            prev: Sweep::None as u8,
         }
     }
 }
 
 impl RingTracker {
-    /// The ring of return `i` whose azimuth stand-in is `a`.
+    /// The ring of return `i` at (x, y); a return at the origin (x = y = 0) has no azimuth
+    /// and takes the current ring without moving the sweep.
     #[inline]
-    pub fn step(&mut self, i: usize, a: f32) -> u16 {
+    pub fn step(&mut self, i: usize, x: f32, y: f32) -> u16 {
+        self.step_code(i, sweep_code(x, y))
+    }
+
+    /// `step` with the return's `sweep_code`.
+    #[inline]
+    pub fn step_code(&mut self, i: usize, code: u8) -> u16 {
+        if code == 0 {
+            return self.current;
+        }
         // A fall-back sooner than MIN_RING_POINTS after the last seam is jitter at the seam
         // (a return just either side of straight ahead): a few seam returns may land in the
         // neighbouring ring, which is harmless, where a spurious ring would not be.
-        if self.prev - a > 2.0 && i - self.start >= MIN_RING_POINTS {
+        if RING_CHANGE[self.prev as usize] >> code & 1 != 0 && i - self.start >= MIN_RING_POINTS {
             self.current = self.current.saturating_add(1);
             self.start = i;
         }
-        self.prev = a;
+        self.prev = code;
         self.current
     }
 
-    /// The ring of the last return (returns at the origin take it without moving the sweep).
+    /// For a group of returns that follow the last one stepped: when no ring change can
+    /// happen within them, moves the sweep past them and returns true; otherwise returns false
+    /// and leaves them to `step`. Every change in `RING_CHANGE` goes from a right-hand code
+    /// (y < 0) to a left-hand one (y >= 0), so the test needs only the signs of y; a return at
+    /// the origin (no azimuth) also sends the group to `step`.
+    #[inline]
+    pub fn pass_quiet<const N: usize>(&mut self, x: &[f32; N], y: &[f32; N]) -> bool {
+        let mut right_to_left = false;
+        let mut origin = false;
+        let mut prev_right = self.prev >= Sweep::Q3 as u8;
+        for k in 0..N {
+            let right = y[k] < 0.0;
+            right_to_left |= prev_right & !right;
+            origin |= (x[k] == 0.0) & (y[k] == 0.0);
+            prev_right = right;
+        }
+        if right_to_left || origin || N == 0 {
+            return false;
+        }
+        self.prev = sweep_code(x[N - 1], y[N - 1]);
+        true
+    }
+
+    /// The ring of the last return.
     pub fn current(&self) -> u16 {
         self.current
     }
@@ -78,11 +149,7 @@ pub fn recover_rings(points: &[[f32; 4]]) -> Rings {
     let mut ring = vec![0u16; points.len()];
     let mut tracker = RingTracker::default();
     for (i, p) in points.iter().enumerate() {
-        ring[i] = if p[0] == 0.0 && p[1] == 0.0 {
-            tracker.current()
-        } else {
-            tracker.step(i, diamond_angle(p[1], p[0]))
-        };
+        ring[i] = tracker.step(i, p[0], p[1]);
     }
     let current = tracker.current();
     let count = if points.is_empty() {
@@ -141,15 +208,30 @@ mod tests {
         pts
     }
 
+    /// The table equals "the counter-clockwise angle falls back by more than 180 deg", with the
+    /// back half read as 135 / 225 deg, for every pair of directions a degree apart.
     #[test]
-    fn diamond_angle_is_monotonic() {
-        let mut last = -1.0;
-        for i in 0..3600 {
-            let a = (i as f32 / 10.0).to_radians();
-            let d = diamond_angle(a.sin(), a.cos());
-            assert!(d >= last - 1e-6, "{i}: {d} < {last}");
-            assert!((0.0..4.0).contains(&d));
-            last = d;
+    fn ring_change_table_is_the_angle_rule() {
+        let stand_in = |a: f32| {
+            let (x, y) = (a.to_radians().cos(), a.to_radians().sin());
+            if x > 0.0 {
+                a.rem_euclid(360.0)
+            } else if y >= 0.0 {
+                135.0
+            } else {
+                225.0
+            }
+        };
+        for i in 0..360 {
+            for j in 0..360 {
+                let (a, b) = (i as f32 + 0.5, j as f32 + 0.5);
+                let (pa, pb) = (a.to_radians(), b.to_radians());
+                let want = stand_in(a) - stand_in(b) > 180.0;
+                let prev = sweep_code(pa.cos(), pa.sin());
+                let next = sweep_code(pb.cos(), pb.sin());
+                let got = RING_CHANGE[prev as usize] >> next & 1 != 0;
+                assert_eq!(got, want, "{a} -> {b}");
+            }
         }
     }
 

@@ -33,13 +33,6 @@ impl UnionFind {
     }
 }
 
-#[inline]
-fn close(a: &ViewPoint, b: &ViewPoint, p: &Params) -> bool {
-    let thr = p.link_distance_m + p.link_distance_per_m * a.range.min(b.range);
-    let (dx, dy, dz) = (a.x - b.x, a.y - b.y, a.z - b.z);
-    dx * dx + dy * dy + dz * dz < thr * thr
-}
-
 /// A set of view returns grouped by ring, each ring in azimuth order: what the per-ring
 /// segmentation and the cross-ring merge walk.
 #[derive(Debug, Clone)]
@@ -134,18 +127,50 @@ pub fn cluster(view: &[ViewPoint], ground: &[bool], n_rings: usize, p: &Params) 
     components(view, &RingOrder::new(view, ground, n_rings), p)
 }
 
+/// What the link test needs of a return, packed in walk order so the walks read memory
+/// straight through.
+#[derive(Clone, Copy)]
+struct Linkable {
+    x: f32,
+    y: f32,
+    z: f32,
+    azimuth: f32,
+    /// The link distance at this return's range; a pair links within the smaller of its two
+    /// (the distance grows with range, so that is the one at the nearer range).
+    link: f32,
+}
+
+#[inline]
+fn linked(a: &Linkable, b: &Linkable) -> bool {
+    let thr = a.link.min(b.link);
+    let (dx, dy, dz) = (a.x - b.x, a.y - b.y, a.z - b.z);
+    dx * dx + dy * dy + dz * dz < thr * thr
+}
+
 /// Segments each ring, merges segments across rings, returns the connected sets.
 pub fn components(view: &[ViewPoint], ro: &RingOrder, p: &Params) -> Components {
     let order = &ro.order;
     let n_rings = ro.n_rings();
+    let pts: Vec<Linkable> = order
+        .iter()
+        .map(|&i| {
+            let vp = &view[i as usize];
+            Linkable {
+                x: vp.x,
+                y: vp.y,
+                z: vp.z,
+                azimuth: vp.azimuth,
+                link: p.link_distance_m + p.link_distance_per_m * vp.range,
+            }
+        })
+        .collect();
     // Segments within each ring: `seg[k]` for `order[k]`.
     let mut seg = vec![0u32; order.len()];
     let mut n_seg = 0u32;
     for r in 0..n_rings {
         let ring = ro.ring(r);
         for k in ring.clone() {
-            if k == ring.start || !close(&view[order[k - 1] as usize], &view[order[k] as usize], p)
-            {
+            if k == ring.start || !linked(&pts[k - 1], &pts[k]) {
                 n_seg += 1;
             }
             seg[k] = n_seg - 1;
@@ -169,8 +194,8 @@ pub fn components(view: &[ViewPoint], ro: &RingOrder, p: &Params) -> Components 
             let mut joined = (u32::MAX, u32::MAX);
             let mut j = b.start;
             for k in a {
-                let pa = &view[order[k] as usize];
-                while j + 1 < b.end && view[order[j + 1] as usize].azimuth <= pa.azimuth {
+                let pa = &pts[k];
+                while j + 1 < b.end && pts[j + 1].azimuth <= pa.azimuth {
                     j += 1;
                 }
                 // Candidates: the last return at or left of `pa` and the next one.
@@ -178,7 +203,7 @@ pub fn components(view: &[ViewPoint], ro: &RingOrder, p: &Params) -> Components 
                     if jj >= b.end || joined == (seg[k], seg[jj]) {
                         continue;
                     }
-                    if close(pa, &view[order[jj] as usize], p) {
+                    if linked(pa, &pts[jj]) {
                         uf.union(seg[k], seg[jj]);
                         joined = (seg[k], seg[jj]);
                     }

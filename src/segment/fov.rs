@@ -114,6 +114,11 @@ pub fn crop_with_rings(
     let mut tracker = RingTracker::default();
     let mut ring_start = 0usize;
     let mut last_ring = 0u16;
+    // A ring's sweep crosses the view from straight ahead to the left edge first (azimuth
+    // ascending from 0) and from the right edge back to straight ahead last: its left-hand
+    // returns wait here and follow the right-hand ones when the ring ends, which puts the
+    // ring in azimuth order without a sort.
+    let mut left: Vec<ViewPoint> = Vec::with_capacity(512);
     // Groups of 8 returns: the per-return tests run branch-free over a group (the compiler
     // puts them in SIMD lanes), skipping the projection when the whole group is behind the
     // sensor; only a group holding a return in view or a possible ring change is walked one
@@ -145,15 +150,22 @@ pub fn crop_with_rings(
             let i = g * LANES + k;
             let ring = tracker.step(i, pt[0], pt[1]);
             if ring != last_ring {
+                out.append(&mut left);
                 sort_ring(&mut out[ring_start..]);
                 ring_start = out.len();
                 last_ring = ring;
             }
             if seen[k] {
-                out.push(proj.view_point(i, pt, ring));
+                let vp = proj.view_point(i, pt, ring);
+                if vp.azimuth >= 0.0 {
+                    left.push(vp);
+                } else {
+                    out.push(vp);
+                }
             }
         }
     }
+    out.append(&mut left);
     sort_ring(&mut out[ring_start..]);
     let count = if points.is_empty() {
         0
@@ -169,14 +181,21 @@ pub fn crop_with_rings(
     (view, r.count)
 }
 
-/// Puts one ring's view returns in azimuth order: rotates the run that entered from the right
-/// in front; returns that seam jitter left out of place go to a stable sort, which is
-/// near-linear on nearly sorted input (and O(n log n) on any).
+/// Mends the azimuth order of one ring's view returns: a sweep gives them in order but for a
+/// few returns at the seam, which an insertion pass moves cheaply. Past a budget of moves (the
+/// input is no sweep) a stable sort takes over, so any input costs O(n log n) at worst.
 fn sort_ring(ring: &mut [ViewPoint]) {
-    if let Some(k) = ring.windows(2).position(|w| w[1].azimuth < w[0].azimuth) {
-        ring.rotate_left(k + 1);
-        if !ring.is_sorted_by(|a, b| a.azimuth <= b.azimuth) {
-            ring.sort_by(|a, b| a.azimuth.total_cmp(&b.azimuth));
+    let mut budget = 8 * ring.len() + 64;
+    for i in 1..ring.len() {
+        let mut j = i;
+        while j > 0 && ring[j].azimuth < ring[j - 1].azimuth {
+            if budget == 0 {
+                ring.sort_by(|a, b| a.azimuth.total_cmp(&b.azimuth));
+                return;
+            }
+            budget -= 1;
+            ring.swap(j, j - 1);
+            j -= 1;
         }
     }
 }
@@ -195,8 +214,8 @@ mod tests {
     #[test]
     fn sort_ring_orders_sweeps_and_anything_else() {
         let az = |r: &[ViewPoint]| r.iter().map(|p| p.azimuth).collect::<Vec<_>>();
-        // A sweep: 0 .. 0.7 (left), then -0.7 .. -0.1 (from the right), one seam return.
-        let mut ring: Vec<ViewPoint> = [-0.01, 0.0, 0.3, 0.7, -0.7, -0.3, -0.1]
+        // The right-hand run, then the left-hand one, with a seam return at the front.
+        let mut ring: Vec<ViewPoint> = [-0.01, -0.7, -0.3, -0.1, 0.0, 0.3, 0.7]
             .into_iter()
             .map(vp)
             .collect();
@@ -205,6 +224,10 @@ mod tests {
         let mut ring: Vec<ViewPoint> = [3.0, 1.0, 2.0, 0.5, 0.4, 2.5].into_iter().map(vp).collect();
         sort_ring(&mut ring);
         assert_eq!(az(&ring), [0.4, 0.5, 1.0, 2.0, 2.5, 3.0]);
+        // Reversed: far past the insertion budget, the sort finishes it.
+        let mut ring: Vec<ViewPoint> = (0..2000).rev().map(|i| vp(i as f32)).collect();
+        sort_ring(&mut ring);
+        assert!(ring.windows(2).all(|w| w[0].azimuth <= w[1].azimuth));
         sort_ring(&mut []);
     }
 }

@@ -245,7 +245,7 @@ impl Segmentation {
     }
 }
 
-/// atan2 to about 1e-5 rad at a fraction of libm's cost: it runs once per point in view.
+/// atan2 to about 2e-6 rad at a fraction of libm's cost: it runs once per point in view.
 #[inline]
 #[allow(clippy::excessive_precision)]
 pub fn fast_atan2(y: f32, x: f32) -> f32 {
@@ -258,15 +258,13 @@ pub fn fast_atan2(y: f32, x: f32) -> f32 {
     }
     let a = ax.min(ay) / mx;
     let s = a * a;
-    // Abramowitz & Stegun 4.4.49: |error| <= 2e-8 on [0, 1] (f32 rounding dominates).
-    let p = -0.016_165_737 + s * 0.002_866_226;
-    let p = 0.042_909_614 + s * p;
-    let p = -0.075_289_64 + s * p;
-    let p = 0.106_562_64 + s * p;
-    let p = -0.142_088_99 + s * p;
-    let p = 0.199_935_51 + s * p;
-    let p = -0.333_331_45 + s * p;
-    let mut r = a + a * s * p;
+    // Minimax odd polynomial of degree 11 for atan on [0, 1]: |error| <= 1.7e-6 rad.
+    let p = 0.052_653_32 + s * -0.011_721_20;
+    let p = -0.116_432_87 + s * p;
+    let p = 0.193_543_46 + s * p;
+    let p = -0.332_623_47 + s * p;
+    let p = 0.999_977_26 + s * p;
+    let mut r = a * p;
     if ay > ax {
         r = FRAC_PI_2 - r;
     }
@@ -479,7 +477,7 @@ mod tests {
                 worst = worst.max((fast_atan2(y, x) - y.atan2(x)).abs());
             }
         }
-        assert!(worst < 2e-5, "worst error {worst}");
+        assert!(worst < 4e-6, "worst error {worst}");
         assert_eq!(fast_atan2(0.0, 0.0), 0.0);
     }
 }

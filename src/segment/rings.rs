@@ -123,16 +123,19 @@ impl RingTracker {
     /// the origin (no azimuth) also sends the group to `step`.
     #[inline]
     pub fn pass_quiet<const N: usize>(&mut self, x: &[f32; N], y: &[f32; N]) -> bool {
-        let mut right_to_left = false;
-        let mut origin = false;
-        let mut prev_right = self.prev >= Sweep::Q3 as u8;
-        for k in 0..N {
-            let right = y[k] < 0.0;
-            right_to_left |= prev_right & !right;
-            origin |= (x[k] == 0.0) & (y[k] == 0.0);
-            prev_right = right;
+        const { assert!(N <= 64, "one bit per return in a u64") };
+        if N == 0 {
+            return false;
         }
-        if right_to_left || origin || N == 0 {
+        // Bit k: return k is right-hand; bit 0 of `before` is the last return stepped.
+        let (mut right, mut origin) = (0u64, false);
+        for k in 0..N {
+            right |= ((y[k] < 0.0) as u64) << k;
+            origin |= (x[k] == 0.0) & (y[k] == 0.0);
+        }
+        let before = (right << 1) | (self.prev >= Sweep::Q3 as u8) as u64;
+        let right_to_left = before & !right & (u64::MAX >> (64 - N));
+        if right_to_left != 0 || origin {
             return false;
         }
         self.prev = sweep_code(x[N - 1], y[N - 1]);

@@ -230,9 +230,10 @@ pub fn fuse(
         let mut class = d.class.clone();
         let ground_z = weighted_ground(members.iter().map(|&i| &clusters[i as usize]));
         let geom = Geometry::of(&points, seg, ground_z);
-        // Two people side by side are long too: not when another person detection overlaps.
+        // Two people side by side are long too: not when another person detection touches
+        // this one at all (000142: two people 35 m away, boxes at IoU 0.18, were a "cyclist").
         let crowd = dets.iter().any(|o| {
-            o.class_id == label::PEDESTRIAN && !std::ptr::eq(o, d) && iou(&o.b, &d.b) > 0.2
+            o.class_id == label::PEDESTRIAN && !std::ptr::eq(o, d) && intersection(&o.b, &d.b) > 0.0
         });
         if class_id == label::PEDESTRIAN
             && !crowd

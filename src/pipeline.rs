@@ -142,8 +142,7 @@ impl Pipeline {
                     .map(|(c, b)| RoiInput {
                         ctx: with_margin(*b, &self.config.roi, w, h),
                         height: b[3] - b[1],
-                        plausible: c.min[2] - c.ground_z <= sp.plausible_floor_gap_m
-                            && c.height_above_ground() >= sp.plausible_min_height_m,
+                        priority: c.priority(sp) as u8,
                     })
                     .collect();
                 plan(&inputs, w, h, opts.max_regions, &self.config.regions)
@@ -188,9 +187,14 @@ impl Pipeline {
                 tensor_w: r.tensor_w,
                 tensor_h: r.tensor_h,
             };
-            raw.extend(found.into_iter().map(|d| RawDetection {
-                bbox: clip(place.to_image(d.bbox), w, h),
-                ..d
+            let rp = &self.config.regions;
+            raw.extend(found.into_iter().filter_map(|d| {
+                let bbox = clip(place.to_image(d.bbox), w, h);
+                let mut score = d.score;
+                if r.cuts(&bbox, w, h, rp.cut_edge_px) {
+                    score *= rp.cut_score_factor;
+                }
+                (score >= opts.score_threshold).then_some(RawDetection { bbox, score, ..d })
             }));
             t.postprocess += ms(t0);
         }
@@ -273,6 +277,7 @@ impl Config {
         "segment.min_footprint_m",
         "segment.plausible_floor_gap_m",
         "segment.plausible_min_height_m",
+        "segment.road_user_max_height_m",
         "segment.resplit_factor",
         "roi.margin_px",
         "roi.margin_ratio",
@@ -284,6 +289,8 @@ impl Config {
         "regions.pixel_budget",
         "regions.min_side_px",
         "regions.run_overhead_px",
+        "regions.cut_edge_px",
+        "regions.cut_score_factor",
         "fuse.gate_iou",
         "fuse.gate_ios",
         "fuse.cover",
@@ -327,6 +334,7 @@ impl Config {
             "segment.min_footprint_m" => s.min_footprint_m = f()?,
             "segment.plausible_floor_gap_m" => s.plausible_floor_gap_m = f()?,
             "segment.plausible_min_height_m" => s.plausible_min_height_m = f()?,
+            "segment.road_user_max_height_m" => s.road_user_max_height_m = f()?,
             "segment.resplit_factor" => s.resplit_factor = f()?,
             "roi.margin_px" => r.margin_px = f()?,
             "roi.margin_ratio" => r.margin_ratio = f()?,
@@ -338,6 +346,8 @@ impl Config {
             "regions.pixel_budget" => g.pixel_budget = f()?,
             "regions.min_side_px" => g.min_side_px = f()?,
             "regions.run_overhead_px" => g.run_overhead_px = f()?,
+            "regions.cut_edge_px" => g.cut_edge_px = f()?,
+            "regions.cut_score_factor" => g.cut_score_factor = f()?,
             "fuse.gate_iou" => fu.gate_iou = f()?,
             "fuse.gate_ios" => fu.gate_ios = f()?,
             "fuse.cover" => fu.cover = f()?,

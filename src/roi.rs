@@ -26,6 +26,12 @@ pub struct RegionParams {
     pub min_side_px: f32,
     /// Fixed cost of one more detector run, in pixels (so near ROIs share a region).
     pub run_overhead_px: f32,
+    /// A detection reaching within `cut_edge_px` of a crop edge that lies inside the image
+    /// may be an object the crop cut (its cluster was left out of the regions, or is smaller
+    /// than the object): its score is multiplied by `cut_score_factor`. On the 22 KITTI frames
+    /// 8 of 9 such detections were false positives.
+    pub cut_edge_px: f32,
+    pub cut_score_factor: f32,
 }
 
 impl Default for RegionParams {
@@ -39,6 +45,8 @@ impl Default for RegionParams {
             pixel_budget: 0.4,
             min_side_px: 96.0,
             run_overhead_px: 8192.0,
+            cut_edge_px: 2.0,
+            cut_score_factor: 0.5,
         }
     }
 }
@@ -97,6 +105,21 @@ impl PlannedRegion {
             tensor_w: tw,
             tensor_h: th,
         }
+    }
+
+    /// Does the image box `b` reach within `tol` pixels of an edge of this crop that lies
+    /// inside the `width x height` image (where the crop may have cut an object)?
+    pub fn cuts(&self, b: &[f32; 4], width: u32, height: u32, tol: f32) -> bool {
+        let (x0, y0, x1, y1) = (
+            self.x0 as f32,
+            self.y0 as f32,
+            self.x1 as f32,
+            self.y1 as f32,
+        );
+        (self.x0 > 0 && b[0] <= x0 + tol)
+            || (self.y0 > 0 && b[1] <= y0 + tol)
+            || (self.x1 < width && b[2] >= x1 - tol)
+            || (self.y1 < height && b[3] >= y1 - tol)
     }
 
     /// The resized crop's size inside the tensor.
@@ -175,9 +198,10 @@ pub struct RoiInput {
     pub ctx: [f32; 4],
     /// Height of the tight cluster box, pixels: short boxes are far objects, upscaled.
     pub height: f32,
-    /// Does the cluster look like a road user (stands on the ground, tall enough)? When the
-    /// budget is short, the others are left out of the regions first (they stay obstacles).
-    pub plausible: bool,
+    /// How much the cluster looks like a car, pedestrian or cyclist (`Cluster::priority`):
+    /// when the pixel budget is short, the lowest priority present is left out of the regions
+    /// first, then the next (those clusters stay obstacles, only unseen by the detector).
+    pub priority: u8,
 }
 
 /// Plans the regions for `rois`.
@@ -222,7 +246,8 @@ pub fn plan(
         let y1 = (((b[3] - y0 as f32) / g).ceil() * g + y0 as f32).min(height as f32) as u32;
         PlannedRegion::new(x0, y0, x1.max(x0 + 1), y1.max(y0 + 1), it.scale, p.stride)
     };
-    // Over the pixel budget, in this order: leave out the implausible ROIs; drop the upscale
+    // Over the pixel budget, in this order: leave out the lowest-priority ROIs (while a higher
+    // priority remains), level by level; drop the upscale
     // of the costliest upscaled region; halve the costliest region of only tall ROIs. Merge
     // again after each step (regions apart only because of their scales may share a crop).
     let budget = p.pixel_budget * width as f32 * height as f32;
@@ -237,11 +262,11 @@ pub fn plan(
         if total as f32 <= budget || steps > 64 {
             break regions;
         }
-        if rois.iter().any(|r| !r.plausible) && rois.iter().any(|r| r.plausible) {
-            let keep: Vec<bool> = rois.iter().map(|r| r.plausible).collect();
-            let mut k = keep.iter();
-            scales.retain(|_| *k.next().unwrap());
-            rois.retain(|r| r.plausible);
+        let lowest = rois.iter().map(|r| r.priority).min().unwrap_or(0);
+        if rois.iter().any(|r| r.priority > lowest) {
+            let mut k = rois.iter();
+            scales.retain(|_| k.next().unwrap().priority > lowest);
+            rois.retain(|r| r.priority > lowest);
             continue;
         }
         let costliest = |pred: &dyn Fn(&Item) -> bool| {
@@ -275,6 +300,7 @@ pub fn plan(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::segment::Priority;
 
     #[test]
     fn merges_to_at_most_n_on_the_stride_grid() {
@@ -293,7 +319,7 @@ mod tests {
             .map(|(b, h)| RoiInput {
                 ctx: *b,
                 height: h,
-                plausible: true,
+                priority: Priority::RoadUser as u8,
             })
             .collect();
         let r = plan(&inputs, 1242, 375, 2, &p);
@@ -341,7 +367,7 @@ mod tests {
             .map(|b| RoiInput {
                 ctx: *b,
                 height: 30.0,
-                plausible: true,
+                priority: Priority::RoadUser as u8,
             })
             .collect();
         let r = plan(&inputs, 1242, 375, 1, &p);

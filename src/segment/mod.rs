@@ -49,9 +49,14 @@ pub struct Params {
     /// a strip of wall seen edge-on) is no road user; a person is 0.3 m or more.
     pub min_footprint_m: f32,
     /// A cluster "looks like a road user" when it stands on the ground (bottom within this of
-    /// it) and reaches this high: the region planner keeps those first when pixels are short.
+    /// it) and reaches this high (0.5 m: a car's body seen past an occluder still does; a curb
+    /// or a low bush does not): the region planner keeps those first when pixels are short.
     pub plausible_floor_gap_m: f32,
     pub plausible_min_height_m: f32,
+    /// The tallest car, pedestrian or cyclist. Taller kept clusters (vans, trucks, hedges,
+    /// walls, trees) are the first the region planner leaves out when pixels are short: on
+    /// the 22 KITTI frames they are most of the region area and 5 of 88 road-user clusters.
+    pub road_user_max_height_m: f32,
     /// Clusters removed as too big are cut again with the link distance times this.
     pub resplit_factor: f32,
 }
@@ -74,7 +79,8 @@ impl Default for Params {
             max_length_m: 7.5,
             min_footprint_m: 0.2,
             plausible_floor_gap_m: 0.6,
-            plausible_min_height_m: 0.8,
+            plausible_min_height_m: 0.5,
+            road_user_max_height_m: 2.0,
             resplit_factor: 0.5,
         }
     }
@@ -115,7 +121,32 @@ pub struct Cluster {
     pub image_box: [f32; 4],
 }
 
+/// How much a kept cluster looks like a car, pedestrian or cyclist, lowest first (the region
+/// planner's order for leaving ROIs out when pixels are short).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Priority {
+    /// Taller than any car, pedestrian or cyclist: a van, truck, or a structure.
+    Tall = 0,
+    /// Road-user height, but floating or low: a fragment (a car's windows), a bush, a curb.
+    Fragment = 1,
+    /// Stands on the ground and reaches road-user height.
+    RoadUser = 2,
+}
+
 impl Cluster {
+    pub fn priority(&self, p: &Params) -> Priority {
+        let h = self.height_above_ground();
+        if h > p.road_user_max_height_m {
+            Priority::Tall
+        } else if self.min[2] - self.ground_z <= p.plausible_floor_gap_m
+            && h >= p.plausible_min_height_m
+        {
+            Priority::RoadUser
+        } else {
+            Priority::Fragment
+        }
+    }
+
     pub fn height_above_ground(&self) -> f32 {
         self.max[2] - self.ground_z
     }

@@ -376,4 +376,66 @@ mod tests {
         let lb = PlannedRegion::letterbox(1242, 375, 416, 416);
         assert_eq!(lb.resized(), (416, 126));
     }
+
+    /// Over budget, the lowest priority goes first, level by level; within budget nothing
+    /// is left out.
+    #[test]
+    fn budget_leaves_out_the_lowest_priority_first() {
+        let roi = |x0: f32, x1: f32, priority: Priority| RoiInput {
+            ctx: [x0, 120.0, x1, 300.0],
+            height: 150.0,
+            priority: priority as u8,
+        };
+        // A road user in the middle, a fragment left of it, a tall hedge at the right edge.
+        let inputs = [
+            roi(500.0, 700.0, Priority::RoadUser),
+            roi(300.0, 400.0, Priority::Fragment),
+            roi(1000.0, 1240.0, Priority::Tall),
+        ];
+        let covers = |r: &[PlannedRegion], x0: f32, x1: f32| {
+            r.iter().any(|g| g.x0 as f32 <= x0 && g.x1 as f32 >= x1)
+        };
+        let plan_at = |budget: f32| {
+            let p = RegionParams {
+                pixel_budget: budget,
+                ..Default::default()
+            };
+            plan(&inputs, 1242, 375, 2, &p)
+        };
+        // Enough pixels: all three are looked at.
+        let r = plan_at(1.0);
+        assert!(covers(&r, 500.0, 700.0) && covers(&r, 300.0, 400.0) && covers(&r, 1000.0, 1240.0));
+        // Short: the tall one is left out, the fragment stays.
+        let r = plan_at(0.25);
+        assert!(covers(&r, 500.0, 700.0) && covers(&r, 300.0, 400.0));
+        assert!(!covers(&r, 1000.0, 1240.0), "{r:?}");
+        // Shorter: only the road user is left.
+        let r = plan_at(0.12);
+        assert!(covers(&r, 500.0, 700.0));
+        assert!(
+            !covers(&r, 300.0, 400.0) && !covers(&r, 1000.0, 1240.0),
+            "{r:?}"
+        );
+        // Never below one level: with only road users over budget, they all stay.
+        let r = plan_at(0.01);
+        assert!(covers(&r, 500.0, 700.0), "{r:?}");
+    }
+
+    #[test]
+    fn cuts_only_at_crop_edges_inside_the_image() {
+        let r = PlannedRegion::new(320, 64, 960, 375, 1.0, 32);
+        // Reaches the crop's left edge at x = 320, inside the image: may be cut.
+        assert!(r.cuts(&[321.0, 150.0, 400.0, 250.0], 1242, 375, 2.0));
+        // Reaches the right edge at 960.
+        assert!(r.cuts(&[900.0, 150.0, 959.0, 250.0], 1242, 375, 2.0));
+        // Reaches the top at 64.
+        assert!(r.cuts(&[400.0, 65.0, 500.0, 250.0], 1242, 375, 2.0));
+        // Reaches the bottom, which is the image's own edge: not cut.
+        assert!(!r.cuts(&[400.0, 150.0, 500.0, 375.0], 1242, 375, 2.0));
+        // Well inside.
+        assert!(!r.cuts(&[400.0, 150.0, 500.0, 250.0], 1242, 375, 2.0));
+        // The whole image has no inner edges.
+        let w = PlannedRegion::whole(1242, 375, 32);
+        assert!(!w.cuts(&[0.0, 0.0, 1242.0, 375.0], 1242, 375, 2.0));
+    }
 }

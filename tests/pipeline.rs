@@ -196,6 +196,59 @@ fn all_modes_share_one_path_and_ryolo_computes_less() {
     );
 }
 
+/// Over every labelled frame, R-YOLO's regions hold well under half the pixels of the native
+/// full image (0.41 measured; 0.53 before clutter was left out by priority), while the
+/// labelled cars and pedestrians stay found about as often as by the native baseline.
+#[test]
+fn ryolo_regions_cost_under_half_the_native_pixels_on_every_frame_together() {
+    let Some(a) = common::assets() else { return };
+    let mut p = a.pipeline();
+    let (mut ryolo_px, mut native_px) = (0u64, 0u64);
+    let (mut found_ryolo, mut found_native, mut n_gt) = (0, 0, 0);
+    for id in a.frame_ids() {
+        let paths = a.paths(&id);
+        let frame = paths.load(&Limits::default()).unwrap();
+        let gt = paths.labels().unwrap();
+        let mut run = |mode| {
+            let opts = Options {
+                mode,
+                ..Options::default()
+            };
+            p.run(&frame, &opts).unwrap().result
+        };
+        let (r, n) = (run(Mode::Ryolo), run(Mode::FullNative));
+        let px = |r: &ryolo::api::DetectResult| -> u64 {
+            r.regions
+                .iter()
+                .map(|g| g.input[0] as u64 * g.input[1] as u64)
+                .sum()
+        };
+        ryolo_px += px(&r);
+        native_px += px(&n);
+        for g in gt
+            .iter()
+            .filter(|g| g.occluded <= 1 && g.bbox[3] - g.bbox[1] >= 25.0)
+        {
+            let class = match g.kind.as_str() {
+                "Car" => "car",
+                "Pedestrian" => "pedestrian",
+                _ => continue,
+            };
+            n_gt += 1;
+            found_ryolo += found(&r.objects, class, &g.bbox, 0.5) as usize;
+            found_native += found(&n.objects, class, &g.bbox, 0.5) as usize;
+        }
+    }
+    let ratio = ryolo_px as f64 / native_px as f64;
+    eprintln!("pixels {ratio:.3} of native; found {found_ryolo} (ryolo) / {found_native} (native) of {n_gt}");
+    assert!(ratio < 0.45, "ryolo uses {ratio:.3} of the native pixels");
+    assert!(n_gt >= 20, "{n_gt} labelled objects");
+    assert!(
+        found_ryolo + 2 >= found_native,
+        "ryolo found {found_ryolo}, native {found_native} of {n_gt}"
+    );
+}
+
 #[test]
 fn bad_inputs_get_errors_naming_the_field() {
     let Some(a) = common::assets() else { return };

@@ -499,6 +499,26 @@ mod tests {
     }
 
     #[test]
+    fn priority_by_height_and_floor() {
+        let p = Params::default();
+        let at = |bottom: f32, top: f32| Cluster {
+            points: vec![],
+            view_points: vec![],
+            min: [10.0, 0.0, -1.73 + bottom],
+            max: [11.0, 1.0, -1.73 + top],
+            ground_z: -1.73,
+            distance: 10.0,
+            image_box: [0.0; 4],
+        };
+        assert_eq!(at(0.1, 1.5).priority(&p), Priority::RoadUser); // a car
+        assert_eq!(at(0.0, 1.9).priority(&p), Priority::RoadUser); // a tall person
+        assert_eq!(at(0.1, 2.6).priority(&p), Priority::Tall); // a van, or a hedge
+        assert_eq!(at(0.9, 1.4).priority(&p), Priority::Fragment); // a car's windows
+        assert_eq!(at(0.0, 0.45).priority(&p), Priority::Fragment); // a curb, a low bush
+        assert!(Priority::Tall < Priority::Fragment && Priority::Fragment < Priority::RoadUser);
+    }
+
+    #[test]
     fn fast_atan2_is_accurate() {
         let mut worst = 0.0f32;
         for i in 0..3600 {

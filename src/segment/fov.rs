@@ -100,8 +100,9 @@ pub fn crop(
 /// once matters). Rings follow `rings::recover_rings`. The view comes out sorted by ring, then
 /// azimuth, which the clustering needs: each ring's sweep enters the view at straight ahead,
 /// runs left out of it, and re-enters from the right, so its view returns are two ascending
-/// runs that one rotation puts in order (`sort_ring`). Falls back to the two-pass path (with
-/// elevation rings) when the scan order does not look like a sweep.
+/// runs: the right-hand one goes first, and `sort_ring` mends the few seam returns out of
+/// place. Falls back to the two-pass path (with elevation rings, then sorted) when the scan
+/// order does not look like a sweep.
 pub fn crop_with_rings(
     points: &[[f32; 4]],
     calib: &Calib,

@@ -1,5 +1,5 @@
-# The ryolo service. Sizing (README, "Service capacity"): one frame costs ~42 ms of CPU on the
-# reference 2-core machine, and 2 workers on 2 cores serve ~47 frames/s within p99 250 ms; so a
+# The ryolo service. Sizing (README, "Service capacity"): one request costs ~32 ms of CPU on the
+# reference 2-core machine, and 2 workers on 2 cores serve ~58 frames/s within p99 250 ms; so a
 # pod gets 2 full cores (requests = limits: no CFS throttling in the middle of an inference)
 # and runs 2 workers. Resident memory is ~150 MiB after warm-up plus ~3 MB per queued frame.
 apiVersion: apps/v1

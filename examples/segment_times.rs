@@ -15,17 +15,7 @@ fn main() {
         .unwrap_or_else(|| PathBuf::from("../shared/data/kitti"));
     let mut ids: Vec<String> = std::env::args().skip(1).collect();
     if ids.is_empty() {
-        let dir = kitti.join("training/velodyne");
-        let dir = if dir.is_dir() {
-            dir
-        } else {
-            kitti.join("velodyne")
-        };
-        ids = std::fs::read_dir(&dir)
-            .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
-            .filter_map(|e| Some(e.ok()?.path().file_stem()?.to_str()?.to_string()))
-            .collect();
-        ids.sort();
+        ids = ryolo::frame::kitti_frame_ids(&kitti).expect("a KITTI folder");
     }
     let p = Params::default();
     for id in ids {

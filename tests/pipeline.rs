@@ -205,7 +205,7 @@ fn ryolo_regions_cost_under_half_the_native_pixels_on_every_frame_together() {
     let mut p = a.pipeline();
     let (mut ryolo_px, mut native_px) = (0u64, 0u64);
     let (mut found_ryolo, mut found_native, mut n_gt) = (0, 0, 0);
-    for id in a.frame_ids() {
+    for id in ryolo::frame::kitti_frame_ids(&a.kitti).unwrap() {
         let paths = a.paths(&id);
         let frame = paths.load(&Limits::default()).unwrap();
         let gt = paths.labels().unwrap();

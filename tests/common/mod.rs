@@ -67,25 +67,6 @@ impl Assets {
     pub fn paths(&self, id: &str) -> ryolo::frame::KittiPaths {
         ryolo::frame::KittiPaths::new(&self.kitti, id).unwrap()
     }
-    /// Every frame id with a label file, sorted.
-    pub fn frame_ids(&self) -> Vec<String> {
-        let dir = [
-            self.kitti.join("training/label_2"),
-            self.kitti.join("label_2"),
-        ]
-        .into_iter()
-        .find(|d| d.is_dir())
-        .expect("a label_2 folder");
-        let mut ids: Vec<String> = std::fs::read_dir(dir)
-            .unwrap()
-            .filter_map(|e| {
-                let p = e.ok()?.path();
-                (p.extension()? == "txt").then(|| p.file_stem()?.to_str().map(String::from))?
-            })
-            .collect();
-        ids.sort();
-        ids
-    }
     pub fn bytes(&self, id: &str) -> (Vec<u8>, Vec<u8>, String) {
         let p = self.paths(id);
         (

@@ -96,12 +96,7 @@ impl RingTracker {
     /// and takes the current ring without moving the sweep.
     #[inline]
     pub fn step(&mut self, i: usize, x: f32, y: f32) -> u16 {
-        self.step_code(i, sweep_code(x, y))
-    }
-
-    /// `step` with the return's `sweep_code`.
-    #[inline]
-    pub fn step_code(&mut self, i: usize, code: u8) -> u16 {
+        let code = sweep_code(x, y);
         if code == 0 {
             return self.current;
         }

@@ -6,6 +6,8 @@
 //! The linters come from scripts/dev-tools.sh (.local/venv); missing under CI they fail the
 //! test, elsewhere it skips with a message. promtool is checked where installed.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -15,10 +17,6 @@ fn root() -> PathBuf {
 
 fn read(rel: &str) -> String {
     std::fs::read_to_string(root().join(rel)).unwrap_or_else(|e| panic!("{rel}: {e}"))
-}
-
-fn ci() -> bool {
-    std::env::var("CI").is_ok_and(|v| v == "true")
 }
 
 /// A tool from .local/venv/bin or PATH.
@@ -37,9 +35,7 @@ fn tool(name: &str) -> Option<PathBuf> {
 fn required_tool(name: &str) -> Option<PathBuf> {
     let t = tool(name);
     if t.is_none() {
-        let msg = format!("{name} not installed (run scripts/dev-tools.sh)");
-        assert!(!ci(), "{msg}");
-        eprintln!("SKIPPED: {msg}");
+        common::missing(&format!("{name} not installed (run scripts/dev-tools.sh)"));
     }
     t
 }

@@ -522,9 +522,7 @@ async fn schemathesis_finds_no_server_error_or_schema_break() {
     let Some(a) = common::assets() else { return };
     let st = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(".local/venv/bin/st");
     if !st.is_file() {
-        let msg = "schemathesis not installed (run scripts/dev-tools.sh)";
-        assert!(std::env::var("CI").as_deref() != Ok("true"), "{msg}");
-        eprintln!("SKIPPED: {msg}");
+        common::missing("schemathesis not installed (run scripts/dev-tools.sh)");
         return;
     }
     let srv = start(&a, 2, 8, 4 << 20).await;
@@ -533,13 +531,7 @@ async fn schemathesis_finds_no_server_error_or_schema_break() {
     cmd.args(["run", &url, "--checks", "all"])
         .args(["--exclude-checks", "positive_data_acceptance"])
         .args(["--max-examples", "60", "--workers", "2", "--no-color"]);
-    let out = srv::output(cmd).await;
-    let text = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "schemathesis failed:\n{text}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let text = srv::run_ok(cmd, "schemathesis").await;
     assert!(text.contains("passed"), "{text}");
     srv.stop().await;
 }
@@ -557,9 +549,7 @@ async fn python_grpc_example_detects() {
             .status()
             .is_ok_and(|s| s.success());
     if !has_grpc {
-        let msg = "grpcio/grpcio-tools not installed (run scripts/dev-tools.sh)";
-        assert!(std::env::var("CI").as_deref() != Ok("true"), "{msg}");
-        eprintln!("SKIPPED: {msg}");
+        common::missing("grpcio/grpcio-tools not installed (run scripts/dev-tools.sh)");
         return;
     }
     let srv = start(&a, 1, 4, 32 << 20).await;
@@ -577,13 +567,7 @@ async fn python_grpc_example_detects() {
     cmd.arg(script)
         .args(["--server", &addr, "--frame", "000008", "--kitti"])
         .arg(kitti);
-    let out = srv::output(cmd).await;
-    let text = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "{text}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let text = srv::run_ok(cmd, "examples/python/detect.py").await;
     assert!(
         text.lines().filter(|l| l.starts_with("car ")).count() >= 5,
         "{text}"

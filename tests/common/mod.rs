@@ -41,16 +41,19 @@ pub fn assets() -> Option<Assets> {
             ort_lib,
         }),
         (k, m, o) => {
-            let msg = format!(
+            missing(&format!(
                 "test assets missing: kitti={k:?} model={m:?} onnxruntime={o:?} (run scripts/setup.sh; data comes from ../shared)"
-            );
-            if std::env::var("CI").map(|v| v == "true").unwrap_or(false) {
-                panic!("{msg}");
-            }
-            eprintln!("SKIPPED: {msg}");
+            ));
             None
         }
     }
+}
+
+/// Something a test needs is missing: under CI (`CI=true`) the test fails with `msg`,
+/// elsewhere it says it is skipped (the caller then returns).
+pub fn missing(msg: &str) {
+    assert!(std::env::var("CI").as_deref() != Ok("true"), "{msg}");
+    eprintln!("SKIPPED: {msg}");
 }
 
 impl Assets {

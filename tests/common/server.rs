@@ -78,11 +78,19 @@ pub fn form(a: &Assets, id: &str) -> reqwest::multipart::Form {
         .part("calib", reqwest::multipart::Part::text(c))
 }
 
-/// Runs a child process to completion off the runtime threads that serve the requests.
-pub async fn output(mut cmd: std::process::Command) -> std::process::Output {
-    tokio::task::spawn_blocking(move || cmd.output().expect("the tool runs"))
+/// Runs a child process to completion off the runtime threads that serve the requests,
+/// asserts that it succeeded (showing its output if not) and returns its stdout.
+pub async fn run_ok(mut cmd: std::process::Command, what: &str) -> String {
+    let out = tokio::task::spawn_blocking(move || cmd.output().expect("the tool runs"))
         .await
-        .unwrap()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{what} failed:\n{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    text
 }
 
 /// The server's /metrics text.

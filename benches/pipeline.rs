@@ -4,8 +4,10 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use ryolo::api::{Mode, Options};
 use ryolo::detect::yolox::YoloxConfig;
+use ryolo::detect::TensorShape;
 use ryolo::frame::{decode_image, KittiPaths, Limits};
 use ryolo::pipeline::{Config, Pipeline};
+use ryolo::roi::PlannedRegion;
 use ryolo::segment::{self, ground, rings, Params};
 use std::hint::black_box;
 use std::path::PathBuf;
@@ -62,14 +64,21 @@ fn bench(c: &mut Criterion) {
 
     let mut g = c.benchmark_group("preprocess");
     let mut pre = ryolo::detect::preprocess::Preprocessor::default();
+    let native = PlannedRegion::whole(w, h, 32).crop();
     g.bench_function("crop_native_1248x384", |b| {
-        b.iter(|| pre.fill(&frame.image, 0, 0, w, h, w, h, 1248, 384))
+        b.iter(|| pre.fill(&frame.image, &native))
     });
+    let twice = PlannedRegion::new(600, 150, 1000, 250, 2.0, 32).crop();
     g.bench_function("crop_2x_400x100", |b| {
-        b.iter(|| pre.fill(&frame.image, 600, 150, 400, 100, 800, 200, 800, 224))
+        b.iter(|| pre.fill(&frame.image, &twice))
     });
+    let square = TensorShape {
+        width: 416,
+        height: 416,
+    };
+    let letterbox = PlannedRegion::letterbox(w, h, square).crop();
     g.bench_function("letterbox_416", |b| {
-        b.iter(|| pre.fill(&frame.image, 0, 0, w, h, 416, 126, 416, 416))
+        b.iter(|| pre.fill(&frame.image, &letterbox))
     });
     g.finish();
 

@@ -91,13 +91,13 @@ impl Default for Options {
 }
 
 impl Options {
-    /// Checks the ranges; the message names the field.
-    pub fn validate(&self) -> Result<(), (String, String)> {
+    /// Checks the ranges: `Error::Invalid` naming the field.
+    pub fn validate(&self) -> crate::Result<()> {
         let unit = |name: &str, v: f32| {
             if v.is_finite() && (0.0..=1.0).contains(&v) {
                 Ok(())
             } else {
-                Err((
+                Err(crate::Error::invalid(
                     format!("options.{name}"),
                     format!("must be a number in 0..1, got {v}"),
                 ))
@@ -106,8 +106,8 @@ impl Options {
         unit("score_threshold", self.score_threshold)?;
         unit("nms_threshold", self.nms_threshold)?;
         if !(1..=8).contains(&self.max_regions) {
-            return Err((
-                "options.max_regions".into(),
+            return Err(crate::Error::invalid(
+                "options.max_regions",
                 format!("must be 1..8, got {}", self.max_regions),
             ));
         }
@@ -118,38 +118,8 @@ impl Options {
     }
 }
 
-/// Point label values (one per input point in `point_labels`), also the `class_id` of objects.
-pub mod label {
-    /// Outside the camera's view, or not examined.
-    pub const NONE: u8 = 0;
-    pub const GROUND: u8 = 1;
-    /// Removed as background: too large or too tall to be a road user (buildings, walls, trees),
-    /// or too small to be anything.
-    pub const BACKGROUND: u8 = 2;
-    /// A cluster no detection explained: still reported, a safety system must not drop it.
-    pub const OBSTACLE: u8 = 3;
-    pub const CAR: u8 = 4;
-    pub const PEDESTRIAN: u8 = 5;
-    pub const CYCLIST: u8 = 6;
-    pub const TRUCK: u8 = 7;
-    /// Any other COCO class (its name is in the object's `class`).
-    pub const OTHER: u8 = 8;
-    /// (value, name) for /v1/info and the README.
-    pub const TABLE: [(u8, &str); 9] = [
-        (NONE, "none"),
-        (GROUND, "ground"),
-        (BACKGROUND, "background"),
-        (OBSTACLE, "obstacle"),
-        (CAR, "car"),
-        (PEDESTRIAN, "pedestrian"),
-        (CYCLIST, "cyclist"),
-        (TRUCK, "truck"),
-        (OTHER, "other"),
-    ];
-}
-
-/// `[x1, y1, x2, y2]` in pixels.
-pub type Box2d = [f32; 4];
+pub use crate::class::{Class, CocoClass};
+pub use crate::geom::Box2;
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct ImageSize {
@@ -187,15 +157,17 @@ pub struct Box3d {
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Object {
     pub id: u32,
-    /// `car`, `pedestrian`, `cyclist`, `truck`, `obstacle`, or another COCO class name.
+    /// `car`, `pedestrian`, `cyclist`, `truck`, `obstacle`, or another COCO class name
+    /// (`Class::name`, or `CocoClass::wire_name` for `other`).
     pub class: String,
-    /// The point label value of `class` (see `label`).
-    pub class_id: u8,
+    /// The class; on the wire its point-label value (see `Class`).
+    #[serde(with = "crate::class::as_id")]
+    pub class_id: Class,
     /// Detector score; `None` for LiDAR-only obstacles.
     pub score: Option<f32>,
     pub source: Source,
     /// Image box: the detection's where there is one, else the cluster's projection.
-    pub box_2d: Box2d,
+    pub box_2d: Box2,
     /// The clusters merged into this object (indices into `rois`).
     pub clusters: Vec<u32>,
     pub num_points: u32,
@@ -209,7 +181,7 @@ pub struct Object {
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Roi {
     pub cluster: u32,
-    pub box_2d: Box2d,
+    pub box_2d: Box2,
     pub num_points: u32,
     pub distance_m: f32,
 }
@@ -217,7 +189,7 @@ pub struct Roi {
 /// A crop the detector ran on, in image pixels, and the scale it was resized by.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Region {
-    pub box_2d: Box2d,
+    pub box_2d: Box2,
     pub scale: f32,
     /// The detector's input size for this region, `[width, height]`.
     pub input: [u32; 2],
@@ -229,7 +201,7 @@ pub struct Detection {
     pub class: String,
     pub coco_class: String,
     pub score: f32,
-    pub box_2d: Box2d,
+    pub box_2d: Box2,
 }
 
 /// Milliseconds per stage. `segmentation` is fov+rings+ground+clusters; `detection` is

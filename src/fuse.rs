@@ -12,295 +12,362 @@
 //!   cyclist.
 //! - Clusters no detection explains are reported as `obstacle`s: never dropped.
 
-use crate::api::{label, Box3d, Detection, Object, Source};
-use crate::detect::{area, intersection, iou};
+use crate::api::{Box2, Box3d, Class, CocoClass, Object, Source};
+use crate::detect::RawDetection;
 use crate::frame::Calib;
-use crate::segment::{Cluster, Segmentation};
+use crate::segment::{Cluster, Segmentation, ViewIdx};
 
-#[derive(Debug, Clone, PartialEq)]
-pub struct FuseParams {
-    pub gate_iou: f32,
-    pub gate_ios: f32,
-    /// A cluster is a candidate for a detection when this share of its box is inside it.
-    pub cover: f32,
-    /// A person whose footprint is at least this long (metres) rides a bicycle.
-    pub cyclist_min_length_m: f32,
-    /// Complete partially seen objects to the class's typical size, away from the sensor.
-    pub complete_boxes: bool,
+crate::params! {
+    /// Fusion parameters: the gate, matching, the LiDAR's class rules and the class priors
+    /// used to complete partly seen boxes (KITTI means).
+    pub struct FuseParams {
+        /// A detection passes the gate when its IoU with some cluster's box reaches this ...
+        pub gate_iou: f32 = 0.5,
+        /// ... or its intersection over the smaller of the two boxes does.
+        pub gate_ios: f32 = 0.5,
+        /// A cluster is a candidate for a detection when this share of its box is inside it.
+        pub cover: f32 = 0.5,
+        /// A view point belongs to a detection when it projects within this many pixels of
+        /// the box.
+        pub box_tolerance_px: f32 = 1.0,
+        /// Points this far nearer than the object's nearest point still join it (beam
+        /// noise, a mirror).
+        pub depth_slack_m: f32 = 0.5,
+        /// How far behind its nearest point a pedestrian's points may lie.
+        pub pedestrian_depth_m: f32 = 1.0,
+        /// How far behind its nearest point a cyclist's points may lie.
+        pub cyclist_depth_m: f32 = 2.0,
+        /// How far behind its nearest point a car's points may lie.
+        pub car_depth_m: f32 = 4.5,
+        /// How far behind its nearest point a truck's or bus's points may lie.
+        pub truck_depth_m: f32 = 10.0,
+        /// How far behind its nearest point any other object's points may lie.
+        pub other_depth_m: f32 = 2.5,
+        /// A person box covering this share of a bicycle box (intersection over the smaller)
+        /// is its rider.
+        pub rider_ios: f32 = 0.3,
+        /// A person whose footprint is at least this long (metres) rides a bicycle ...
+        pub cyclist_min_length_m: f32 = 1.1,
+        /// ... when the long side runs within acos(this) of the line of sight ...
+        pub cyclist_radial_cos: f32 = 0.7,
+        /// ... or the image box is at least this wide for its height (seen from the side).
+        pub cyclist_min_aspect: f32 = 0.9,
+        /// A footprint thinner than this is one face seen: if it runs across the line of sight
+        /// it is the object's back or front, not its side.
+        pub thin_face_m: f32 = 0.4,
+        /// A face runs across the line of sight when its direction's cosine with the ray is
+        /// under this.
+        pub across_ray_cos: f32 = 0.5,
+        /// Complete partially seen objects to the class's typical size, away from the sensor.
+        pub complete_boxes: bool = true,
+        /// Typical car length ...
+        pub car_length_m: f32 = 3.9,
+        /// ... and width.
+        pub car_width_m: f32 = 1.6,
+        /// Typical pedestrian length (along the heading) ...
+        pub pedestrian_length_m: f32 = 0.8,
+        /// ... and width.
+        pub pedestrian_width_m: f32 = 0.6,
+        /// Typical cyclist length ...
+        pub cyclist_length_m: f32 = 1.76,
+        /// ... and width.
+        pub cyclist_width_m: f32 = 0.6,
+    }
 }
 
-impl Default for FuseParams {
-    fn default() -> Self {
-        FuseParams {
-            gate_iou: 0.5,
-            gate_ios: 0.5,
-            cover: 0.5,
-            cyclist_min_length_m: 1.1,
-            complete_boxes: true,
+impl FuseParams {
+    /// Typical (length, width) of a class, for box completion; `None` where sizes vary too
+    /// much to complete.
+    fn prior(&self, class: Class) -> Option<(f32, f32)> {
+        match class {
+            Class::Car => Some((self.car_length_m, self.car_width_m)),
+            Class::Pedestrian => Some((self.pedestrian_length_m, self.pedestrian_width_m)),
+            Class::Cyclist => Some((self.cyclist_length_m, self.cyclist_width_m)),
+            _ => None,
         }
     }
-}
 
-/// Typical (length, width) of a class in metres (KITTI means), for depth tolerance and box
-/// completion; `None` where sizes vary too much to complete.
-fn prior(class_id: u8) -> Option<(f32, f32)> {
-    match class_id {
-        label::CAR => Some((3.9, 1.6)),
-        label::PEDESTRIAN => Some((0.8, 0.6)),
-        label::CYCLIST => Some((1.76, 0.6)),
-        _ => None,
-    }
-}
-
-/// How far behind the nearest matched cluster another cluster may lie and still be the same
-/// object.
-fn depth_tolerance(class_id: u8) -> f32 {
-    match class_id {
-        label::PEDESTRIAN => 1.0,
-        label::CYCLIST => 2.0,
-        label::CAR => 4.5,
-        label::TRUCK => 10.0,
-        _ => 2.5,
+    /// How far behind the nearest matched point another may lie and still be the same
+    /// object.
+    fn depth_tolerance(&self, class: Class) -> f32 {
+        match class {
+            Class::Pedestrian => self.pedestrian_depth_m,
+            Class::Cyclist => self.cyclist_depth_m,
+            Class::Car => self.car_depth_m,
+            Class::Truck => self.truck_depth_m,
+            _ => self.other_depth_m,
+        }
     }
 }
 
 /// A detection as fusion sees it.
 #[derive(Debug, Clone)]
 struct Det {
-    class: String,
-    class_id: u8,
+    class: Class,
+    coco: CocoClass,
     score: f32,
-    b: [f32; 4],
+    b: Box2,
 }
 
-fn det_class_id(name: &str) -> u8 {
-    label::TABLE
-        .iter()
-        .find(|(_, n)| *n == name)
-        .map(|(v, _)| *v)
-        .unwrap_or(label::OTHER)
-}
-
-fn ios(a: &[f32; 4], b: &[f32; 4]) -> f32 {
-    let m = area(a).min(area(b));
-    if m <= 0.0 {
-        0.0
-    } else {
-        intersection(a, b) / m
+impl Det {
+    fn wire_name(&self) -> &'static str {
+        match self.class {
+            Class::Other => self.coco.wire_name(),
+            c => c.name(),
+        }
     }
+}
+
+/// What fusion works on: the detections after NMS (image pixels) and the segmentation they
+/// are matched to.
+pub struct FuseInput<'a> {
+    pub detections: &'a [RawDetection],
+    pub seg: &'a Segmentation,
+    pub calib: &'a Calib,
+    /// Points in the input cloud (the length of the per-point labels).
+    pub n_points: usize,
+    /// Keep only detections that overlap a cluster.
+    pub gate: bool,
+    /// What is left of a partly claimed cluster stays an obstacle when it has this many
+    /// points (segmentation's `min_points`).
+    pub min_points: usize,
 }
 
 /// Output of fusion.
 pub struct Fused {
     pub objects: Vec<Object>,
-    pub labels: Vec<u8>,
+    pub labels: Vec<Class>,
 }
 
-/// `boxes[i]` is the tight image box of `seg.clusters[i]`.
-#[allow(clippy::too_many_arguments)]
-pub fn fuse(
-    detections: &[Detection],
-    seg: &Segmentation,
-    boxes: &[[f32; 4]],
-    calib: &Calib,
-    n_points: usize,
-    gate: bool,
-    min_points: usize,
-    p: &FuseParams,
-) -> Fused {
-    let mut dets: Vec<Det> = detections
-        .iter()
-        .map(|d| Det {
-            class: d.class.clone(),
-            class_id: det_class_id(&d.class),
-            score: d.score,
-            b: d.box_2d,
-        })
-        .collect();
-    join_bicycles_and_riders(&mut dets);
-    if gate {
-        dets.retain(|d| {
-            boxes
-                .iter()
-                .any(|c| iou(&d.b, c) >= p.gate_iou || ios(&d.b, c) >= p.gate_ios)
-        });
-    }
-    dets.sort_by(|a, b| b.score.total_cmp(&a.score));
+/// Which points and clusters objects have taken so far.
+struct Claims {
+    /// Per view point.
+    used: Vec<bool>,
+    /// Per cluster: taken whole by an object.
+    whole: Vec<bool>,
+}
 
-    let clusters = &seg.clusters;
-    // Per view point: already given to an object?
-    let mut used = vec![false; seg.view.len()];
-    let mut whole = vec![false; clusters.len()];
+/// The clusters and points one detection takes.
+struct Claim {
+    members: Vec<u32>,
+    points: Vec<ViewIdx>,
+}
+
+pub fn fuse(input: &FuseInput, p: &FuseParams) -> Fused {
+    let dets = candidates(input, p);
+    let seg = input.seg;
+    let mut claims = Claims {
+        used: vec![false; seg.view.len()],
+        whole: vec![false; seg.clusters.len()],
+    };
     let mut objects: Vec<Object> = Vec::new();
-    let mut labels = seg.base_labels(n_points);
-
+    let mut labels = seg.base_labels(input.n_points);
     for d in &dets {
-        // Whole candidates: clusters mostly inside the detection (over-segmented parts of it).
-        // Partial candidates: clusters the detection lies mostly inside (two people in one
-        // cluster, a person against a hedge); they give only their points inside the box.
-        let mut cands: Vec<(usize, bool)> = Vec::new();
-        for (i, b) in boxes.iter().enumerate() {
-            if whole[i] {
-                continue;
-            }
-            let inter = intersection(b, &d.b);
-            if inter <= 0.0 {
-                continue;
-            }
-            if inter / area(b).max(1e-6) >= p.cover {
-                cands.push((i, true));
-            } else if inter / area(&d.b).max(1e-6) >= p.cover {
-                cands.push((i, false));
-            }
-        }
-        let inside = |vi: u32| {
-            let vp = &seg.view[vi as usize];
-            vp.u >= d.b[0] - 1.0
-                && vp.u <= d.b[2] + 1.0
-                && vp.v >= d.b[1] - 1.0
-                && vp.v <= d.b[3] + 1.0
-        };
-        // The candidate with most free points inside the box sets the depth.
-        let count_inside = |i: usize| {
-            clusters[i]
-                .view_points
-                .iter()
-                .filter(|&&vi| !used[vi as usize] && inside(vi))
-                .count()
-        };
-        let primary = cands
-            .iter()
-            .map(|&(i, _)| (count_inside(i), i))
-            .filter(|&(n, _)| n > 0)
-            .max();
-        let mut members: Vec<u32> = Vec::new();
-        let mut points: Vec<u32> = Vec::new();
-        if let Some((_, primary)) = primary {
-            let base = clusters[primary]
-                .view_points
-                .iter()
-                .filter(|&&vi| !used[vi as usize] && inside(vi))
-                .map(|&vi| seg.view[vi as usize].range)
-                .fold(f32::INFINITY, f32::min);
-            let tol = depth_tolerance(d.class_id);
-            let near = |r: f32| r >= base - 0.5 && r <= base + tol;
-            for &(i, is_whole) in &cands {
-                let c = &clusters[i];
-                let before = points.len();
-                if is_whole && near(c.distance) {
-                    points.extend(
-                        c.view_points
-                            .iter()
-                            .copied()
-                            .filter(|&vi| !used[vi as usize]),
-                    );
-                    whole[i] = true;
-                } else if !is_whole || i == primary {
-                    points.extend(c.view_points.iter().copied().filter(|&vi| {
-                        !used[vi as usize] && inside(vi) && near(seg.view[vi as usize].range)
-                    }));
-                }
-                if points.len() > before {
-                    members.push(i as u32);
-                }
-            }
-        }
-        members.sort_unstable();
-        if points.is_empty() {
-            // Nothing in the LiDAR behind it: a camera-only object, which passed the gate
-            // (when on) by overlapping some cluster.
-            objects.push(Object {
-                id: 0,
-                class: d.class.clone(),
-                class_id: d.class_id,
-                score: Some(d.score),
-                source: Source::Camera,
-                box_2d: d.b,
-                clusters: vec![],
-                num_points: 0,
-                box_3d: None,
-                distance_m: None,
-            });
+        let claim = claim(d, seg, &mut claims, p);
+        if claim.points.is_empty() {
+            objects.push(camera_object(d));
             continue;
         }
-        for &vi in &points {
-            used[vi as usize] = true;
+        for &vi in &claim.points {
+            claims.used[vi.get()] = true;
         }
-        let mut class_id = d.class_id;
-        let mut class = d.class.clone();
-        let ground_z = weighted_ground(members.iter().map(|&i| &clusters[i as usize]));
-        let geom = Geometry::of(&points, seg, ground_z);
-        // Two people side by side are long too: not when another person detection touches
-        // this one at all (000142: two people 35 m away, boxes at IoU 0.18, were a "cyclist").
-        let crowd = dets.iter().any(|o| {
-            o.class_id == label::PEDESTRIAN && !std::ptr::eq(o, d) && intersection(&o.b, &d.b) > 0.0
-        });
-        if class_id == label::PEDESTRIAN
-            && !crowd
-            && geom.looks_like_bicycle(&d.b, p.cyclist_min_length_m)
-        {
-            class_id = label::CYCLIST;
-            class = "cyclist".into();
+        let clusters = claim.members.iter().map(|&i| &seg.clusters[i as usize]);
+        let geom = Geometry::of(&claim.points, seg, weighted_ground(clusters));
+        let class = classify(d, &dets, &geom, p);
+        for &vi in &claim.points {
+            labels[seg.at(vi).idx.get()] = class;
         }
-        let box_3d = geom.box3d(class_id, calib, p.complete_boxes);
-        for &vi in &points {
-            labels[seg.view[vi as usize].idx as usize] = class_id;
-        }
+        let name = if class == d.class {
+            d.wire_name()
+        } else {
+            class.name()
+        };
         objects.push(Object {
             id: 0,
-            class,
-            class_id,
+            class: name.to_string(),
+            class_id: class,
             score: Some(d.score),
             source: Source::Fused,
             box_2d: d.b,
-            clusters: members,
-            num_points: points.len() as u32,
-            box_3d: Some(box_3d),
+            clusters: claim.members,
+            num_points: claim.points.len() as u32,
+            box_3d: Some(geom.box3d(class, input.calib, p, p.complete_boxes)),
             distance_m: Some(geom.distance),
         });
     }
+    objects.extend(leftover_obstacles(input, &claims, p));
+    for (k, o) in objects.iter_mut().enumerate() {
+        o.id = k as u32;
+    }
+    Fused { objects, labels }
+}
 
-    // What no detection explained stays an obstacle: whole clusters, and what is left of
-    // partly used ones when it is still an object's worth of points.
+/// The detections fusion considers, best first: bicycles joined with their riders, and
+/// (when gating) only those overlapping some cluster's box.
+fn candidates(input: &FuseInput, p: &FuseParams) -> Vec<Det> {
+    let mut dets: Vec<Det> = input
+        .detections
+        .iter()
+        .map(|d| Det {
+            class: d.class(),
+            coco: d.coco,
+            score: d.score,
+            b: d.bbox,
+        })
+        .collect();
+    join_bicycles_and_riders(&mut dets, p.rider_ios);
+    if input.gate {
+        let clusters = &input.seg.clusters;
+        dets.retain(|d| {
+            clusters
+                .iter()
+                .any(|c| d.b.iou(&c.image_box) >= p.gate_iou || d.b.ios(&c.image_box) >= p.gate_ios)
+        });
+    }
+    dets.sort_by(|a, b| b.score.total_cmp(&a.score));
+    dets
+}
+
+/// The clusters a detection explains and the free points it takes from them.
+///
+/// Whole candidates: clusters mostly inside the detection (over-segmented parts of it).
+/// Partial candidates: clusters the detection lies mostly inside (two people in one cluster,
+/// a person against a hedge); they give only their points inside the box. The candidate with
+/// most free points inside the box sets the depth; the others join within the class's depth
+/// tolerance behind it.
+fn claim(d: &Det, seg: &Segmentation, claims: &mut Claims, p: &FuseParams) -> Claim {
+    let clusters = &seg.clusters;
+    let mut cands: Vec<(usize, bool)> = Vec::new();
     for (i, c) in clusters.iter().enumerate() {
-        if whole[i] {
+        let b = &c.image_box;
+        if claims.whole[i] || b.intersection(&d.b) <= 0.0 {
             continue;
         }
-        let rest: Vec<u32> = c
+        if b.covered_by(&d.b) >= p.cover {
+            cands.push((i, true));
+        } else if d.b.covered_by(b) >= p.cover {
+            cands.push((i, false));
+        }
+    }
+    let used = &claims.used;
+    let free = |vi: &&ViewIdx| !used[vi.get()];
+    let inside = |vi: &&ViewIdx| {
+        let vp = seg.at(**vi);
+        d.b.contains(vp.u, vp.v, p.box_tolerance_px)
+    };
+    let free_inside = |i: usize| clusters[i].view_points.iter().filter(free).filter(inside);
+    let mut out = Claim {
+        members: Vec::new(),
+        points: Vec::new(),
+    };
+    let Some((_, primary)) = cands
+        .iter()
+        .map(|&(i, _)| (free_inside(i).count(), i))
+        .filter(|&(n, _)| n > 0)
+        .max()
+    else {
+        return out;
+    };
+    let base = free_inside(primary)
+        .map(|&vi| seg.at(vi).range)
+        .fold(f32::INFINITY, f32::min);
+    let tol = p.depth_tolerance(d.class);
+    let near = |r: f32| r >= base - p.depth_slack_m && r <= base + tol;
+    for &(i, is_whole) in &cands {
+        let c = &clusters[i];
+        let before = out.points.len();
+        if is_whole && near(c.distance) {
+            out.points.extend(c.view_points.iter().filter(free));
+            claims.whole[i] = true;
+        } else if !is_whole || i == primary {
+            out.points
+                .extend(free_inside(i).copied().filter(|&vi| near(seg.at(vi).range)));
+        }
+        if out.points.len() > before {
+            out.members.push(i as u32);
+        }
+    }
+    out.members.sort_unstable();
+    out
+}
+
+/// The class the LiDAR agrees with: a person long on the ground is a cyclist, unless another
+/// person detection touches this one (two people side by side are long too: 000142, two
+/// people 35 m away at IoU 0.18, were a "cyclist").
+fn classify(d: &Det, dets: &[Det], geom: &Geometry, p: &FuseParams) -> Class {
+    if d.class != Class::Pedestrian {
+        return d.class;
+    }
+    let crowd = dets.iter().any(|o| {
+        o.class == Class::Pedestrian && !std::ptr::eq(o, d) && o.b.intersection(&d.b) > 0.0
+    });
+    if !crowd && geom.looks_like_bicycle(&d.b, p) {
+        Class::Cyclist
+    } else {
+        d.class
+    }
+}
+
+/// A detection with nothing in the LiDAR behind it (it passed the gate, when on, by
+/// overlapping some cluster): no 3D geometry.
+fn camera_object(d: &Det) -> Object {
+    Object {
+        id: 0,
+        class: d.wire_name().to_string(),
+        class_id: d.class,
+        score: Some(d.score),
+        source: Source::Camera,
+        box_2d: d.b,
+        clusters: vec![],
+        num_points: 0,
+        box_3d: None,
+        distance_m: None,
+    }
+}
+
+/// What no detection explained stays an obstacle: whole clusters, and what is left of partly
+/// claimed ones when it is still an object's worth of points.
+fn leftover_obstacles<'a>(
+    input: &'a FuseInput,
+    claims: &'a Claims,
+    p: &'a FuseParams,
+) -> impl Iterator<Item = Object> + 'a {
+    let seg = input.seg;
+    seg.clusters.iter().enumerate().filter_map(move |(i, c)| {
+        if claims.whole[i] {
+            return None;
+        }
+        let rest: Vec<ViewIdx> = c
             .view_points
             .iter()
             .copied()
-            .filter(|&vi| !used[vi as usize])
+            .filter(|vi| !claims.used[vi.get()])
             .collect();
-        if rest.len() < c.view_points.len() && rest.len() < min_points {
-            continue;
-        }
-        if rest.is_empty() {
-            continue;
+        let partly = rest.len() < c.view_points.len();
+        if rest.is_empty() || (partly && rest.len() < input.min_points) {
+            return None;
         }
         let geom = Geometry::of(&rest, seg, c.ground_z);
-        let box_2d = if rest.len() == c.view_points.len() {
-            boxes[i]
+        let box_2d = if partly {
+            rest.iter()
+                .map(|&vi| seg.at(vi))
+                .fold(Box2::empty(), |b, vp| b.add_pixel(vp.u, vp.v))
         } else {
-            image_box(&rest, seg)
+            c.image_box
         };
-        objects.push(Object {
+        Some(Object {
             id: 0,
-            class: "obstacle".into(),
-            class_id: label::OBSTACLE,
+            class: Class::Obstacle.name().to_string(),
+            class_id: Class::Obstacle,
             score: None,
             source: Source::Lidar,
             box_2d,
             clusters: vec![i as u32],
             num_points: rest.len() as u32,
-            box_3d: Some(geom.box3d(label::OBSTACLE, calib, false)),
+            box_3d: Some(geom.box3d(Class::Obstacle, input.calib, p, false)),
             distance_m: Some(geom.distance),
-        });
-    }
-    for (k, o) in objects.iter_mut().enumerate() {
-        o.id = k as u32;
-    }
-    Fused { objects, labels }
+        })
+    })
 }
 
 fn weighted_ground<'a>(clusters: impl Iterator<Item = &'a Cluster>) -> f32 {
@@ -312,50 +379,25 @@ fn weighted_ground<'a>(clusters: impl Iterator<Item = &'a Cluster>) -> f32 {
     s / n.max(1) as f32
 }
 
-fn image_box(points: &[u32], seg: &Segmentation) -> [f32; 4] {
-    points.iter().fold(
-        [
-            f32::INFINITY,
-            f32::INFINITY,
-            f32::NEG_INFINITY,
-            f32::NEG_INFINITY,
-        ],
-        |b, &vi| {
-            let vp = &seg.view[vi as usize];
-            [
-                b[0].min(vp.u),
-                b[1].min(vp.v),
-                b[2].max(vp.u + 1.0),
-                b[3].max(vp.v + 1.0),
-            ]
-        },
-    )
-}
-
 /// A bicycle seen with a person on it is one cyclist: the union of both boxes, the better
-/// score. (This COCO model rarely sees the bicycle of a small cyclist; the LiDAR rule below
-/// covers that case.)
-fn join_bicycles_and_riders(dets: &mut Vec<Det>) {
+/// score. (This COCO model rarely sees the bicycle of a small cyclist; the LiDAR rule in
+/// `classify` covers that case.)
+fn join_bicycles_and_riders(dets: &mut Vec<Det>, rider_ios: f32) {
     let mut i = 0;
     while i < dets.len() {
-        if dets[i].class_id == label::CYCLIST {
+        if dets[i].class == Class::Cyclist {
             let bike = dets[i].b;
             let rider = (0..dets.len())
-                .filter(|&j| dets[j].class_id == label::PEDESTRIAN)
-                .filter(|&j| ios(&dets[j].b, &bike) >= 0.3)
-                .max_by(|&a, &b| ios(&dets[a].b, &bike).total_cmp(&ios(&dets[b].b, &bike)));
+                .filter(|&j| dets[j].class == Class::Pedestrian)
+                .filter(|&j| dets[j].b.ios(&bike) >= rider_ios)
+                .max_by(|&a, &b| dets[a].b.ios(&bike).total_cmp(&dets[b].b.ios(&bike)));
             if let Some(j) = rider {
                 let r = dets.remove(j);
                 if j < i {
                     i -= 1;
                 }
                 let d = &mut dets[i];
-                d.b = [
-                    d.b[0].min(r.b[0]),
-                    d.b[1].min(r.b[1]),
-                    d.b[2].max(r.b[2]),
-                    d.b[3].max(r.b[3]),
-                ];
+                d.b = d.b.union(&r.b);
                 d.score = d.score.max(r.score);
             }
         }
@@ -372,7 +414,7 @@ struct Geometry {
 }
 
 impl Geometry {
-    fn of(points: &[u32], seg: &Segmentation, ground_z: f32) -> Geometry {
+    fn of(points: &[ViewIdx], seg: &Segmentation, ground_z: f32) -> Geometry {
         let mut g = Geometry {
             xy: Vec::with_capacity(points.len()),
             z_max: f32::NEG_INFINITY,
@@ -380,7 +422,7 @@ impl Geometry {
             distance: f32::INFINITY,
         };
         for &vi in points {
-            let vp = &seg.view[vi as usize];
+            let vp = seg.at(vi);
             g.xy.push([vp.x, vp.y]);
             g.z_max = g.z_max.max(vp.z);
             g.distance = g.distance.min(vp.range);
@@ -416,23 +458,23 @@ impl Geometry {
     /// along the line of sight (a cyclist seen from behind or ahead) or the image box is as wide
     /// as tall (seen from the side). Two people side by side are long across the line of sight
     /// with a narrow box.
-    fn looks_like_bicycle(&self, b: &[f32; 4], min_length: f32) -> bool {
+    fn looks_like_bicycle(&self, b: &Box2, p: &FuseParams) -> bool {
         let (center, ext, th) = self.rectangle();
         let (long, axis) = if ext[0] >= ext[1] {
             (ext[0], th)
         } else {
             (ext[1], th + std::f32::consts::FRAC_PI_2)
         };
-        if long < min_length {
+        if long < p.cyclist_min_length_m {
             return false;
         }
         let ray = center[1].atan2(center[0]);
-        let radial = (axis - ray).cos().abs() > 0.7;
-        let aspect = (b[2] - b[0]) / (b[3] - b[1]).max(1.0);
-        radial || aspect >= 0.9
+        let radial = (axis - ray).cos().abs() > p.cyclist_radial_cos;
+        let aspect = b.width() / b.height().max(1.0);
+        radial || aspect >= p.cyclist_min_aspect
     }
 
-    fn box3d(&self, class_id: u8, calib: &Calib, complete: bool) -> Box3d {
+    fn box3d(&self, class: Class, calib: &Calib, p: &FuseParams, complete: bool) -> Box3d {
         let (mut center, ext, th) = self.rectangle();
         let (s, c) = th.sin_cos();
         let axis_a = [c, s];
@@ -442,17 +484,17 @@ impl Geometry {
         let (long, short) = if ext[0] >= ext[1] { (0, 1) } else { (1, 0) };
         let axes = [axis_a, axis_b];
         let mut len_axis = long;
-        if ext[short] < 0.4 {
+        if ext[short] < p.thin_face_m {
             let r = (center[0].hypot(center[1])).max(1e-3);
             let ray = [center[0] / r, center[1] / r];
             let face = axes[long];
-            if (face[0] * ray[0] + face[1] * ray[1]).abs() < 0.5 {
+            if (face[0] * ray[0] + face[1] * ray[1]).abs() < p.across_ray_cos {
                 len_axis = short;
             }
         }
         let wid_axis = 1 - len_axis;
         let mut size = [ext[len_axis], ext[wid_axis]];
-        if let (true, Some((pl, pw))) = (complete, prior(class_id)) {
+        if let (true, Some((pl, pw))) = (complete, p.prior(class)) {
             for (k, (axis, want)) in [(axes[len_axis], pl), (axes[wid_axis], pw)]
                 .into_iter()
                 .enumerate()

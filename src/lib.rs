@@ -6,7 +6,10 @@
 //! the front ends behind `server`, the client SDK behind `client`.
 
 pub mod api;
+pub mod class;
 pub mod error;
+pub mod geom;
+pub mod params;
 
 #[cfg(feature = "engine")]
 pub mod detect;

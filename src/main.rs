@@ -3,7 +3,7 @@
 use clap::{Args, Parser, Subcommand};
 use ryolo::api::{Mode, Options};
 use ryolo::detect::yolox::{default_model, default_ort_lib, YoloxConfig};
-use ryolo::frame::{load_files, KittiPaths};
+use ryolo::frame::KittiPaths;
 use ryolo::pipeline::{Config, Pipeline};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -33,6 +33,15 @@ enum Cmd {
     Label(LabelArgs),
     /// Exit 0 if a ryolo server answers ready (for container HEALTHCHECKs: no curl needed).
     Healthcheck(HealthArgs),
+    /// List every pipeline parameter (`--set NAME=VALUE`) with its default and meaning.
+    Params(ParamsArgs),
+}
+
+#[derive(Args)]
+struct ParamsArgs {
+    /// As the README's markdown table.
+    #[arg(long)]
+    markdown: bool,
 }
 
 #[derive(Args)]
@@ -74,7 +83,12 @@ fn healthcheck(a: HealthArgs) -> anyhow::Result<ExitCode> {
 
 #[derive(Args)]
 struct LabelArgs {
-    /// KITTI-layout folder (DIR/velodyne, image_2, calib; or DIR/training/...).
+    /// A folder of drives in any KITTI layout (object, a raw date folder or drive, tracking
+    /// sequences): outputs go to OUT/<drive>/, frames in recording order.
+    #[arg(long, conflicts_with_all = ["kitti", "frames", "frames_file"])]
+    input: Option<PathBuf>,
+    /// KITTI object-layout folder (DIR/velodyne, image_2, calib; or DIR/training/...):
+    /// outputs go to OUT/ itself.
     #[arg(long)]
     kitti: Option<PathBuf>,
     /// Comma-separated frame ids (default: every scan in DIR/velodyne).
@@ -122,6 +136,10 @@ struct LabelArgs {
     /// Label frames again even if their outputs exist.
     #[arg(long)]
     force: bool,
+    /// Also write the rendered view of every Nth frame of each drive to OUT/<drive>/render/
+    /// (0: none).
+    #[arg(long, default_value_t = 0)]
+    render_every: usize,
     /// No progress bar, only errors and the summary.
     #[arg(long)]
     quiet: bool,
@@ -133,7 +151,10 @@ struct LabelArgs {
 }
 
 fn label_jobs(a: &LabelArgs) -> anyhow::Result<Vec<ryolo::label::Job>> {
-    use ryolo::label::{kitti_jobs, list_jobs};
+    use ryolo::label::{drive_jobs, kitti_jobs, list_jobs};
+    if let Some(dir) = &a.input {
+        return Ok(drive_jobs(&ryolo::frame::discover(dir)?)?);
+    }
     Ok(match (&a.frames_file, &a.kitti) {
         (Some(f), kitti) => {
             let (text, base) = if f.as_os_str() == "-" {
@@ -151,7 +172,7 @@ fn label_jobs(a: &LabelArgs) -> anyhow::Result<Vec<ryolo::label::Job>> {
             list_jobs(&text, &base, kitti.as_deref())?
         }
         (None, Some(dir)) => kitti_jobs(dir, &a.frames)?,
-        (None, None) => anyhow::bail!("give --kitti DIR, or --frames-file F"),
+        (None, None) => anyhow::bail!("give --input DIR, --kitti DIR, or --frames-file F"),
     })
 }
 
@@ -200,9 +221,14 @@ fn label(a: LabelArgs) -> anyhow::Result<ExitCode> {
         score_threshold: a.score_threshold,
         ..Options::default()
     };
-    if let Err((field, msg)) = opts.validate() {
-        return setup(anyhow::anyhow!("{field}: {msg}"));
+    if let Err(e) = opts.validate() {
+        return setup(e.into());
     }
+    let run = lb::RunOptions {
+        options: opts,
+        limits: config.limits,
+        render_every: a.render_every,
+    };
 
     let bar = if a.quiet || a.log_json {
         indicatif::ProgressBar::hidden()
@@ -261,14 +287,7 @@ fn label(a: LabelArgs) -> anyhow::Result<ExitCode> {
                 }
             }
         }
-        outcomes.extend(lb::run_local(
-            &todo,
-            &out,
-            pipelines,
-            &opts,
-            &config.limits,
-            &report,
-        ));
+        outcomes.extend(lb::run_local(&todo, &out, pipelines, &run, &report));
     } else {
         backend = a.servers.join(",");
         let cfg = lb::RemoteConfig {
@@ -284,7 +303,7 @@ fn label(a: LabelArgs) -> anyhow::Result<ExitCode> {
             todo,
             out,
             cfg,
-            opts,
+            run,
             std::sync::Arc::new(report),
         )));
     }
@@ -299,14 +318,14 @@ fn label(a: LabelArgs) -> anyhow::Result<ExitCode> {
     if !quiet {
         eprintln!(
             "{} labelled, {} skipped, {} failed in {:.1} s ({:.2} frames/s)",
-            summary.labelled,
-            summary.skipped,
-            summary.failed,
-            summary.elapsed_s,
-            summary.frames_per_s
+            summary.totals.labelled,
+            summary.totals.skipped,
+            summary.totals.failed,
+            summary.totals.elapsed_s,
+            summary.totals.frames_per_s
         );
     }
-    Ok(if summary.failed > 0 {
+    Ok(if summary.totals.failed > 0 {
         ExitCode::FAILURE
     } else {
         ExitCode::SUCCESS
@@ -344,7 +363,7 @@ struct ServeArgs {
     model: ModelArgs,
 }
 
-fn serve(a: ServeArgs) -> anyhow::Result<()> {
+fn serve(a: ServeArgs) -> anyhow::Result<ExitCode> {
     let filter =
         tracing_subscriber::EnvFilter::try_from_env("RYOLO_LOG").unwrap_or_else(|_| "info".into());
     if a.log_json {
@@ -385,15 +404,22 @@ fn serve(a: ServeArgs) -> anyhow::Result<()> {
                 "error: {what} not found at {} (run scripts/setup.sh)",
                 path.display()
             );
-            std::process::exit(2);
+            return Ok(ExitCode::from(2));
         }
     }
     let rt = tokio::runtime::Runtime::new()?;
-    rt.block_on(async move {
+    let served = rt.block_on(async move {
         let bound = ryolo::server::Bound::bind(&cfg).await?;
         tracing::info!(http = %bound.http.local_addr()?, grpc = %bound.grpc.local_addr()?, workers, queue = cfg.queue, "listening");
         ryolo::server::serve(cfg, bound, ryolo::server::signal()).await
-    })
+    });
+    match served {
+        Err(e) if e.is::<ryolo::server::ModelLoadFailed>() => {
+            eprintln!("error: {e}");
+            Ok(ExitCode::from(2))
+        }
+        r => r.map(|_| ExitCode::SUCCESS),
+    }
 }
 
 /// Model and runtime options shared by every command that runs the pipeline.
@@ -416,7 +442,8 @@ pub struct ModelArgs {
 impl ModelArgs {
     fn config(&self) -> anyhow::Result<Config> {
         if self.set.iter().any(|s| s == "help") {
-            anyhow::bail!("parameters: {}", Config::KEYS.join(", "));
+            print!("{}", Config::help());
+            std::process::exit(0);
         }
         let mut c = Config::default();
         c.apply(&self.set)?;
@@ -434,10 +461,14 @@ impl ModelArgs {
 
 #[derive(Args)]
 struct DetectArgs {
-    /// KITTI-layout folder (DIR/velodyne, image_2, calib; or DIR/training/...).
+    /// A folder in any KITTI layout (object, raw date folder or drive, tracking); with
+    /// --frame NAME or DRIVE/NAME.
+    #[arg(long, requires = "frame", conflicts_with_all = ["kitti", "points", "image", "calib"])]
+    input: Option<PathBuf>,
+    /// KITTI object-layout folder (DIR/velodyne, image_2, calib; or DIR/training/...).
     #[arg(long, requires = "frame", conflicts_with_all = ["points", "image", "calib"])]
     kitti: Option<PathBuf>,
-    /// Frame id in the KITTI folder, e.g. 000008.
+    /// Frame in the folder, e.g. 000008 (or DRIVE/0000000017 with --input).
     #[arg(long)]
     frame: Option<String>,
     /// Velodyne .bin (float32 x,y,z,reflectance).
@@ -446,9 +477,13 @@ struct DetectArgs {
     /// PNG or JPEG image.
     #[arg(long)]
     image: Option<PathBuf>,
-    /// KITTI calib .txt (P2, R0_rect, Tr_velo_to_cam).
+    /// KITTI calibration: an object or tracking calib .txt, or a raw drive's
+    /// calib_cam_to_cam.txt (then with --calib-velo).
     #[arg(long)]
     calib: Option<PathBuf>,
+    /// A raw drive's calib_velo_to_cam.txt, read after --calib.
+    #[arg(long, requires = "calib")]
+    calib_velo: Option<PathBuf>,
     #[arg(long, default_value = "ryolo")]
     mode: Mode,
     #[arg(long, default_value_t = Options::default().score_threshold)]
@@ -473,15 +508,23 @@ struct DetectArgs {
 
 fn detect(a: DetectArgs) -> anyhow::Result<()> {
     let config = a.model.config()?;
-    let frame = match (&a.kitti, &a.frame, &a.points) {
-        (Some(dir), Some(id), _) => KittiPaths::new(dir, id)?.load(&config.limits)?,
-        (None, _, Some(p)) => load_files(
-            p,
-            a.image.as_ref().unwrap(),
-            a.calib.as_ref().unwrap(),
-            &config.limits,
-        )?,
-        _ => anyhow::bail!("give --kitti DIR --frame ID, or --points F --image F --calib F"),
+    let frame = match (&a.input, &a.kitti, &a.frame, &a.points) {
+        (Some(dir), _, Some(name), _) => {
+            let drives = ryolo::frame::discover(dir)?;
+            let (_, files) = ryolo::frame::find_frame(&drives, name)?;
+            files.load(&config.limits)?
+        }
+        (None, Some(dir), Some(id), _) => KittiPaths::new(dir, id)?.load(&config.limits)?,
+        (None, None, _, Some(p)) => ryolo::frame::FrameFiles {
+            name: String::new(),
+            points: p.clone(),
+            image: a.image.clone().unwrap_or_default(),
+            calib: a.calib.iter().chain(&a.calib_velo).cloned().collect(),
+        }
+        .load(&config.limits)?,
+        _ => anyhow::bail!(
+            "give --input DIR --frame NAME, --kitti DIR --frame ID, or --points F --image F --calib F"
+        ),
     };
     let mut pipeline = Pipeline::load(&a.model.yolox(), config)?;
     let opts = Options {
@@ -569,9 +612,17 @@ fn main() -> ExitCode {
     let r = match cli.cmd {
         Cmd::Detect(a) => detect(a).map(|_| ExitCode::SUCCESS),
         Cmd::Eval(a) => eval(a).map(|_| ExitCode::SUCCESS),
-        Cmd::Serve(a) => serve(a).map(|_| ExitCode::SUCCESS),
+        Cmd::Serve(a) => serve(a),
         Cmd::Label(a) => label(a),
         Cmd::Healthcheck(a) => healthcheck(a),
+        Cmd::Params(a) => {
+            if a.markdown {
+                print!("{}", Config::markdown_table());
+            } else {
+                print!("{}", Config::help());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
     };
     match r {
         Ok(code) => code,

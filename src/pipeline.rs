@@ -1,21 +1,22 @@
 //! The stages in order, with timings. Plain synchronous code: no async, no server types.
 
 use crate::api::{
-    self, DetectResult, Detection, ImageSize, Mode, ModelInfo, Options, Region, Roi, Timings,
+    self, Class, DetectResult, ImageSize, Mode, ModelInfo, Options, Region, Roi, Timings,
 };
-use crate::detect::preprocess::{Placement, Preprocessor};
+use crate::detect::preprocess::Preprocessor;
 use crate::detect::yolox::{Yolox, YoloxConfig};
-use crate::detect::{nms, service_class, Detector, RawDetection, COCO_CLASSES};
+use crate::detect::{nms, Detector, RawDetection};
 use crate::error::{Error, Result};
 use crate::frame::{Frame, Limits};
-use crate::fuse::{fuse, FuseParams};
-use crate::project::{clip, cluster_box, with_margin, RoiParams};
+use crate::fuse::{fuse, FuseInput, FuseParams};
+use crate::project::{with_margin, RoiParams};
 use crate::roi::{plan, PlannedRegion, RegionParams, RoiInput};
 use crate::segment::{self, Segmentation};
 use std::time::Instant;
 
-/// Every tunable of the pipeline, with documented defaults.
-#[derive(Debug, Clone, Default, PartialEq)]
+/// Every tunable of the pipeline, with documented defaults (`--set help`, the README table).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct Config {
     pub segment: segment::Params,
     pub roi: RoiParams,
@@ -28,7 +29,7 @@ pub struct Config {
 pub struct Output {
     pub result: DetectResult,
     /// One label per input point (always computed; copied into the result when asked for).
-    pub labels: Vec<u8>,
+    pub labels: Vec<Class>,
     pub segmentation: Segmentation,
 }
 
@@ -40,6 +41,14 @@ pub struct Pipeline {
 
 fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
+}
+
+/// Runs `f`, adding its milliseconds to `slot`.
+fn timed<T>(slot: &mut f64, f: impl FnOnce() -> T) -> T {
+    let t = Instant::now();
+    let out = f();
+    *slot += ms(t);
+    out
 }
 
 impl Pipeline {
@@ -95,138 +104,29 @@ impl Pipeline {
         self.run_decoded(&frame, decode_ms, opts)
     }
 
+    /// Segmentation, ROIs, regions, detection, fusion.
     pub fn run(&mut self, frame: &Frame, opts: &Options) -> Result<Output> {
-        opts.validate().map_err(|(f, m)| Error::invalid(f, m))?;
+        opts.validate()?;
         frame.check()?;
         let t_all = Instant::now();
         let (w, h) = frame.image.dimensions();
         let mut t = Timings::default();
-
-        let seg = segment::segment(
-            &frame.points.points,
-            &frame.calib,
-            w,
-            h,
-            &self.config.segment,
-        );
-        t.fov = seg.times.fov;
-        t.rings = seg.times.rings;
-        t.ground = seg.times.ground;
-        t.clusters = seg.times.clusters;
-        t.segmentation = t.fov + t.rings + t.ground + t.clusters;
-
-        let t0 = Instant::now();
-        let boxes: Vec<[f32; 4]> = seg.clusters.iter().map(|c| cluster_box(c, w, h)).collect();
-        let rois: Vec<Roi> = seg
-            .clusters
-            .iter()
-            .zip(&boxes)
-            .enumerate()
-            .map(|(i, (c, b))| Roi {
-                cluster: i as u32,
-                box_2d: *b,
-                num_points: c.points.len() as u32,
-                distance_m: c.distance,
-            })
-            .collect();
-        t.rois = ms(t0);
-
-        let t0 = Instant::now();
-        let regions: Vec<PlannedRegion> = match opts.mode {
-            Mode::Ryolo => {
-                let sp = &self.config.segment;
-                let inputs: Vec<RoiInput> = seg
-                    .clusters
-                    .iter()
-                    .zip(&boxes)
-                    .map(|(c, b)| RoiInput {
-                        ctx: with_margin(*b, &self.config.roi, w, h),
-                        height: b[3] - b[1],
-                        priority: c.priority(sp) as u8,
-                    })
-                    .collect();
-                plan(&inputs, w, h, opts.max_regions, &self.config.regions)
-            }
-            Mode::Full => {
-                let (tw, th) = self.detector.native_input();
-                vec![PlannedRegion::letterbox(w, h, tw, th)]
-            }
-            Mode::FullNative => vec![PlannedRegion::whole(w, h, self.detector.stride() as u32)],
-        };
-        t.regions = ms(t0);
-
-        let mut raw: Vec<RawDetection> = Vec::new();
-        for r in &regions {
-            let t0 = Instant::now();
-            let (dw, dh) = r.resized();
-            self.pre.fill(
-                &frame.image,
-                r.x0,
-                r.y0,
-                r.crop_w(),
-                r.crop_h(),
-                dw,
-                dh,
-                r.tensor_w,
-                r.tensor_h,
-            );
-            t.preprocess += ms(t0);
-            let t0 = Instant::now();
-            let found = self.detector.infer(
-                &self.pre.tensor,
-                r.tensor_h,
-                r.tensor_w,
-                opts.score_threshold,
-            )?;
-            t.inference += ms(t0);
-            let t0 = Instant::now();
-            let place = Placement {
-                x0: r.x0 as f32,
-                y0: r.y0 as f32,
-                scale: r.scale,
-                tensor_w: r.tensor_w,
-                tensor_h: r.tensor_h,
+        let seg = self.segment(frame, &mut t);
+        let rois = timed(&mut t.rois, || rois(&seg));
+        let regions = timed(&mut t.regions, || self.plan(&seg, opts, w, h));
+        let detections = self.detect(frame, &regions, opts, &mut t)?;
+        let fused = timed(&mut t.fusion, || {
+            let input = FuseInput {
+                detections: &detections,
+                seg: &seg,
+                calib: &frame.calib,
+                n_points: frame.points.len(),
+                gate: opts.gate_enabled(),
+                min_points: self.config.segment.min_points,
             };
-            let rp = &self.config.regions;
-            raw.extend(found.into_iter().filter_map(|d| {
-                let bbox = clip(place.to_image(d.bbox), w, h);
-                let mut score = d.score;
-                if r.cuts(&bbox, w, h, rp.cut_edge_px) {
-                    score *= rp.cut_score_factor;
-                }
-                (score >= opts.score_threshold).then_some(RawDetection { bbox, score, ..d })
-            }));
-            t.postprocess += ms(t0);
-        }
-        let t0 = Instant::now();
-        let kept = nms(raw, opts.nms_threshold);
-        let detections: Vec<Detection> = kept
-            .iter()
-            .filter(|d| d.bbox[2] > d.bbox[0] && d.bbox[3] > d.bbox[1])
-            .map(|d| Detection {
-                class: service_class(d.coco).0.to_string(),
-                coco_class: COCO_CLASSES[d.coco].to_string(),
-                score: d.score,
-                box_2d: d.bbox,
-            })
-            .collect();
-        t.postprocess += ms(t0);
-        t.detection = t.preprocess + t.inference + t.postprocess;
-
-        let t0 = Instant::now();
-        let fused = fuse(
-            &detections,
-            &seg,
-            &boxes,
-            &frame.calib,
-            frame.points.len(),
-            opts.gate_enabled(),
-            self.config.segment.min_points,
-            &self.config.fuse,
-        );
-        t.fusion = ms(t0);
+            fuse(&input, &self.config.fuse)
+        });
         t.total = ms(t_all);
-
         let result = DetectResult {
             version: api::VERSION.to_string(),
             model: self.model_info(),
@@ -237,18 +137,13 @@ impl Pipeline {
             },
             objects: fused.objects,
             rois,
-            regions: regions
-                .iter()
-                .map(|r| Region {
-                    box_2d: [r.x0 as f32, r.y0 as f32, r.x1 as f32, r.y1 as f32],
-                    scale: r.scale,
-                    input: [r.tensor_w as u32, r.tensor_h as u32],
-                })
-                .collect(),
-            detections,
+            regions: regions.iter().map(region).collect(),
+            detections: detections.iter().map(RawDetection::to_api).collect(),
             segmentation: seg.stats.clone(),
             timings_ms: t,
-            point_labels: opts.point_labels.then(|| fused.labels.clone()),
+            point_labels: opts
+                .point_labels
+                .then(|| crate::class::label_bytes(&fused.labels)),
         };
         Ok(Output {
             result,
@@ -256,115 +151,194 @@ impl Pipeline {
             segmentation: seg,
         })
     }
+
+    fn segment(&self, frame: &Frame, t: &mut Timings) -> Segmentation {
+        let (w, h) = frame.image.dimensions();
+        let p = &self.config.segment;
+        let seg = segment::segment(&frame.points.points, &frame.calib, w, h, p);
+        t.fov = seg.times.fov;
+        t.rings = seg.times.rings;
+        t.ground = seg.times.ground;
+        t.clusters = seg.times.clusters;
+        t.segmentation = t.fov + t.rings + t.ground + t.clusters;
+        seg
+    }
+
+    /// Where the detector looks in `mode`.
+    fn plan(&self, seg: &Segmentation, opts: &Options, w: u32, h: u32) -> Vec<PlannedRegion> {
+        match opts.mode {
+            Mode::Ryolo => {
+                let sp = &self.config.segment;
+                let inputs: Vec<RoiInput> = seg
+                    .clusters
+                    .iter()
+                    .map(|c| RoiInput {
+                        ctx: with_margin(&c.image_box, &self.config.roi, w, h),
+                        height: c.image_box.height(),
+                        priority: c.priority(sp),
+                    })
+                    .collect();
+                plan(&inputs, w, h, opts.max_regions, &self.config.regions)
+            }
+            Mode::Full => vec![PlannedRegion::letterbox(w, h, self.detector.native_input())],
+            Mode::FullNative => vec![PlannedRegion::whole(w, h, self.detector.stride() as u32)],
+        }
+    }
+
+    /// The detector on each region, detections mapped back to the image (a detection at a crop
+    /// edge inside the image scored down), then class-aware NMS.
+    fn detect(
+        &mut self,
+        frame: &Frame,
+        regions: &[PlannedRegion],
+        opts: &Options,
+        t: &mut Timings,
+    ) -> Result<Vec<RawDetection>> {
+        let (w, h) = frame.image.dimensions();
+        let rp = &self.config.regions;
+        let mut raw: Vec<RawDetection> = Vec::new();
+        for r in regions {
+            timed(&mut t.preprocess, || self.pre.fill(&frame.image, &r.crop()));
+            let found = timed(&mut t.inference, || {
+                self.detector
+                    .infer(&self.pre.tensor, r.tensor, opts.score_threshold)
+            })?;
+            timed(&mut t.postprocess, || {
+                raw.extend(found.into_iter().filter_map(|d| {
+                    let bbox = r.to_image(&d.bbox).clip(w, h);
+                    let mut score = d.score;
+                    if r.cuts(&bbox, w, h, rp.cut_edge_px) {
+                        score *= rp.cut_score_factor;
+                    }
+                    (score >= opts.score_threshold).then_some(RawDetection { bbox, score, ..d })
+                }))
+            });
+        }
+        let kept = timed(&mut t.postprocess, || {
+            let mut kept = nms(raw, opts.nms_threshold);
+            kept.retain(|d| d.bbox.is_proper());
+            kept
+        });
+        t.detection = t.preprocess + t.inference + t.postprocess;
+        Ok(kept)
+    }
+}
+
+/// One ROI per kept cluster, in cluster order.
+fn rois(seg: &Segmentation) -> Vec<Roi> {
+    seg.clusters
+        .iter()
+        .enumerate()
+        .map(|(i, c)| Roi {
+            cluster: i as u32,
+            box_2d: c.image_box,
+            num_points: c.points.len() as u32,
+            distance_m: c.distance,
+        })
+        .collect()
+}
+
+fn region(r: &PlannedRegion) -> Region {
+    Region {
+        box_2d: r.crop_box(),
+        scale: r.scale,
+        input: [r.tensor.width as u32, r.tensor.height as u32],
+    }
+}
+
+/// One tunable: its `--set` name, its default and what it means.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Param {
+    pub key: String,
+    pub default: String,
+    pub doc: String,
+}
+
+/// A default as people write it: f32 values without their f64 widening digits.
+fn show(v: &serde_json::Value) -> String {
+    match v.as_f64() {
+        Some(f) if v.is_f64() => (f as f32).to_string(),
+        _ => v.to_string(),
+    }
 }
 
 impl Config {
-    /// Every tunable by name, as `--set NAME=VALUE` takes them (see the README).
-    pub const KEYS: &'static [&'static str] = &[
-        "segment.sensor_height_m",
-        "segment.min_range_m",
-        "segment.max_range_m",
-        "segment.max_ground_slope_deg",
-        "segment.ground_thickness_m",
-        "segment.ground_sector_deg",
-        "segment.link_distance_m",
-        "segment.link_distance_per_m",
-        "segment.min_points",
-        "segment.min_height_m",
-        "segment.max_height_m",
-        "segment.max_floor_gap_m",
-        "segment.max_length_m",
-        "segment.min_footprint_m",
-        "segment.plausible_floor_gap_m",
-        "segment.plausible_min_height_m",
-        "segment.road_user_max_height_m",
-        "segment.resplit_factor",
-        "roi.margin_px",
-        "roi.margin_ratio",
-        "roi.top_margin_ratio",
-        "regions.small_height_px",
-        "regions.upscale",
-        "regions.large_height_px",
-        "regions.downscale",
-        "regions.pixel_budget",
-        "regions.min_side_px",
-        "regions.run_overhead_px",
-        "regions.cut_edge_px",
-        "regions.cut_score_factor",
-        "fuse.gate_iou",
-        "fuse.gate_ios",
-        "fuse.cover",
-        "fuse.cyclist_min_length_m",
-        "fuse.complete_boxes",
-        "limits.max_points",
-        "limits.max_image_pixels",
-    ];
+    /// The sections of `Config` with their fields' docs, in declaration order.
+    fn sections() -> [(&'static str, &'static [(&'static str, &'static str)]); 5] {
+        use crate::params::Documented;
+        [
+            ("segment", segment::Params::DOCS),
+            ("roi", RoiParams::DOCS),
+            ("regions", RegionParams::DOCS),
+            ("fuse", FuseParams::DOCS),
+            ("limits", Limits::DOCS),
+        ]
+    }
 
-    /// Sets one parameter from text, e.g. `("regions.pixel_budget", "0.5")`.
-    pub fn set(&mut self, key: &str, value: &str) -> Result<()> {
-        let bad = || Error::invalid(key, format!("cannot parse {value:?}"));
-        let f = || {
-            value
-                .parse::<f32>()
-                .ok()
-                .filter(|v| v.is_finite())
-                .ok_or_else(bad)
-        };
-        let u = || value.parse::<u64>().map_err(|_| bad());
-        let (s, r, g, fu) = (
-            &mut self.segment,
-            &mut self.roi,
-            &mut self.regions,
-            &mut self.fuse,
-        );
-        match key {
-            "segment.sensor_height_m" => s.sensor_height_m = f()?,
-            "segment.min_range_m" => s.min_range_m = f()?,
-            "segment.max_range_m" => s.max_range_m = f()?,
-            "segment.max_ground_slope_deg" => s.max_ground_slope_deg = f()?,
-            "segment.ground_thickness_m" => s.ground_thickness_m = f()?,
-            "segment.ground_sector_deg" => s.ground_sector_deg = f()?,
-            "segment.link_distance_m" => s.link_distance_m = f()?,
-            "segment.link_distance_per_m" => s.link_distance_per_m = f()?,
-            "segment.min_points" => s.min_points = u()? as usize,
-            "segment.min_height_m" => s.min_height_m = f()?,
-            "segment.max_height_m" => s.max_height_m = f()?,
-            "segment.max_floor_gap_m" => s.max_floor_gap_m = f()?,
-            "segment.max_length_m" => s.max_length_m = f()?,
-            "segment.min_footprint_m" => s.min_footprint_m = f()?,
-            "segment.plausible_floor_gap_m" => s.plausible_floor_gap_m = f()?,
-            "segment.plausible_min_height_m" => s.plausible_min_height_m = f()?,
-            "segment.road_user_max_height_m" => s.road_user_max_height_m = f()?,
-            "segment.resplit_factor" => s.resplit_factor = f()?,
-            "roi.margin_px" => r.margin_px = f()?,
-            "roi.margin_ratio" => r.margin_ratio = f()?,
-            "roi.top_margin_ratio" => r.top_margin_ratio = f()?,
-            "regions.small_height_px" => g.small_height_px = f()?,
-            "regions.upscale" => g.upscale = f()?,
-            "regions.large_height_px" => g.large_height_px = f()?,
-            "regions.downscale" => g.downscale = f()?,
-            "regions.pixel_budget" => g.pixel_budget = f()?,
-            "regions.min_side_px" => g.min_side_px = f()?,
-            "regions.run_overhead_px" => g.run_overhead_px = f()?,
-            "regions.cut_edge_px" => g.cut_edge_px = f()?,
-            "regions.cut_score_factor" => g.cut_score_factor = f()?,
-            "fuse.gate_iou" => fu.gate_iou = f()?,
-            "fuse.gate_ios" => fu.gate_ios = f()?,
-            "fuse.cover" => fu.cover = f()?,
-            "fuse.cyclist_min_length_m" => fu.cyclist_min_length_m = f()?,
-            "fuse.complete_boxes" => fu.complete_boxes = value.parse().map_err(|_| bad())?,
-            "limits.max_points" => self.limits.max_points = u()? as usize,
-            "limits.max_image_pixels" => self.limits.max_image_pixels = u()?,
-            _ => {
-                return Err(Error::invalid(
-                    "set",
-                    format!(
-                        "unknown parameter {key:?}; known: {}",
-                        Config::KEYS.join(", ")
-                    ),
-                ))
-            }
+    fn tree(&self) -> serde_json::Value {
+        serde_json::to_value(self).expect("the config serialises")
+    }
+
+    /// Every tunable with its default and doc, as `--set` takes them.
+    pub fn params() -> Vec<Param> {
+        let tree = Config::default().tree();
+        Config::sections()
+            .into_iter()
+            .flat_map(|(section, docs)| {
+                let tree = &tree;
+                docs.iter().map(move |(field, doc)| Param {
+                    key: format!("{section}.{field}"),
+                    default: show(&tree[section][*field]),
+                    doc: crate::params::one_line(doc),
+                })
+            })
+            .collect()
+    }
+
+    /// `--set help`: one line a parameter.
+    pub fn help() -> String {
+        Config::params()
+            .iter()
+            .map(|p| format!("{} = {}\n    {}\n", p.key, p.default, p.doc))
+            .collect()
+    }
+
+    /// The README's parameter table (a test keeps the README in step with it).
+    pub fn markdown_table() -> String {
+        let mut s = String::from("| parameter | default | meaning |\n|---|---|---|\n");
+        for p in Config::params() {
+            s.push_str(&format!("| `{}` | {} | {} |\n", p.key, p.default, p.doc));
         }
+        s
+    }
+
+    /// Sets one parameter from text, e.g. `("regions.pixel_budget", "0.5")`: the value is
+    /// read as the JSON type of the parameter's default and the whole config checked again
+    /// (an error names the parameter).
+    pub fn set(&mut self, key: &str, value: &str) -> Result<()> {
+        let mut tree = self.tree();
+        let unknown = || {
+            let known: Vec<String> = Config::params().into_iter().map(|p| p.key).collect();
+            Error::invalid(
+                "set",
+                format!("unknown parameter {key:?}; known: {}", known.join(", ")),
+            )
+        };
+        let slot = key
+            .split('.')
+            .try_fold(&mut tree, |v, k| v.get_mut(k))
+            .filter(|v| !v.is_object())
+            .ok_or_else(unknown)?;
+        let parsed = match slot {
+            serde_json::Value::Bool(_) => value.parse::<bool>().ok().map(serde_json::Value::Bool),
+            _ => serde_json::from_str::<serde_json::Value>(value)
+                .ok()
+                .filter(|v| v.is_number()),
+        };
+        *slot = parsed.ok_or_else(|| Error::invalid(key, format!("cannot parse {value:?}")))?;
+        let config: Config = serde_path_to_error::deserialize(tree)
+            .map_err(|e| Error::invalid(e.path().to_string(), e.inner().to_string()))?;
+        *self = config;
         Ok(())
     }
 
@@ -377,5 +351,63 @@ impl Config {
             self.set(k.trim(), v.trim())?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn set_edits_one_parameter_and_names_bad_ones() {
+        let mut c = Config::default();
+        c.set("regions.pixel_budget", "0.5").unwrap();
+        assert_eq!(c.regions.pixel_budget, 0.5);
+        c.set("segment.min_points", "7").unwrap();
+        assert_eq!(c.segment.min_points, 7);
+        c.set("fuse.complete_boxes", "false").unwrap();
+        assert!(!c.fuse.complete_boxes);
+        c.set("limits.max_points", "1000").unwrap();
+        assert_eq!(c.limits.max_points, 1000);
+        // Everything else kept its default.
+        let d = Config::default();
+        assert_eq!(c.segment.sensor_height_m, d.segment.sensor_height_m);
+        assert_eq!(c.fuse.car_length_m, d.fuse.car_length_m);
+        let err = |k: &str, v: &str| Config::default().set(k, v).unwrap_err().to_string();
+        assert!(err("segment.nope", "1").contains("unknown parameter"));
+        assert!(err("segment", "1").contains("unknown parameter"));
+        assert!(err("regions.upscale", "abc").starts_with("regions.upscale:"));
+        assert!(err("regions.upscale", "inf").starts_with("regions.upscale:"));
+        // A fraction for an integer: the deserialiser names the path.
+        assert!(err("segment.min_points", "2.5").starts_with("segment.min_points:"));
+        assert!(err("fuse.complete_boxes", "1").starts_with("fuse.complete_boxes:"));
+    }
+
+    #[test]
+    fn every_field_is_documented_and_listed() {
+        let params = Config::params();
+        let tree = Config::default().tree();
+        let leaves: usize = tree
+            .as_object()
+            .unwrap()
+            .values()
+            .map(|v| v.as_object().unwrap().len())
+            .sum();
+        assert_eq!(params.len(), leaves);
+        for p in &params {
+            assert!(!p.doc.is_empty(), "{} has no doc", p.key);
+        }
+        assert!(Config::help().contains("segment.sensor_height_m = 1.73"));
+    }
+
+    #[test]
+    fn readme_lists_every_parameter() {
+        let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md"))
+            .expect("README.md");
+        assert!(
+            readme.contains(&Config::markdown_table()),
+            "README.md's parameter table is out of date; paste `ryolo params --markdown`:\n{}",
+            Config::markdown_table()
+        );
     }
 }

@@ -1,24 +1,19 @@
-//! Camera projection of clusters: each cluster's image box (its points were projected with
-//! `P2 · R0_rect · Tr_velo_to_cam` and the homogeneous divide during the view crop).
+//! Camera projection: `P2 · R0_rect · Tr_velo_to_cam` and the homogeneous divide (the view crop
+//! projects every point with it, and each cluster keeps the image box of its points), and the
+//! context margin an ROI gets around a cluster's box.
 
-use crate::segment::Cluster;
+use crate::api::Box2;
 
-/// How much context a region gets around a cluster's box. The projected box is shorter than
-/// the object (beams miss roofs and heads), so more margin goes on top.
-#[derive(Debug, Clone, PartialEq)]
-pub struct RoiParams {
-    pub margin_px: f32,
-    pub margin_ratio: f32,
-    pub top_margin_ratio: f32,
-}
-
-impl Default for RoiParams {
-    fn default() -> Self {
-        RoiParams {
-            margin_px: 8.0,
-            margin_ratio: 0.15,
-            top_margin_ratio: 0.4,
-        }
+crate::params! {
+    /// How much context a region gets around a cluster's box. The projected box is shorter
+    /// than the object (beams miss roofs and heads), so more margin goes on top.
+    pub struct RoiParams {
+        /// Fixed margin on every side, pixels.
+        pub margin_px: f32 = 8.0,
+        /// Margin on the sides and below, as a share of the box's width or height.
+        pub margin_ratio: f32 = 0.15,
+        /// Margin on top, as a share of the box's height.
+        pub top_margin_ratio: f32 = 0.4,
     }
 }
 
@@ -30,29 +25,13 @@ pub fn project(rows: &[[f32; 4]; 3], p: [f32; 3]) -> Option<(f32, f32, f32)> {
     (d > 1e-3).then(|| (h(&rows[0]) / d, h(&rows[1]) / d, d))
 }
 
-pub fn clip(b: [f32; 4], width: u32, height: u32) -> [f32; 4] {
-    let (w, h) = (width as f32, height as f32);
-    [
-        b[0].clamp(0.0, w),
-        b[1].clamp(0.0, h),
-        b[2].clamp(0.0, w),
-        b[3].clamp(0.0, h),
-    ]
-}
-
-/// The tight image box of a cluster (its points' projections, one pixel wide each), clipped.
-pub fn cluster_box(c: &Cluster, width: u32, height: u32) -> [f32; 4] {
-    let b = c.image_box;
-    clip([b[0], b[1], b[2] + 1.0, b[3] + 1.0], width, height)
-}
-
 /// The box with its context margin, clipped to the image.
-pub fn with_margin(b: [f32; 4], p: &RoiParams, width: u32, height: u32) -> [f32; 4] {
-    let (w, h) = (b[2] - b[0], b[3] - b[1]);
+pub fn with_margin(b: &Box2, p: &RoiParams, width: u32, height: u32) -> Box2 {
+    let (w, h) = (b.width(), b.height());
     let mx = p.margin_px + p.margin_ratio * w;
     let my = p.margin_px + p.margin_ratio * h;
     let top = p.margin_px + p.top_margin_ratio * h;
-    clip([b[0] - mx, b[1] - top, b[2] + mx, b[3] + my], width, height)
+    b.expand(mx, top, mx, my).clip(width, height)
 }
 
 #[cfg(test)]
@@ -74,16 +53,13 @@ mod tests {
         let (u, v, d) = project(&rows, [10.0, 1.0, 0.5]).unwrap();
         assert!((u - 530.0).abs() < 1e-3 && (v - 145.0).abs() < 1e-3 && (d - 10.0).abs() < 1e-4);
         assert!(project(&rows, [-5.0, 0.0, 0.0]).is_none());
-        assert_eq!(
-            clip([-5.0, 10.0, 2000.0, 400.0], 1242, 375),
-            [0.0, 10.0, 1242.0, 375.0]
-        );
+        // 8 px + 15% of 100 on the sides and below, 8 px + 40% on top.
         let m = with_margin(
-            [100.0, 100.0, 200.0, 200.0],
+            &Box2::new(100.0, 100.0, 200.0, 200.0),
             &RoiParams::default(),
             1242,
             375,
         );
-        assert_eq!(m, [77.0, 52.0, 223.0, 223.0]);
+        assert_eq!(m, Box2::new(77.0, 52.0, 223.0, 223.0));
     }
 }

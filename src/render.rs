@@ -2,21 +2,21 @@
 //! the cluster ROIs (thin, grey), the detector regions (blue) and the objects (class colour);
 //! below it a bird's-eye view of the points in view, coloured the same way, with object boxes.
 
-use crate::api::{label, DetectResult};
+use crate::api::{Box2, Class, DetectResult};
 use crate::frame::Frame;
 use image::{Rgb, RgbImage};
 
-pub fn color(class_id: u8) -> Rgb<u8> {
-    Rgb(match class_id {
-        label::GROUND => [90, 90, 90],
-        label::BACKGROUND => [150, 110, 60],
-        label::OBSTACLE => [255, 255, 255],
-        label::CAR => [255, 40, 40],
-        label::PEDESTRIAN => [40, 255, 40],
-        label::CYCLIST => [255, 0, 255],
-        label::TRUCK => [255, 160, 0],
-        label::OTHER => [0, 220, 220],
-        _ => [60, 60, 60],
+pub fn color(class: Class) -> Rgb<u8> {
+    Rgb(match class {
+        Class::Ground => [90, 90, 90],
+        Class::Background => [150, 110, 60],
+        Class::Obstacle => [255, 255, 255],
+        Class::Car => [255, 40, 40],
+        Class::Pedestrian => [40, 255, 40],
+        Class::Cyclist => [255, 0, 255],
+        Class::Truck => [255, 160, 0],
+        Class::Other => [0, 220, 220],
+        Class::None => [60, 60, 60],
     })
 }
 
@@ -26,8 +26,8 @@ fn put(img: &mut RgbImage, x: i64, y: i64, c: Rgb<u8>) {
     }
 }
 
-fn rect(img: &mut RgbImage, b: [f32; 4], c: Rgb<u8>, thick: i64) {
-    let (x0, y0, x1, y1) = (b[0] as i64, b[1] as i64, b[2] as i64, b[3] as i64);
+fn rect(img: &mut RgbImage, b: Box2, c: Rgb<u8>, thick: i64) {
+    let (x0, y0, x1, y1) = (b.x1 as i64, b.y1 as i64, b.x2 as i64, b.y2 as i64);
     for t in 0..thick {
         for x in x0..=x1 {
             put(img, x, y0 + t, c);
@@ -58,7 +58,7 @@ const BEV_PX_PER_M: f32 = 8.0;
 const BEV_RANGE_M: f32 = 60.0;
 
 /// Draws the two views into one picture (camera on top, bird's-eye view below).
-pub fn render(frame: &Frame, result: &DetectResult, labels: &[u8]) -> RgbImage {
+pub fn render(frame: &Frame, result: &DetectResult, labels: &[Class]) -> RgbImage {
     let (w, h) = frame.image.dimensions();
     let bev_h = (BEV_RANGE_M * BEV_PX_PER_M) as u32;
     let mut out = RgbImage::new(w, h + bev_h);
@@ -69,13 +69,13 @@ pub fn render(frame: &Frame, result: &DetectResult, labels: &[u8]) -> RgbImage {
     let rows = frame.calib.image_rows();
     let cx = w as f32 / 2.0;
     for (i, pt) in frame.points.points.iter().enumerate() {
-        let l = labels.get(i).copied().unwrap_or(label::NONE);
-        if l == label::NONE {
+        let l = labels.get(i).copied().unwrap_or(Class::None);
+        if l == Class::None {
             continue;
         }
         let c = color(l);
         if let Some((u, v, _)) = crate::project::project(&rows, [pt[0], pt[1], pt[2]]) {
-            if l != label::GROUND {
+            if l != Class::Ground {
                 put(&mut out, u as i64, v as i64, c);
             }
         }
@@ -94,7 +94,7 @@ pub fn render(frame: &Frame, result: &DetectResult, labels: &[u8]) -> RgbImage {
     }
     for o in &result.objects {
         let c = color(o.class_id);
-        if o.class_id != label::OBSTACLE {
+        if o.class_id != Class::Obstacle {
             rect(&mut out, o.box_2d, c, 2);
         }
         if let Some(b) = &o.box_3d {

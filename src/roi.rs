@@ -7,47 +7,38 @@
 //! pixels, until at most `max_regions` remain (and while a merge saves pixels); then regions are
 //! snapped to the stride grid, and 2x is dropped where the total would exceed the pixel budget.
 
-/// Region planning parameters.
-#[derive(Debug, Clone, PartialEq)]
-pub struct RegionParams {
-    /// Largest detector stride: crop origins and tensor sides are multiples of it.
-    pub stride: u32,
-    /// ROIs whose cluster box is shorter than this (pixels) are upscaled.
-    pub small_height_px: f32,
-    /// The upscale for small ROIs.
-    pub upscale: f32,
-    /// ROIs at least this tall (pixels) are near objects that the detector sees as well at
-    /// `downscale`.
-    pub large_height_px: f32,
-    pub downscale: f32,
-    /// Detector pixels of all regions together, as a fraction of the image's pixels.
-    pub pixel_budget: f32,
-    /// Smallest crop side in image pixels, for context.
-    pub min_side_px: f32,
-    /// Fixed cost of one more detector run, in pixels (so near ROIs share a region).
-    pub run_overhead_px: f32,
-    /// A detection reaching within `cut_edge_px` of a crop edge that lies inside the image
-    /// may be an object the crop cut (its cluster was left out of the regions, or is smaller
-    /// than the object): its score is multiplied by `cut_score_factor`. On the 22 KITTI frames
-    /// 8 of 9 such detections were false positives.
-    pub cut_edge_px: f32,
-    pub cut_score_factor: f32,
-}
+use crate::api::Box2;
+use crate::detect::preprocess::Crop;
+use crate::detect::TensorShape;
+use crate::segment::Priority;
 
-impl Default for RegionParams {
-    fn default() -> Self {
-        RegionParams {
-            stride: 32,
-            small_height_px: 40.0,
-            upscale: 2.0,
-            large_height_px: 160.0,
-            downscale: 0.5,
-            pixel_budget: 0.4,
-            min_side_px: 96.0,
-            run_overhead_px: 8192.0,
-            cut_edge_px: 2.0,
-            cut_score_factor: 0.5,
-        }
+crate::params! {
+    /// Region planning parameters.
+    pub struct RegionParams {
+        /// The detector's largest stride (32 for YOLOX): crop origins and tensor sides are
+        /// multiples of it.
+        pub stride: u32 = 32,
+        /// ROIs whose cluster box is shorter than this (pixels) are far objects, upscaled.
+        pub small_height_px: f32 = 40.0,
+        /// The upscale for small ROIs.
+        pub upscale: f32 = 2.0,
+        /// ROIs at least this tall (pixels) are near objects the detector sees as well at
+        /// `downscale`.
+        pub large_height_px: f32 = 160.0,
+        /// The scale for large ROIs.
+        pub downscale: f32 = 0.5,
+        /// Detector pixels of all regions together, as a share of the image's pixels.
+        pub pixel_budget: f32 = 0.4,
+        /// Smallest crop side in image pixels, for context.
+        pub min_side_px: f32 = 96.0,
+        /// Fixed cost of one more detector run, in pixels (so near ROIs share a region).
+        pub run_overhead_px: f32 = 8192.0,
+        /// A detection reaching within this many pixels of a crop edge that lies inside the
+        /// image may be an object the crop cut ...
+        pub cut_edge_px: f32 = 2.0,
+        /// ... and its score is multiplied by this (8 of 9 such detections on the 22 KITTI
+        /// frames were false positives).
+        pub cut_score_factor: f32 = 0.5,
     }
 }
 
@@ -59,8 +50,8 @@ pub struct PlannedRegion {
     pub x1: u32,
     pub y1: u32,
     pub scale: f32,
-    pub tensor_w: usize,
-    pub tensor_h: usize,
+    /// The detector input: the resized crop pasted top-left, padded up to the stride.
+    pub tensor: TensorShape,
 }
 
 impl PlannedRegion {
@@ -71,7 +62,17 @@ impl PlannedRegion {
         self.y1 - self.y0
     }
     pub fn pixels(&self) -> usize {
-        self.tensor_w * self.tensor_h
+        self.tensor.pixels()
+    }
+
+    /// The crop as an image box.
+    pub fn crop_box(&self) -> Box2 {
+        Box2::new(
+            self.x0 as f32,
+            self.y0 as f32,
+            self.x1 as f32,
+            self.y1 as f32,
+        )
     }
 
     /// A crop of `[x0, x1) x [y0, y1)` at `scale`, tensor padded up to the stride.
@@ -83,8 +84,10 @@ impl PlannedRegion {
             x1,
             y1,
             scale,
-            tensor_w: up((x1 - x0) as f32 * scale),
-            tensor_h: up((y1 - y0) as f32 * scale),
+            tensor: TensorShape {
+                width: up((x1 - x0) as f32 * scale),
+                height: up((y1 - y0) as f32 * scale),
+            },
         }
     }
 
@@ -94,73 +97,84 @@ impl PlannedRegion {
     }
 
     /// The whole image letterboxed into `side x side` (the `full` baseline).
-    pub fn letterbox(width: u32, height: u32, tw: usize, th: usize) -> PlannedRegion {
-        let scale = (tw as f32 / width as f32).min(th as f32 / height as f32);
+    pub fn letterbox(width: u32, height: u32, tensor: TensorShape) -> PlannedRegion {
+        let scale = (tensor.width as f32 / width as f32).min(tensor.height as f32 / height as f32);
         PlannedRegion {
             x0: 0,
             y0: 0,
             x1: width,
             y1: height,
             scale,
-            tensor_w: tw,
-            tensor_h: th,
+            tensor,
         }
     }
 
     /// Does the image box `b` reach within `tol` pixels of an edge of this crop that lies
     /// inside the `width x height` image (where the crop may have cut an object)?
-    pub fn cuts(&self, b: &[f32; 4], width: u32, height: u32, tol: f32) -> bool {
-        let (x0, y0, x1, y1) = (
-            self.x0 as f32,
-            self.y0 as f32,
-            self.x1 as f32,
-            self.y1 as f32,
-        );
-        (self.x0 > 0 && b[0] <= x0 + tol)
-            || (self.y0 > 0 && b[1] <= y0 + tol)
-            || (self.x1 < width && b[2] >= x1 - tol)
-            || (self.y1 < height && b[3] >= y1 - tol)
+    pub fn cuts(&self, b: &Box2, width: u32, height: u32, tol: f32) -> bool {
+        let c = self.crop_box();
+        (self.x0 > 0 && b.x1 <= c.x1 + tol)
+            || (self.y0 > 0 && b.y1 <= c.y1 + tol)
+            || (self.x1 < width && b.x2 >= c.x2 - tol)
+            || (self.y1 < height && b.y2 >= c.y2 - tol)
+    }
+
+    /// What the preprocessor cuts out of the image for this region.
+    pub fn crop(&self) -> Crop {
+        Crop {
+            x0: self.x0,
+            y0: self.y0,
+            width: self.crop_w(),
+            height: self.crop_h(),
+            resized: self.resized(),
+            tensor: self.tensor,
+        }
+    }
+
+    /// A box in this region's tensor pixels, in image pixels.
+    pub fn to_image(&self, b: &Box2) -> Box2 {
+        b.unscale(self.scale, self.x0 as f32, self.y0 as f32)
     }
 
     /// The resized crop's size inside the tensor.
     pub fn resized(&self) -> (u32, u32) {
-        let w = ((self.crop_w() as f32 * self.scale).round() as u32).clamp(1, self.tensor_w as u32);
-        let h = ((self.crop_h() as f32 * self.scale).round() as u32).clamp(1, self.tensor_h as u32);
-        (w, h)
+        let w = (self.crop_w() as f32 * self.scale).round() as u32;
+        let h = (self.crop_h() as f32 * self.scale).round() as u32;
+        (
+            w.clamp(1, self.tensor.width as u32),
+            h.clamp(1, self.tensor.height as u32),
+        )
     }
+}
+
+/// An ROI with the scale it asks for (or was given, once the budget is short).
+#[derive(Debug, Clone, Copy)]
+struct Wanted {
+    roi: RoiInput,
+    scale: f32,
 }
 
 #[derive(Clone)]
 struct Item {
-    b: [f32; 4],
+    b: Box2,
     scale: f32,
     /// Indices of the ROIs merged into this item.
     members: Vec<usize>,
 }
 
-fn cost(b: &[f32; 4], scale: f32, p: &RegionParams) -> f32 {
-    (b[2] - b[0]) * (b[3] - b[1]) * scale * scale + p.run_overhead_px
-}
-
-fn union(a: &[f32; 4], b: &[f32; 4]) -> [f32; 4] {
-    [
-        a[0].min(b[0]),
-        a[1].min(b[1]),
-        a[2].max(b[2]),
-        a[3].max(b[3]),
-    ]
+fn cost(b: &Box2, scale: f32, p: &RegionParams) -> f32 {
+    b.width() * b.height() * scale * scale + p.run_overhead_px
 }
 
 /// Bottom-up merging: always the merge that adds the fewest detector pixels; continues past
 /// `max_regions` only while merges save pixels.
-fn merge(rois: &[[f32; 4]], scales: &[f32], max_regions: usize, p: &RegionParams) -> Vec<Item> {
+fn merge(rois: &[Wanted], max_regions: usize, p: &RegionParams) -> Vec<Item> {
     let mut items: Vec<Item> = rois
         .iter()
-        .zip(scales)
         .enumerate()
-        .map(|(i, (b, &scale))| Item {
-            b: *b,
-            scale,
+        .map(|(i, w)| Item {
+            b: w.roi.ctx,
+            scale: w.scale,
             members: vec![i],
         })
         .collect();
@@ -170,9 +184,8 @@ fn merge(rois: &[[f32; 4]], scales: &[f32], max_regions: usize, p: &RegionParams
             for j in i + 1..items.len() {
                 let (a, b) = (&items[i], &items[j]);
                 let s = a.scale.max(b.scale);
-                let delta = cost(&union(&a.b, &b.b), s, p)
-                    - cost(&a.b, a.scale, p)
-                    - cost(&b.b, b.scale, p);
+                let delta =
+                    cost(&a.b.union(&b.b), s, p) - cost(&a.b, a.scale, p) - cost(&b.b, b.scale, p);
                 if delta < best.0 {
                     best = (delta, i, j);
                 }
@@ -184,7 +197,7 @@ fn merge(rois: &[[f32; 4]], scales: &[f32], max_regions: usize, p: &RegionParams
         let (_, i, j) = best;
         let b = items.swap_remove(j);
         let a = &mut items[i];
-        a.b = union(&a.b, &b.b);
+        a.b = a.b.union(&b.b);
         a.scale = a.scale.max(b.scale);
         a.members.extend(b.members);
     }
@@ -195,13 +208,54 @@ fn merge(rois: &[[f32; 4]], scales: &[f32], max_regions: usize, p: &RegionParams
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RoiInput {
     /// The context box (cluster box with margin).
-    pub ctx: [f32; 4],
+    pub ctx: Box2,
     /// Height of the tight cluster box, pixels: short boxes are far objects, upscaled.
     pub height: f32,
-    /// How much the cluster looks like a car, pedestrian or cyclist (`Cluster::priority`):
-    /// when the pixel budget is short, the lowest priority present is left out of the regions
-    /// first, then the next (those clusters stay obstacles, only unseen by the detector).
-    pub priority: u8,
+    /// How much the cluster looks like a car, pedestrian or cyclist: when the pixel budget is
+    /// short, the lowest priority present is left out of the regions first, then the next
+    /// (those clusters stay obstacles, only unseen by the detector).
+    pub priority: Priority,
+}
+
+impl RegionParams {
+    /// The scale an ROI of this tight height asks for.
+    fn desired_scale(&self, height: f32) -> f32 {
+        if height < self.small_height_px {
+            self.upscale
+        } else if height >= self.large_height_px {
+            self.downscale
+        } else {
+            1.0
+        }
+    }
+
+    /// The crop of a merged item: grown to `min_side_px` for context, snapped to the stride
+    /// grid at its scale, inside the image.
+    fn snap(&self, it: &Item, width: u32, height: u32) -> PlannedRegion {
+        let g = (self.stride as f32 / it.scale).max(1.0);
+        let mut b = it.b;
+        let grow = |lo: &mut f32, hi: &mut f32, max: f32| {
+            if *hi - *lo < self.min_side_px {
+                let c = (*lo + *hi) / 2.0;
+                *lo = (c - self.min_side_px / 2.0).max(0.0);
+                *hi = (*lo + self.min_side_px).min(max);
+            }
+        };
+        grow(&mut b.x1, &mut b.x2, width as f32);
+        grow(&mut b.y1, &mut b.y2, height as f32);
+        let x0 = ((b.x1 / g).floor() * g).max(0.0) as u32;
+        let y0 = ((b.y1 / g).floor() * g).max(0.0) as u32;
+        let x1 = (((b.x2 - x0 as f32) / g).ceil() * g + x0 as f32).min(width as f32) as u32;
+        let y1 = (((b.y2 - y0 as f32) / g).ceil() * g + y0 as f32).min(height as f32) as u32;
+        PlannedRegion::new(
+            x0,
+            y0,
+            x1.max(x0 + 1),
+            y1.max(y0 + 1),
+            it.scale,
+            self.stride,
+        )
+    }
 }
 
 /// Plans the regions for `rois`.
@@ -212,61 +266,34 @@ pub fn plan(
     max_regions: usize,
     p: &RegionParams,
 ) -> Vec<PlannedRegion> {
-    let mut rois: Vec<RoiInput> = rois
+    let mut rois: Vec<Wanted> = rois
         .iter()
-        .filter(|r| r.ctx[2] > r.ctx[0] && r.ctx[3] > r.ctx[1])
-        .copied()
+        .filter(|r| r.ctx.is_proper())
+        .map(|&roi| Wanted {
+            roi,
+            scale: p.desired_scale(roi.height),
+        })
         .collect();
-    let desired = |r: &RoiInput| {
-        if r.height < p.small_height_px {
-            p.upscale
-        } else if r.height >= p.large_height_px {
-            p.downscale
-        } else {
-            1.0
-        }
-    };
-    let mut scales: Vec<f32> = rois.iter().map(desired).collect();
     let max_regions = max_regions.max(1);
-    let snap = |it: &Item| -> PlannedRegion {
-        let g = (p.stride as f32 / it.scale).max(1.0);
-        let mut b = it.b;
-        // Enlarge tiny crops around their centre for context.
-        for (lo, hi, max) in [(0, 2, width as f32), (1, 3, height as f32)] {
-            let side = b[hi] - b[lo];
-            if side < p.min_side_px {
-                let c = (b[lo] + b[hi]) / 2.0;
-                b[lo] = (c - p.min_side_px / 2.0).max(0.0);
-                b[hi] = (b[lo] + p.min_side_px).min(max);
-            }
-        }
-        let x0 = ((b[0] / g).floor() * g).max(0.0) as u32;
-        let y0 = ((b[1] / g).floor() * g).max(0.0) as u32;
-        let x1 = (((b[2] - x0 as f32) / g).ceil() * g + x0 as f32).min(width as f32) as u32;
-        let y1 = (((b[3] - y0 as f32) / g).ceil() * g + y0 as f32).min(height as f32) as u32;
-        PlannedRegion::new(x0, y0, x1.max(x0 + 1), y1.max(y0 + 1), it.scale, p.stride)
-    };
     // Over the pixel budget, in this order: leave out the lowest-priority ROIs (while a higher
-    // priority remains), level by level; drop the upscale
-    // of the costliest upscaled region; halve the costliest region of only tall ROIs. Merge
-    // again after each step (regions apart only because of their scales may share a crop).
+    // priority remains), level by level; drop the upscale of the costliest upscaled region;
+    // halve the costliest region of only tall ROIs. Merge again after each step (regions
+    // apart only because of their scales may share a crop).
     let budget = p.pixel_budget * width as f32 * height as f32;
     // Each step lowers a scale or removes ROIs, so this ends; the cap is a second guard.
     let mut steps = 0;
     let mut regions = loop {
         steps += 1;
-        let boxes: Vec<[f32; 4]> = rois.iter().map(|r| r.ctx).collect();
-        let items = merge(&boxes, &scales, max_regions, p);
-        let regions: Vec<PlannedRegion> = items.iter().map(snap).collect();
+        let items = merge(&rois, max_regions, p);
+        let regions: Vec<PlannedRegion> =
+            items.iter().map(|it| p.snap(it, width, height)).collect();
         let total: usize = regions.iter().map(|r| r.pixels()).sum();
         if total as f32 <= budget || steps > 64 {
             break regions;
         }
-        let lowest = rois.iter().map(|r| r.priority).min().unwrap_or(0);
-        if rois.iter().any(|r| r.priority > lowest) {
-            let mut k = rois.iter();
-            scales.retain(|_| k.next().unwrap().priority > lowest);
-            rois.retain(|r| r.priority > lowest);
+        let lowest = rois.iter().map(|r| r.roi.priority).min();
+        if let Some(lowest) = lowest.filter(|&l| rois.iter().any(|r| r.roi.priority > l)) {
+            rois.retain(|r| r.roi.priority > lowest);
             continue;
         }
         let costliest = |pred: &dyn Fn(&Item) -> bool| {
@@ -275,7 +302,7 @@ pub fn plan(
                 .max_by_key(|&k| regions[k].pixels())
         };
         if let Some(k) = costliest(&|it: &Item| it.scale > 1.0 && it.scale > p.downscale) {
-            items[k].members.iter().for_each(|&m| scales[m] = 1.0);
+            items[k].members.iter().for_each(|&m| rois[m].scale = 1.0);
             continue;
         }
         if let Some(k) = costliest(&|it: &Item| {
@@ -283,12 +310,12 @@ pub fn plan(
                 && it
                     .members
                     .iter()
-                    .all(|&m| rois[m].height >= p.large_height_px / 2.0)
+                    .all(|&m| rois[m].roi.height >= p.large_height_px / 2.0)
         }) {
             items[k]
                 .members
                 .iter()
-                .for_each(|&m| scales[m] = p.downscale);
+                .for_each(|&m| rois[m].scale = p.downscale);
             continue;
         }
         break regions;
@@ -300,17 +327,16 @@ pub fn plan(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::segment::Priority;
 
     #[test]
     fn merges_to_at_most_n_on_the_stride_grid() {
         let p = RegionParams::default();
         let rois = [
-            [100.0, 150.0, 300.0, 300.0],
-            [310.0, 160.0, 420.0, 290.0],
-            [900.0, 170.0, 930.0, 200.0],
-            [950.0, 165.0, 980.0, 195.0],
-            [600.0, 140.0, 700.0, 320.0],
+            Box2::new(100.0, 150.0, 300.0, 300.0),
+            Box2::new(310.0, 160.0, 420.0, 290.0),
+            Box2::new(900.0, 170.0, 930.0, 200.0),
+            Box2::new(950.0, 165.0, 980.0, 195.0),
+            Box2::new(600.0, 140.0, 700.0, 320.0),
         ];
         let heights = [150.0, 130.0, 25.0, 25.0, 150.0];
         let inputs: Vec<RoiInput> = rois
@@ -319,7 +345,7 @@ mod tests {
             .map(|(b, h)| RoiInput {
                 ctx: *b,
                 height: h,
-                priority: Priority::RoadUser as u8,
+                priority: Priority::RoadUser,
             })
             .collect();
         let r = plan(&inputs, 1242, 375, 2, &p);
@@ -328,17 +354,14 @@ mod tests {
             let g = (32.0 / reg.scale) as u32;
             assert_eq!(reg.x0 % g, 0);
             assert_eq!(reg.y0 % g, 0);
-            assert_eq!(reg.tensor_w % 32, 0);
-            assert_eq!(reg.tensor_h % 32, 0);
+            assert_eq!(reg.tensor.width % 32, 0);
+            assert_eq!(reg.tensor.height % 32, 0);
             assert!(reg.x1 <= 1242 && reg.y1 <= 375);
         }
         // Every ROI lies inside some region.
         for b in &rois {
             assert!(
-                r.iter().any(|g| g.x0 as f32 <= b[0]
-                    && g.y0 as f32 <= b[1]
-                    && g.x1 as f32 >= b[2]
-                    && g.y1 as f32 >= b[3]),
+                r.iter().any(|g| g.crop_box().union(b) == g.crop_box()),
                 "{b:?}"
             );
         }
@@ -361,19 +384,34 @@ mod tests {
             ..Default::default()
         };
         // One wide band of short ROIs across the image: 2x would cost far too much.
-        let rois = [[0.0, 150.0, 600.0, 200.0], [620.0, 150.0, 1240.0, 200.0]];
+        let rois = [
+            Box2::new(0.0, 150.0, 600.0, 200.0),
+            Box2::new(620.0, 150.0, 1240.0, 200.0),
+        ];
         let inputs: Vec<RoiInput> = rois
             .iter()
             .map(|b| RoiInput {
                 ctx: *b,
                 height: 30.0,
-                priority: Priority::RoadUser as u8,
+                priority: Priority::RoadUser,
             })
             .collect();
         let r = plan(&inputs, 1242, 375, 1, &p);
         assert_eq!(r.len(), 1);
         assert_eq!(r[0].scale, 1.0);
-        let lb = PlannedRegion::letterbox(1242, 375, 416, 416);
+        let r = PlannedRegion::new(32, 64, 96, 128, 2.0, 32);
+        assert_eq!(
+            r.to_image(&Box2::new(0.0, 0.0, 4.0, 8.0)),
+            Box2::new(32.0, 64.0, 34.0, 68.0)
+        );
+        let lb = PlannedRegion::letterbox(
+            1242,
+            375,
+            TensorShape {
+                width: 416,
+                height: 416,
+            },
+        );
         assert_eq!(lb.resized(), (416, 126));
     }
 
@@ -382,9 +420,9 @@ mod tests {
     #[test]
     fn budget_leaves_out_the_lowest_priority_first() {
         let roi = |x0: f32, x1: f32, priority: Priority| RoiInput {
-            ctx: [x0, 120.0, x1, 300.0],
+            ctx: Box2::new(x0, 120.0, x1, 300.0),
             height: 150.0,
-            priority: priority as u8,
+            priority,
         };
         // A road user in the middle, a fragment left of it, a tall hedge at the right edge.
         let inputs = [
@@ -425,17 +463,17 @@ mod tests {
     fn cuts_only_at_crop_edges_inside_the_image() {
         let r = PlannedRegion::new(320, 64, 960, 375, 1.0, 32);
         // Reaches the crop's left edge at x = 320, inside the image: may be cut.
-        assert!(r.cuts(&[321.0, 150.0, 400.0, 250.0], 1242, 375, 2.0));
+        assert!(r.cuts(&Box2::new(321.0, 150.0, 400.0, 250.0), 1242, 375, 2.0));
         // Reaches the right edge at 960.
-        assert!(r.cuts(&[900.0, 150.0, 959.0, 250.0], 1242, 375, 2.0));
+        assert!(r.cuts(&Box2::new(900.0, 150.0, 959.0, 250.0), 1242, 375, 2.0));
         // Reaches the top at 64.
-        assert!(r.cuts(&[400.0, 65.0, 500.0, 250.0], 1242, 375, 2.0));
+        assert!(r.cuts(&Box2::new(400.0, 65.0, 500.0, 250.0), 1242, 375, 2.0));
         // Reaches the bottom, which is the image's own edge: not cut.
-        assert!(!r.cuts(&[400.0, 150.0, 500.0, 375.0], 1242, 375, 2.0));
+        assert!(!r.cuts(&Box2::new(400.0, 150.0, 500.0, 375.0), 1242, 375, 2.0));
         // Well inside.
-        assert!(!r.cuts(&[400.0, 150.0, 500.0, 250.0], 1242, 375, 2.0));
+        assert!(!r.cuts(&Box2::new(400.0, 150.0, 500.0, 250.0), 1242, 375, 2.0));
         // The whole image has no inner edges.
         let w = PlannedRegion::whole(1242, 375, 32);
-        assert!(!w.cuts(&[0.0, 0.0, 1242.0, 375.0], 1242, 375, 2.0));
+        assert!(!w.cuts(&Box2::new(0.0, 0.0, 1242.0, 375.0), 1242, 375, 2.0));
     }
 }

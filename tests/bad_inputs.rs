@@ -276,7 +276,11 @@ async fn every_bad_request_gets_its_status_and_a_named_problem() {
     let r = c.post(&url).json(&good_json).send().await.unwrap();
     assert_eq!(r.status(), 200);
     let body: ryolo::api::DetectResult = r.json().await.unwrap();
-    let cars = body.objects.iter().filter(|o| o.class == "car").count();
+    let cars = body
+        .objects
+        .iter()
+        .filter(|o| o.class_id == ryolo::api::Class::Car)
+        .count();
     assert!(cars >= 5, "{cars} cars");
     server.stop().await;
 }

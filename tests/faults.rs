@@ -7,7 +7,7 @@ mod common;
 mod srv;
 
 use ryolo::detect::yolox::Yolox;
-use ryolo::detect::{Detector, RawDetection};
+use ryolo::detect::{Detector, RawDetection, TensorShape};
 use ryolo::server::DetectorFactory;
 use srv::form;
 use std::process::{Command, Stdio};
@@ -35,14 +35,13 @@ impl Detector for Faulty {
     fn infer(
         &mut self,
         chw: &[f32],
-        height: usize,
-        width: usize,
+        shape: TensorShape,
         score_threshold: f32,
     ) -> ryolo::Result<Vec<RawDetection>> {
         match self.mode.load(Ordering::SeqCst) {
             PANIC => panic!("injected panic"),
-            FAIL => Err(ryolo::Error::Detector("injected failure".into())),
-            _ => self.inner.infer(chw, height, width, score_threshold),
+            FAIL => Err(ryolo::Error::detector("injected failure")),
+            _ => self.inner.infer(chw, shape, score_threshold),
         }
     }
 }
@@ -97,7 +96,13 @@ async fn a_panicking_or_failing_detector_fails_only_its_job() {
         let r = post(&c, &url, &a).await;
         assert_eq!(r.status(), 200);
         let body: ryolo::api::DetectResult = r.json().await.unwrap();
-        assert!(body.objects.iter().filter(|o| o.class == "car").count() >= 5);
+        assert!(
+            body.objects
+                .iter()
+                .filter(|o| o.class_id == ryolo::api::Class::Car)
+                .count()
+                >= 5
+        );
     }
     // gRPC reports the same fault as INTERNAL.
     mode.store(PANIC, Ordering::SeqCst);

@@ -37,7 +37,7 @@ fn describe(id: &str, mode: Mode, r: &ryolo::api::DetectResult, labels: &[u8]) -
         writeln!(
             s,
             "  region [{} {} {} {}] x{}",
-            b[0], b[1], b[2], b[3], reg.scale
+            b.x1, b.y1, b.x2, b.y2, reg.scale
         )
         .unwrap();
     }
@@ -46,7 +46,7 @@ fn describe(id: &str, mode: Mode, r: &ryolo::api::DetectResult, labels: &[u8]) -
         writeln!(
             s,
             "  {} {:?} [{:.0} {:.0} {:.0} {:.0}] pts={} clusters={:?}",
-            o.class, o.source, b[0], b[1], b[2], b[3], o.num_points, o.clusters
+            o.class, o.source, b.x1, b.y1, b.x2, b.y2, o.num_points, o.clusters
         )
         .unwrap();
     }
@@ -68,7 +68,8 @@ fn all_frames_all_modes_match_the_snapshot() {
                 ..Options::default()
             };
             let out = p.run(&frame, &opts).unwrap();
-            got.push_str(&describe(id, mode, &out.result, &out.labels));
+            let labels = ryolo::class::label_bytes(&out.labels);
+            got.push_str(&describe(id, mode, &out.result, &labels));
         }
     }
     let path = snapshot_path();

@@ -5,7 +5,7 @@ mod common;
 #[path = "common/server.rs"]
 mod srv;
 
-use ryolo::api::{label, DetectResult};
+use ryolo::api::{Class, DetectResult};
 use ryolo::frame::parse_labels;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -67,7 +67,7 @@ fn check_outputs(a: &common::Assets, out: &Path) -> Vec<String> {
         let points = std::fs::read(out.join("labels").join(format!("{id}.label"))).unwrap();
         let scan = std::fs::metadata(a.paths(&id).velodyne).unwrap().len() as usize;
         assert_eq!(points.len(), scan / 16, "{id}: one label byte per point");
-        assert!(points.iter().all(|&v| v <= label::OTHER));
+        assert!(points.iter().all(|&v| v <= Class::Other.id()));
         ids.push(id);
     }
     ids
@@ -109,7 +109,7 @@ fn labels_frames_in_process_resumes_and_survives_kill() {
         .any(|m| m.location[2] > 2.0 && m.dimensions[2] > 1.0));
     // Points of the nearest car's box carry the car label.
     let labels = std::fs::read(out.join("labels/000008.label")).unwrap();
-    let cars = labels.iter().filter(|&&v| v == label::CAR).count();
+    let cars = labels.iter().filter(|&&v| v == Class::Car.id()).count();
     assert!(cars > 500, "{cars} car points");
 
     // A rerun skips every finished frame and rewrites nothing.

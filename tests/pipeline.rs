@@ -2,14 +2,14 @@
 
 mod common;
 
-use ryolo::api::{label, Mode, Options, Source};
+use ryolo::api::{Box2, Class, Mode, Options, Source};
 use ryolo::error::Error;
 use ryolo::frame::Limits;
 
-fn found(objects: &[ryolo::api::Object], class: &str, b: &[f32; 4], min_iou: f32) -> bool {
+fn found(objects: &[ryolo::api::Object], class: Class, b: &Box2, min_iou: f32) -> bool {
     objects
         .iter()
-        .any(|o| o.class == class && common::iou(&o.box_2d, b) >= min_iou)
+        .any(|o| o.class_id == class && common::iou(&o.box_2d, b) >= min_iou)
 }
 
 #[test]
@@ -29,7 +29,7 @@ fn frame_000008_finds_most_of_its_cars() {
     assert_eq!(cars.len(), 6);
     let hits = cars
         .iter()
-        .filter(|g| found(&r.objects, "car", &g.bbox, 0.5))
+        .filter(|g| found(&r.objects, Class::Car, &g.bbox, 0.5))
         .count();
     assert!(
         hits >= 5,
@@ -55,7 +55,7 @@ fn frame_000008_finds_most_of_its_cars() {
         if let Some(o) = r
             .objects
             .iter()
-            .find(|o| o.class == "car" && common::iou(&o.box_2d, &g.bbox) >= 0.5)
+            .find(|o| o.class_id == Class::Car && common::iou(&o.box_2d, &g.bbox) >= 0.5)
         {
             assert_eq!(o.source, Source::Fused);
             let b = o.box_3d.as_ref().unwrap();
@@ -94,7 +94,10 @@ fn frame_000142_finds_pedestrians_and_labels_points() {
         ..Options::default()
     };
     let out = p.run(&frame, &opts).unwrap();
-    let labels = out.result.point_labels.as_ref().unwrap();
+    // The wire's point labels, each a valid class value.
+    let labels: Vec<Class> = (out.result.point_labels.as_ref().unwrap().iter())
+        .map(|&v| Class::from_id(v).unwrap())
+        .collect();
     assert_eq!(labels.len(), frame.points.len());
     let gt = paths.labels().unwrap();
     let peds: Vec<_> = gt.iter().filter(|g| g.kind == "Pedestrian").collect();
@@ -102,7 +105,7 @@ fn frame_000142_finds_pedestrians_and_labels_points() {
         .iter()
         .filter(|g| {
             out.result.objects.iter().any(|o| {
-                (o.class == "pedestrian" || o.class == "cyclist")
+                (o.class_id == Class::Pedestrian || o.class_id == Class::Cyclist)
                     && common::iou(&o.box_2d, &g.bbox) >= 0.5
             })
         })
@@ -118,7 +121,7 @@ fn frame_000142_finds_pedestrians_and_labels_points() {
     let (mut inside, mut inside_ok, mut ground_in_box, mut outside, mut outside_obj) =
         (0, 0, 0, 0, 0);
     for (i, pt) in frame.points.points.iter().enumerate() {
-        if labels[i] == label::NONE {
+        if labels[i] == Class::None {
             continue;
         }
         let c = frame.calib.velo_to_cam([pt[0], pt[1], pt[2]]);
@@ -130,15 +133,15 @@ fn frame_000142_finds_pedestrians_and_labels_points() {
             // Above the bottom 0.3 m of the box: the object, not the road under it.
             if c[1] < g.location[1] - 0.3 {
                 inside += 1;
-                inside_ok += (labels[i] == label::CAR) as usize;
-                ground_in_box += (labels[i] == label::GROUND) as usize;
+                inside_ok += (labels[i] == Class::Car) as usize;
+                ground_in_box += (labels[i] == Class::Ground) as usize;
             }
         } else if !gt
             .iter()
             .any(|g| g.kind != "DontCare" && g.contains_cam(c, 0.5))
         {
             outside += 1;
-            outside_obj += (labels[i] >= label::CAR) as usize;
+            outside_obj += labels[i].is_object() as usize;
         }
     }
     assert!(inside > 1000, "{inside}");
@@ -227,11 +230,10 @@ fn ryolo_regions_cost_under_half_the_native_pixels_on_every_frame_together() {
         native_px += px(&n);
         for g in gt
             .iter()
-            .filter(|g| g.occluded <= 1 && g.bbox[3] - g.bbox[1] >= 25.0)
+            .filter(|g| g.occluded <= 1 && g.bbox.height() >= 25.0)
         {
-            let class = match g.kind.as_str() {
-                "Car" => "car",
-                "Pedestrian" => "pedestrian",
+            let class = match Class::from_kitti_type(&g.kind) {
+                Some(c @ (Class::Car | Class::Pedestrian)) => c,
                 _ => continue,
             };
             n_gt += 1;

@@ -37,7 +37,11 @@ async fn http_detects_and_refuses_bad_input() {
         "a UUID request id"
     );
     let body: ryolo::api::DetectResult = r.json().await.unwrap();
-    let cars = body.objects.iter().filter(|o| o.class == "car").count();
+    let cars = body
+        .objects
+        .iter()
+        .filter(|o| o.class_id == ryolo::api::Class::Car)
+        .count();
     assert!(cars >= 5, "{cars} cars");
 
     // JSON with base64 parts and calibration as matrices gives the same objects.
@@ -450,7 +454,13 @@ async fn grpc_detect_stream_and_health() {
     };
     let r = client.detect(req("000008")).await.unwrap().into_inner();
     assert_eq!(r.frame_id, "000008");
-    assert!(r.objects.iter().filter(|o| o.class == "car").count() >= 5);
+    assert!(
+        r.objects
+            .iter()
+            .filter(|o| o.class_id == ryolo::api::Class::Car.id() as u32)
+            .count()
+            >= 5
+    );
     assert!(r.timings_ms["total"] > 0.0);
     let full: ryolo::api::DetectResult = serde_json::from_str(&r.result_json).unwrap();
     assert_eq!(full.objects.len(), r.objects.len());

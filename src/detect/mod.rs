@@ -1,21 +1,37 @@
 //! The detector: a `Detector` trait, the YOLOX backend on ONNX Runtime, the tensor layout it
-//! wants, class-aware NMS, and the one place where COCO classes map to the service's classes.
+//! wants, class-aware NMS (the COCO -> service class mapping is `crate::class`).
 
 pub mod onnx_edit;
 pub mod preprocess;
 pub mod yolox;
 
-use crate::api::label;
+use crate::api::{self, Box2, Class, CocoClass};
 use crate::error::Result;
 
-/// A detection in the coordinates of the tensor the detector was given.
+/// One detector output: in the coordinates of the tensor it was given, then (after
+/// `PlannedRegion::to_image`) in full-image pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RawDetection {
-    /// `[x1, y1, x2, y2]`.
-    pub bbox: [f32; 4],
+    pub bbox: Box2,
     pub score: f32,
-    /// COCO class index (0..80).
-    pub coco: usize,
+    pub coco: CocoClass,
+}
+
+impl RawDetection {
+    /// The service class.
+    pub fn class(&self) -> Class {
+        self.coco.class()
+    }
+
+    /// As reported in a result's `detections`.
+    pub fn to_api(&self) -> api::Detection {
+        api::Detection {
+            class: self.coco.wire_name().to_string(),
+            coco_class: self.coco.name().to_string(),
+            score: self.score,
+            box_2d: self.bbox,
+        }
+    }
 }
 
 /// An object detector over BGR planar (CHW) f32 tensors whose sides are multiples of `stride()`.
@@ -29,138 +45,33 @@ pub trait Detector: Send {
         32
     }
     /// The size the model was exported at, `(width, height)`, for letterboxed full-image runs.
-    fn native_input(&self) -> (usize, usize) {
-        (416, 416)
+    fn native_input(&self) -> TensorShape {
+        TensorShape {
+            width: 416,
+            height: 416,
+        }
     }
-    /// Runs on one tensor of `height x width` and returns the detections scoring at least
-    /// `score_threshold`, before NMS.
+    /// Runs on one `3 x height x width` tensor and returns the detections scoring at least
+    /// `score_threshold`, before NMS, in tensor pixels.
     fn infer(
         &mut self,
         chw: &[f32],
-        height: usize,
-        width: usize,
+        shape: TensorShape,
         score_threshold: f32,
     ) -> Result<Vec<RawDetection>>;
 }
 
-pub const COCO_CLASSES: [&str; 80] = [
-    "person",
-    "bicycle",
-    "car",
-    "motorcycle",
-    "airplane",
-    "bus",
-    "train",
-    "truck",
-    "boat",
-    "traffic light",
-    "fire hydrant",
-    "stop sign",
-    "parking meter",
-    "bench",
-    "bird",
-    "cat",
-    "dog",
-    "horse",
-    "sheep",
-    "cow",
-    "elephant",
-    "bear",
-    "zebra",
-    "giraffe",
-    "backpack",
-    "umbrella",
-    "handbag",
-    "tie",
-    "suitcase",
-    "frisbee",
-    "skis",
-    "snowboard",
-    "sports ball",
-    "kite",
-    "baseball bat",
-    "baseball glove",
-    "skateboard",
-    "surfboard",
-    "tennis racket",
-    "bottle",
-    "wine glass",
-    "cup",
-    "fork",
-    "knife",
-    "spoon",
-    "bowl",
-    "banana",
-    "apple",
-    "sandwich",
-    "orange",
-    "broccoli",
-    "carrot",
-    "hot dog",
-    "pizza",
-    "donut",
-    "cake",
-    "chair",
-    "couch",
-    "potted plant",
-    "bed",
-    "dining table",
-    "toilet",
-    "tv",
-    "laptop",
-    "mouse",
-    "remote",
-    "keyboard",
-    "cell phone",
-    "microwave",
-    "oven",
-    "toaster",
-    "sink",
-    "refrigerator",
-    "book",
-    "clock",
-    "vase",
-    "scissors",
-    "teddy bear",
-    "hair drier",
-    "toothbrush",
-];
+/// The spatial size of a detector input tensor, in tensor pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TensorShape {
+    pub width: usize,
+    pub height: usize,
+}
 
-pub const COCO_PERSON: usize = 0;
-pub const COCO_BICYCLE: usize = 1;
-
-/// COCO class -> the service's class name and point label. The only place this mapping lives.
-pub fn service_class(coco: usize) -> (&'static str, u8) {
-    match coco {
-        0 => ("pedestrian", label::PEDESTRIAN),
-        1 => ("cyclist", label::CYCLIST),
-        2 => ("car", label::CAR),
-        5 | 7 => ("truck", label::TRUCK),
-        c => (
-            COCO_CLASSES.get(c).copied().unwrap_or("unknown"),
-            label::OTHER,
-        ),
+impl TensorShape {
+    pub fn pixels(&self) -> usize {
+        self.width * self.height
     }
-}
-
-pub fn iou(a: &[f32; 4], b: &[f32; 4]) -> f32 {
-    let inter = intersection(a, b);
-    let union = area(a) + area(b) - inter;
-    if union <= 0.0 {
-        0.0
-    } else {
-        inter / union
-    }
-}
-
-pub fn area(a: &[f32; 4]) -> f32 {
-    (a[2] - a[0]).max(0.0) * (a[3] - a[1]).max(0.0)
-}
-
-pub fn intersection(a: &[f32; 4], b: &[f32; 4]) -> f32 {
-    let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
-    let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
-    w * h
 }
 
 /// Class-aware non-maximum suppression: keeps the best-scoring box of each overlapping group
@@ -171,7 +82,7 @@ pub fn nms(mut dets: Vec<RawDetection>, iou_threshold: f32) -> Vec<RawDetection>
     for d in dets {
         if keep
             .iter()
-            .all(|k| k.coco != d.coco || iou(&k.bbox, &d.bbox) <= iou_threshold)
+            .all(|k| k.coco != d.coco || k.bbox.iou(&d.bbox) <= iou_threshold)
         {
             keep.push(d);
         }
@@ -185,10 +96,10 @@ mod tests {
 
     #[test]
     fn nms_is_class_aware() {
-        let d = |x: f32, s: f32, c: usize| RawDetection {
-            bbox: [x, 0.0, x + 10.0, 10.0],
+        let d = |x: f32, s: f32, c: u8| RawDetection {
+            bbox: Box2::new(x, 0.0, x + 10.0, 10.0),
             score: s,
-            coco: c,
+            coco: CocoClass(c),
         };
         let out = nms(
             vec![
@@ -203,9 +114,7 @@ mod tests {
         assert_eq!(out[0], d(1.0, 0.9, 2));
         assert_eq!(out[1], d(1.0, 0.8, 0));
         assert_eq!(out[2], d(50.0, 0.3, 2));
-        assert!((iou(&[0.0, 0.0, 10.0, 10.0], &[5.0, 0.0, 15.0, 10.0]) - 1.0 / 3.0).abs() < 1e-6);
-        assert_eq!(service_class(0), ("pedestrian", label::PEDESTRIAN));
-        assert_eq!(service_class(7), ("truck", label::TRUCK));
-        assert_eq!(service_class(9), ("traffic light", label::OTHER));
+        assert_eq!(out[1].to_api().class, "pedestrian");
+        assert_eq!(out[1].to_api().coco_class, "person");
     }
 }

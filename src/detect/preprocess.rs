@@ -1,33 +1,23 @@
 //! Builds the detector's input tensor from an image region: crop, resize, pad, BGR planar f32.
 
+use super::TensorShape;
 use fast_image_resize as fr;
 use image::RgbImage;
 
 /// YOLOX's padding value.
 pub const PAD: f32 = 114.0;
 
-/// Where a region of the image lands in a tensor, for mapping detections back.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Placement {
-    /// Top-left of the crop in image pixels.
-    pub x0: f32,
-    pub y0: f32,
-    /// Tensor pixels per image pixel.
-    pub scale: f32,
-    pub tensor_w: usize,
-    pub tensor_h: usize,
-}
-
-impl Placement {
-    /// Tensor coordinates -> image coordinates.
-    pub fn to_image(&self, b: [f32; 4]) -> [f32; 4] {
-        [
-            b[0] / self.scale + self.x0,
-            b[1] / self.scale + self.y0,
-            b[2] / self.scale + self.x0,
-            b[3] / self.scale + self.y0,
-        ]
-    }
+/// A crop of the image and where it lands in a detector tensor: `[x0, x0 + width) x
+/// [y0, y0 + height)` resized to `resized` (width, height), pasted top-left into a tensor of
+/// `tensor`, the rest padded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Crop {
+    pub x0: u32,
+    pub y0: u32,
+    pub width: u32,
+    pub height: u32,
+    pub resized: (u32, u32),
+    pub tensor: TensorShape,
 }
 
 /// Reusable buffers so steady-state frames allocate nothing here.
@@ -39,22 +29,18 @@ pub struct Preprocessor {
 }
 
 impl Preprocessor {
-    /// Fills `self.tensor` (3 x tensor_h x tensor_w, BGR, 0-255) with the crop
-    /// `[x0, x0+crop_w) x [y0, y0+crop_h)` of `img` resized to `(dst_w, dst_h)`, pasted top-left
-    /// and padded with 114.
-    #[allow(clippy::too_many_arguments)]
-    pub fn fill(
-        &mut self,
-        img: &RgbImage,
-        x0: u32,
-        y0: u32,
-        crop_w: u32,
-        crop_h: u32,
-        dst_w: u32,
-        dst_h: u32,
-        tensor_w: usize,
-        tensor_h: usize,
-    ) {
+    /// Fills `self.tensor` (3 x height x width of `crop.tensor`, BGR, 0-255) with `crop` of
+    /// `img`, padded with 114.
+    pub fn fill(&mut self, img: &RgbImage, crop: &Crop) {
+        let Crop {
+            x0,
+            y0,
+            width: crop_w,
+            height: crop_h,
+            resized: (dst_w, dst_h),
+            tensor,
+        } = *crop;
+        let (tensor_w, tensor_h) = (tensor.width, tensor.height);
         let plane = tensor_w * tensor_h;
         self.tensor.clear();
         self.tensor.resize(3 * plane, PAD);
@@ -122,7 +108,19 @@ mod tests {
             *p = image::Rgb([x as u8, y as u8, 200]);
         }
         let mut pre = Preprocessor::default();
-        pre.fill(&img, 2, 1, 4, 3, 4, 3, 32, 32);
+        let t32 = TensorShape {
+            width: 32,
+            height: 32,
+        };
+        let crop = |x0, y0, width, height, resized| Crop {
+            x0,
+            y0,
+            width,
+            height,
+            resized,
+            tensor: t32,
+        };
+        pre.fill(&img, &crop(2, 1, 4, 3, (4, 3)));
         let t = &pre.tensor;
         let plane = 32 * 32;
         // B, G, R planes; pixel (0,0) of the tensor is image pixel (2,1).
@@ -132,18 +130,11 @@ mod tests {
         assert_eq!(t[2 * plane + 3], 5.0); // x = 2 + 3
         assert_eq!(t[2 * plane + 4], PAD); // right of the crop
         assert_eq!(t[3 * 32], PAD); // below the crop
-                                    // 2x upscale of a flat image stays flat.
+
+        // 2x upscale of a flat image stays flat.
         let flat = RgbImage::from_pixel(8, 6, image::Rgb([10, 20, 30]));
-        pre.fill(&flat, 0, 0, 8, 6, 16, 12, 32, 32);
+        pre.fill(&flat, &crop(0, 0, 8, 6, (16, 12)));
         assert_eq!(pre.tensor[15 + 11 * 32], 30.0);
         assert_eq!(pre.tensor[16], PAD);
-        let p = Placement {
-            x0: 10.0,
-            y0: 20.0,
-            scale: 2.0,
-            tensor_w: 32,
-            tensor_h: 32,
-        };
-        assert_eq!(p.to_image([0.0, 0.0, 4.0, 8.0]), [10.0, 20.0, 12.0, 24.0]);
     }
 }

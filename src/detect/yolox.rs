@@ -4,7 +4,8 @@
 //! there) and its fixed 416x416 input dims are rewritten to symbolic height x width before the
 //! session is built, so every region runs at its own size without a second model.
 
-use super::{onnx_edit, Detector, RawDetection};
+use super::{onnx_edit, Detector, RawDetection, TensorShape};
+use crate::api::{Box2, CocoClass};
 use crate::error::{Error, Result};
 use ort::session::{builder::GraphOptimizationLevel, Session};
 use ort::value::TensorRef;
@@ -41,7 +42,7 @@ pub fn environment(lib: &Path) -> Result<&'static ort::environment::Environment>
     });
     match got {
         Ok((_, env)) => Ok(env),
-        Err(e) => Err(Error::Setup(e.clone())),
+        Err(e) => Err(Error::setup(e.clone())),
     }
 }
 
@@ -93,10 +94,13 @@ impl Yolox {
     pub fn load(cfg: &YoloxConfig) -> Result<Yolox> {
         let env = environment(&cfg.ort_lib)?;
         let bytes = std::fs::read(&cfg.model).map_err(|e| {
-            Error::Setup(format!(
-                "cannot read model {}: {e} (run scripts/setup.sh, or set RYOLO_MODEL)",
-                cfg.model.display()
-            ))
+            Error::setup_from(
+                format!(
+                    "cannot read model {} (run scripts/setup.sh, or set RYOLO_MODEL)",
+                    cfg.model.display()
+                ),
+                e,
+            )
         })?;
         let sha256 = sha256_hex(&bytes);
         let edited = onnx_edit::make_dims_symbolic(
@@ -105,27 +109,28 @@ impl Yolox {
             &[(OUTPUT, &[(1, "cells")])],
         )
         .map_err(|e| {
-            Error::Setup(format!(
+            Error::setup(format!(
                 "model {} is not a YOLOX ONNX export with input `{INPUT}` and output `{OUTPUT}`: {}",
                 cfg.model.display(),
                 e.0
             ))
         })?;
-        let setup = |e: String| Error::Setup(format!("model {}: {e}", cfg.model.display()));
+        let model = cfg.model.display().to_string();
+        let setup = |e: ort::Error| Error::setup_from(format!("model {model}"), e);
         let session = Session::builder(env)
-            .map_err(|e| setup(e.to_string()))?
+            .map_err(setup)?
             .with_optimization_level(GraphOptimizationLevel::Level3)
-            .map_err(|e| setup(e.to_string()))?
+            .map_err(|e| setup(e.into()))?
             .with_intra_threads(cfg.intra_threads.max(1))
-            .map_err(|e| setup(e.to_string()))?
+            .map_err(|e| setup(e.into()))?
             // The declared output shape stays 3549 cells; ORT would warn on every other size.
             .with_log_level(ort::logging::LogLevel::Error)
-            .map_err(|e| setup(e.to_string()))?
+            .map_err(|e| setup(e.into()))?
             // Workers share the cores: a spinning thread pool would steal them from each other.
             .with_intra_op_spinning(false)
-            .map_err(|e| setup(e.to_string()))?
+            .map_err(|e| setup(e.into()))?
             .commit_from_memory(&edited)
-            .map_err(|e| setup(e.to_string()))?;
+            .map_err(setup)?;
         let name = cfg
             .model
             .file_stem()
@@ -138,8 +143,15 @@ impl Yolox {
         };
         // One small run proves the graph works at a non-native size, and warms it up.
         let probe = vec![114.0f32; 3 * 64 * 96];
-        me.infer(&probe, 64, 96, 1.1)
-            .map_err(|e| setup(format!("warm-up run failed: {e}")))?;
+        let probe_shape = TensorShape {
+            width: 96,
+            height: 64,
+        };
+        me.infer(&probe, probe_shape, 1.1)
+            .map_err(|e| Error::Setup {
+                message: format!("model {model}: warm-up run failed"),
+                source: Some(Box::new(e)),
+            })?;
         Ok(me)
     }
 }
@@ -155,29 +167,29 @@ impl Detector for Yolox {
     fn infer(
         &mut self,
         chw: &[f32],
-        height: usize,
-        width: usize,
+        shape: TensorShape,
         score_threshold: f32,
     ) -> Result<Vec<RawDetection>> {
+        let TensorShape { width, height } = shape;
         if height % 32 != 0 || width % 32 != 0 || chw.len() != 3 * height * width {
-            return Err(Error::Detector(format!(
+            return Err(Error::detector(format!(
                 "input {width}x{height} ({} values) is not 3 x multiples of 32",
                 chw.len()
             )));
         }
         let input = TensorRef::from_array_view(([1usize, 3, height, width], chw))
-            .map_err(|e| Error::Detector(e.to_string()))?;
+            .map_err(|e| Error::detector_from("input tensor", e))?;
         let outputs = self
             .session
             .run(ort::inputs![INPUT => input])
-            .map_err(|e| Error::Detector(e.to_string()))?;
-        let (shape, data) = outputs[OUTPUT]
+            .map_err(|e| Error::detector_from("inference", e))?;
+        let (out_shape, data) = outputs[OUTPUT]
             .try_extract_tensor::<f32>()
-            .map_err(|e| Error::Detector(e.to_string()))?;
+            .map_err(|e| Error::detector_from("output tensor", e))?;
         let cells: usize = STRIDES.iter().map(|s| (height / s) * (width / s)).sum();
         if data.len() != cells * ROW {
-            return Err(Error::Detector(format!(
-                "output shape {shape:?}: expected [1, {cells}, {ROW}]"
+            return Err(Error::detector(format!(
+                "output shape {out_shape:?}: expected [1, {cells}, {ROW}]"
             )));
         }
         Ok(decode(data, height, width, score_threshold))
@@ -220,9 +232,9 @@ pub fn decode(
                 let w = r[2].exp() * sf;
                 let h = r[3].exp() * sf;
                 out.push(RawDetection {
-                    bbox: [cx - w / 2.0, cy - h / 2.0, cx + w / 2.0, cy + h / 2.0],
+                    bbox: Box2::new(cx - w / 2.0, cy - h / 2.0, cx + w / 2.0, cy + h / 2.0),
                     score,
-                    coco,
+                    coco: CocoClass(coco as u8),
                 });
             }
         }

@@ -5,46 +5,61 @@
 //! over the whole precision-recall curve, which small ground-truth sets need (see module docs
 //! of `eval`).
 
-use crate::detect::iou;
+use crate::api::Box2;
 use crate::frame::LabelObject;
 
+/// The classes KITTI's 2D benchmark scores.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Class {
+pub enum Evaluated {
     Car,
     Pedestrian,
     Cyclist,
 }
 
-impl Class {
-    pub const ALL: [Class; 3] = [Class::Car, Class::Pedestrian, Class::Cyclist];
-    pub fn kitti_name(self) -> &'static str {
+impl Evaluated {
+    pub const ALL: [Evaluated; 3] = [Evaluated::Car, Evaluated::Pedestrian, Evaluated::Cyclist];
+
+    /// The service class it scores.
+    pub fn class(self) -> crate::api::Class {
         match self {
-            Class::Car => "Car",
-            Class::Pedestrian => "Pedestrian",
-            Class::Cyclist => "Cyclist",
+            Evaluated::Car => crate::api::Class::Car,
+            Evaluated::Pedestrian => crate::api::Class::Pedestrian,
+            Evaluated::Cyclist => crate::api::Class::Cyclist,
         }
     }
+
+    /// The evaluated class of a service class, if it is one.
+    pub fn of(class: crate::api::Class) -> Option<Evaluated> {
+        Evaluated::ALL.into_iter().find(|e| e.class() == class)
+    }
+
+    /// The evaluated class of a KITTI `label_2` type, if it is one.
+    pub fn of_kitti(kind: &str) -> Option<Evaluated> {
+        Evaluated::ALL.into_iter().find(|e| e.kitti_name() == kind)
+    }
+
+    pub fn kitti_name(self) -> &'static str {
+        self.class().kitti_type().unwrap_or("")
+    }
+
     pub fn key(self) -> &'static str {
-        match self {
-            Class::Car => "car",
-            Class::Pedestrian => "pedestrian",
-            Class::Cyclist => "cyclist",
-        }
+        self.class().name()
     }
     /// The devkit's IoU threshold for 2D boxes.
     pub fn min_overlap(self) -> f32 {
         match self {
-            Class::Car => 0.7,
+            Evaluated::Car => 0.7,
             _ => 0.5,
         }
     }
     /// 1: this class; 0: a neighbouring class whose boxes are ignored; -1: other.
     fn valid(self, name: &str) -> i32 {
         let n = name.to_ascii_lowercase();
-        let (me, neighbour) = match self {
-            Class::Car => ("car", "van"),
-            Class::Pedestrian => ("pedestrian", "person_sitting"),
-            Class::Cyclist => ("cyclist", ""),
+        let me = self.key();
+        let neighbour = match self {
+            Evaluated::Car => "van",
+            Evaluated::Pedestrian => "person_sitting",
+            Evaluated::Cyclist => "",
         };
         if n == me {
             1
@@ -87,7 +102,7 @@ impl Difficulty {
 pub struct EvalDet {
     /// KITTI class name (`Car`, `Pedestrian`, `Cyclist`, or anything else).
     pub name: String,
-    pub bbox: [f32; 4],
+    pub bbox: Box2,
     pub score: f32,
 }
 
@@ -99,15 +114,15 @@ pub struct EvalFrame {
 }
 
 struct Prepared {
-    gt: Vec<[f32; 4]>,
+    gt: Vec<Box2>,
     ignored_gt: Vec<i32>,
-    dc: Vec<[f32; 4]>,
-    dets: Vec<([f32; 4], f32)>,
+    dc: Vec<Box2>,
+    dets: Vec<(Box2, f32)>,
     ignored_det: Vec<i32>,
     n_valid: usize,
 }
 
-fn prepare(f: &EvalFrame, class: Class, diff: Difficulty) -> Prepared {
+fn prepare(f: &EvalFrame, class: Evaluated, diff: Difficulty) -> Prepared {
     let (min_h, max_occ, max_trunc) = diff.limits();
     let mut p = Prepared {
         gt: vec![],
@@ -123,7 +138,7 @@ fn prepare(f: &EvalFrame, class: Class, diff: Difficulty) -> Prepared {
             continue;
         }
         let valid = class.valid(&g.kind);
-        let height = g.bbox[3] - g.bbox[1];
+        let height = g.bbox.height();
         let ignore = g.occluded > max_occ || g.truncated > max_trunc || height <= min_h;
         let ig = if valid == 1 && !ignore {
             p.n_valid += 1;
@@ -138,7 +153,7 @@ fn prepare(f: &EvalFrame, class: Class, diff: Difficulty) -> Prepared {
     }
     for d in &f.dets {
         let valid = class.valid(&d.name);
-        let height = d.bbox[3] - d.bbox[1];
+        let height = d.bbox.height();
         let ig = if height < min_h {
             1
         } else if valid == 1 {
@@ -153,12 +168,12 @@ fn prepare(f: &EvalFrame, class: Class, diff: Difficulty) -> Prepared {
 }
 
 /// Intersection over the detection's own area (the devkit's criterion for DontCare).
-fn over_det(det: &[f32; 4], dc: &[f32; 4]) -> f32 {
-    let a = crate::detect::area(det);
+fn over_det(det: &Box2, dc: &Box2) -> f32 {
+    let a = det.area();
     if a <= 0.0 {
         0.0
     } else {
-        crate::detect::intersection(det, dc) / a
+        det.intersection(dc) / a
     }
 }
 
@@ -193,7 +208,7 @@ fn statistics(p: &Prepared, min_overlap: f32, thresh: f32, compute_fp: bool) -> 
             if p.ignored_det[j] == -1 || assigned[j] || below[j] {
                 continue;
             }
-            let overlap = iou(&p.dets[j].0, g);
+            let overlap = p.dets[j].0.iou(g);
             let score = p.dets[j].1;
             if !compute_fp && overlap > min_overlap && score > valid {
                 det_idx = j;
@@ -313,7 +328,7 @@ fn pr(prep: &[Prepared], min_overlap: f32, thresholds: &[f32]) -> Vec<(f32, f32)
         .collect()
 }
 
-pub fn average_precision(frames: &[EvalFrame], class: Class, diff: Difficulty) -> ApResult {
+pub fn average_precision(frames: &[EvalFrame], class: Evaluated, diff: Difficulty) -> ApResult {
     let prep: Vec<Prepared> = frames.iter().map(|f| prepare(f, class, diff)).collect();
     let n_gt: usize = prep.iter().map(|p| p.n_valid).sum();
     if n_gt == 0 {
@@ -366,7 +381,7 @@ pub fn average_precision(frames: &[EvalFrame], class: Class, diff: Difficulty) -
 mod tests {
     use super::*;
 
-    fn gt(kind: &str, b: [f32; 4]) -> LabelObject {
+    fn gt(kind: &str, b: Box2) -> LabelObject {
         LabelObject {
             kind: kind.into(),
             truncated: 0.0,
@@ -379,15 +394,15 @@ mod tests {
             score: None,
         }
     }
-    fn det(name: &str, b: [f32; 4], s: f32) -> EvalDet {
+    fn det(name: &str, b: Box2, s: f32) -> EvalDet {
         EvalDet {
             name: name.into(),
             bbox: b,
             score: s,
         }
     }
-    fn bx(x: f32) -> [f32; 4] {
-        [x, 100.0, x + 60.0, 160.0]
+    fn bx(x: f32) -> Box2 {
+        Box2::new(x, 100.0, x + 60.0, 160.0)
     }
 
     #[test]
@@ -401,13 +416,13 @@ mod tests {
                 .collect()
         };
         // With more valid boxes than recall steps, the devkit reaches 100.
-        let r = average_precision(&perfect(80), Class::Car, Difficulty::Moderate);
+        let r = average_precision(&perfect(80), Evaluated::Car, Difficulty::Moderate);
         assert_eq!(r.n_gt, 80);
         assert!((r.ap40 - 100.0).abs() < 1e-3, "{r:?}");
         assert!((r.ap11 - 100.0).abs() < 1e-3, "{r:?}");
         assert!((r.ap_curve - 100.0).abs() < 1e-3, "{r:?}");
         // With exactly 40 the devkit's sampling tops out at 39/40; the whole curve does not.
-        let r = average_precision(&perfect(40), Class::Car, Difficulty::Moderate);
+        let r = average_precision(&perfect(40), Evaluated::Car, Difficulty::Moderate);
         assert!((r.ap40 - 97.5).abs() < 1e-3, "{r:?}");
         assert!((r.ap_curve - 100.0).abs() < 1e-3, "{r:?}");
     }
@@ -421,7 +436,7 @@ mod tests {
                 .map(|k| det("Car", bx(100.0 * k as f32), 0.9 - k as f32 * 0.1))
                 .collect(),
         }];
-        let r = average_precision(&frames, Class::Car, Difficulty::Moderate);
+        let r = average_precision(&frames, Evaluated::Car, Difficulty::Moderate);
         assert_eq!(r.n_gt, 4);
         assert!((r.ap_curve - 100.0).abs() < 1e-3);
         // Four sampled thresholds fill prec[0..4] with 1.0: R40 counts indices 1..=3 -> 3/40.
@@ -443,7 +458,7 @@ mod tests {
                 det("Pedestrian", bx(200.0), 0.7),
             ],
         }];
-        let r = average_precision(&frames, Class::Pedestrian, Difficulty::Moderate);
+        let r = average_precision(&frames, Evaluated::Pedestrian, Difficulty::Moderate);
         assert!((r.ap_curve - 83.333).abs() < 0.01, "{r:?}");
     }
 
@@ -462,7 +477,7 @@ mod tests {
                 det("Car", bx(600.0), 0.97),
             ],
         }];
-        let r = average_precision(&frames, Class::Car, Difficulty::Moderate);
+        let r = average_precision(&frames, Evaluated::Car, Difficulty::Moderate);
         assert_eq!(r.n_gt, 1);
         assert!((r.ap_curve - 100.0).abs() < 1e-3, "{r:?}");
         // Without the DontCare line the 0.95 detection is a false positive ahead of the TP.
@@ -470,19 +485,19 @@ mod tests {
             gt: vec![gt("Car", bx(0.0))],
             dets: vec![det("Car", bx(0.0), 0.9), det("Car", bx(300.0), 0.95)],
         }];
-        let r = average_precision(&frames, Class::Car, Difficulty::Moderate);
+        let r = average_precision(&frames, Evaluated::Car, Difficulty::Moderate);
         assert!((r.ap_curve - 50.0).abs() < 1e-3, "{r:?}");
         // Small boxes are not counted at Easy (min height 40 px): no ground truth there.
         let small = vec![EvalFrame {
-            gt: vec![gt("Car", [0.0, 0.0, 30.0, 30.0])],
+            gt: vec![gt("Car", Box2::new(0.0, 0.0, 30.0, 30.0))],
             dets: vec![],
         }];
         assert_eq!(
-            average_precision(&small, Class::Car, Difficulty::Easy).n_gt,
+            average_precision(&small, Evaluated::Car, Difficulty::Easy).n_gt,
             0
         );
         assert_eq!(
-            average_precision(&small, Class::Car, Difficulty::Moderate).n_gt,
+            average_precision(&small, Evaluated::Car, Difficulty::Moderate).n_gt,
             1
         );
     }

@@ -9,12 +9,11 @@
 
 pub mod kitti_ap;
 
-use crate::api::{label, DetectResult, Mode, Options};
-use crate::detect::{area, intersection, iou};
+use crate::api::{Class, DetectResult, Mode, Options};
 use crate::error::Result;
 use crate::frame::{Frame, KittiPaths, LabelObject, Limits};
 use crate::pipeline::{Output, Pipeline};
-use kitti_ap::{average_precision, Class, Difficulty, EvalDet, EvalFrame};
+use kitti_ap::{average_precision, Difficulty, EvalDet, EvalFrame, Evaluated};
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -72,22 +71,14 @@ pub struct Report {
     pub modes: BTreeMap<String, ModeReport>,
 }
 
-fn kitti_name(class: &str) -> Option<&'static str> {
-    match class {
-        "car" => Some("Car"),
-        "pedestrian" => Some("Pedestrian"),
-        "cyclist" => Some("Cyclist"),
-        _ => None,
-    }
+/// The KITTI type an object is scored as, if its class is an evaluated one.
+fn kitti_name(class: Class) -> Option<&'static str> {
+    Evaluated::of(class).map(Evaluated::kitti_name)
 }
 
-fn class_label(kind: &str) -> Option<u8> {
-    match kind {
-        "Car" => Some(label::CAR),
-        "Pedestrian" => Some(label::PEDESTRIAN),
-        "Cyclist" => Some(label::CYCLIST),
-        _ => None,
-    }
+/// The service class of an evaluated KITTI ground-truth type.
+fn class_label(kind: &str) -> Option<Class> {
+    Evaluated::of_kitti(kind).map(Evaluated::class)
 }
 
 /// The scored objects of a result as KITTI detections.
@@ -96,7 +87,7 @@ pub fn eval_dets(r: &DetectResult) -> Vec<EvalDet> {
         .iter()
         .filter_map(|o| {
             Some(EvalDet {
-                name: kitti_name(&o.class)?.to_string(),
+                name: kitti_name(o.class_id)?.to_string(),
                 bbox: o.box_2d,
                 score: o.score?,
             })
@@ -123,20 +114,20 @@ fn small_objects(acc: &mut Acc, gt: &[LabelObject], dets: &[EvalDet]) {
     let relevant = |k: &str| class_label(k).is_some();
     for g in gt
         .iter()
-        .filter(|g| relevant(&g.kind) && g.bbox[3] - g.bbox[1] < SMALL_PX)
+        .filter(|g| relevant(&g.kind) && g.bbox.height() < SMALL_PX)
     {
         acc.small_gt += 1;
         if dets
             .iter()
-            .any(|d| d.name == g.kind && iou(&d.bbox, &g.bbox) >= MATCH_IOU)
+            .any(|d| d.name == g.kind && d.bbox.iou(&g.bbox) >= MATCH_IOU)
         {
             acc.small_found += 1;
         }
     }
-    for d in dets.iter().filter(|d| d.bbox[3] - d.bbox[1] < SMALL_PX) {
+    for d in dets.iter().filter(|d| d.bbox.height() < SMALL_PX) {
         if gt
             .iter()
-            .any(|g| g.kind == d.name && iou(&d.bbox, &g.bbox) >= MATCH_IOU)
+            .any(|g| g.kind == d.name && d.bbox.iou(&g.bbox) >= MATCH_IOU)
         {
             acc.small_tp += 1;
             continue;
@@ -147,11 +138,11 @@ fn small_objects(acc: &mut Acc, gt: &[LabelObject], dets: &[EvalDet]) {
             matches!(
                 g.kind.as_str(),
                 "Van" | "Person_sitting" | "Truck" | "Tram" | "Misc"
-            ) && iou(&d.bbox, &g.bbox) >= MATCH_IOU
+            ) && d.bbox.iou(&g.bbox) >= MATCH_IOU
         });
-        let dontcare = gt.iter().any(|g| {
-            g.kind == "DontCare" && intersection(&d.bbox, &g.bbox) / area(&d.bbox).max(1e-6) > 0.5
-        });
+        let dontcare = gt
+            .iter()
+            .any(|g| g.kind == "DontCare" && d.bbox.covered_by(&g.bbox) > 0.5);
         if !neighbour && !dontcare {
             acc.small_fp += 1;
         }
@@ -163,8 +154,8 @@ fn center_errors(acc: &mut Acc, gt: &[LabelObject], r: &DetectResult) {
         let best = r
             .objects
             .iter()
-            .filter(|o| kitti_name(&o.class) == Some(g.kind.as_str()) && o.box_3d.is_some())
-            .map(|o| (iou(&o.box_2d, &g.bbox), o))
+            .filter(|o| kitti_name(o.class_id) == Some(g.kind.as_str()) && o.box_3d.is_some())
+            .map(|o| (o.box_2d.iou(&g.bbox), o))
             .filter(|(v, _)| *v >= MATCH_IOU)
             .max_by(|a, b| a.0.total_cmp(&b.0));
         if let Some((_, o)) = best {
@@ -181,11 +172,11 @@ fn center_errors(acc: &mut Acc, gt: &[LabelObject], r: &DetectResult) {
     }
 }
 
-fn point_labels(acc: &mut Acc, gt: &[LabelObject], frame: &Frame, labels: &[u8]) {
+fn point_labels(acc: &mut Acc, gt: &[LabelObject], frame: &Frame, labels: &[Class]) {
     let boxes: Vec<&LabelObject> = gt.iter().filter(|g| g.kind != "DontCare").collect();
     for (i, p) in frame.points.points.iter().enumerate() {
         let l = labels[i];
-        if l == label::NONE {
+        if l == Class::None {
             continue; // not in view
         }
         let c = frame.calib.velo_to_cam([p[0], p[1], p[2]]);
@@ -209,7 +200,7 @@ fn point_labels(acc: &mut Acc, gt: &[LabelObject], frame: &Frame, labels: &[u8])
             acc.inside_ok += (l == cl) as usize;
         } else if !near_any {
             acc.outside += 1;
-            acc.outside_obj += (l >= label::CAR) as usize;
+            acc.outside_obj += l.is_object() as usize;
         }
     }
 }
@@ -283,7 +274,7 @@ pub fn evaluate(
     };
     for (mode, (frames, mut acc)) in evals {
         let mut m = ModeReport::default();
-        for class in Class::ALL {
+        for class in Evaluated::ALL {
             for diff in Difficulty::ALL {
                 let r = average_precision(&frames, class, diff);
                 let put = |t: &mut Table, v: f32| {
@@ -343,7 +334,7 @@ pub fn markdown(r: &Report) -> String {
         s.push_str("---|");
     }
     s.push_str("---|\n");
-    for class in Class::ALL {
+    for class in Evaluated::ALL {
         for diff in Difficulty::ALL {
             for (name, get) in [("R40", 0), ("curve", 1)] {
                 s.push_str(&format!(

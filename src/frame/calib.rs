@@ -144,7 +144,7 @@ impl Calib {
     pub fn check_image_size(&self, width: u32, height: u32) -> Result<()> {
         let (cx, cy) = (self.p2[(0, 2)], self.p2[(1, 2)]);
         if !(cx > 0.0 && cx < width as f64 && cy > 0.0 && cy < height as f64) {
-            return Err(Error::invalid(
+            return Err(Error::mismatch(
                 "calib.P2",
                 format!(
                     "principal point ({cx:.1}, {cy:.1}) lies outside the {width}x{height} image: calibration and image do not match"

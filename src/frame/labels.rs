@@ -1,3 +1,4 @@
+use crate::api::Box2;
 use crate::error::{Error, Result};
 
 /// One line of a KITTI `label_2` file (camera frame, metres), optionally with a score (16th field).
@@ -7,8 +8,7 @@ pub struct LabelObject {
     pub truncated: f32,
     pub occluded: i32,
     pub alpha: f32,
-    /// `[x1, y1, x2, y2]` pixels.
-    pub bbox: [f32; 4],
+    pub bbox: Box2,
     /// height, width, length.
     pub dimensions: [f32; 3],
     /// Bottom centre in the rectified camera frame.
@@ -51,10 +51,10 @@ impl LabelObject {
             self.truncated,
             self.occluded,
             self.alpha,
-            b[0],
-            b[1],
-            b[2],
-            b[3],
+            b.x1,
+            b.y1,
+            b.x2,
+            b.y2,
             d[0],
             d[1],
             d[2],
@@ -109,7 +109,7 @@ pub fn parse_labels(text: &str) -> Result<Vec<LabelObject>> {
             truncated: num(1)?,
             occluded: num(2)? as i32,
             alpha: num(3)?,
-            bbox: [num(4)?, num(5)?, num(6)?, num(7)?],
+            bbox: Box2::new(num(4)?, num(5)?, num(6)?, num(7)?),
             dimensions: [num(8)?, num(9)?, num(10)?],
             location: [num(11)?, num(12)?, num(13)?],
             rotation_y: num(14)?,
@@ -129,7 +129,7 @@ mod tests {
         let l = parse_labels(t).unwrap();
         assert_eq!(l.len(), 2);
         assert_eq!(l[0].kind, "Car");
-        assert_eq!(l[0].bbox, [599.41, 156.40, 629.75, 189.25]);
+        assert_eq!(l[0].bbox, Box2::new(599.41, 156.40, 629.75, 189.25));
         assert_eq!(l[0].location, [0.47, 1.49, 69.44]);
         assert!(l[0].contains_cam([0.47, 0.5, 69.44], 0.0));
         assert!(!l[0].contains_cam([0.47, -2.0, 69.44], 0.0));

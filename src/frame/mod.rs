@@ -3,33 +3,28 @@
 
 mod calib;
 mod cloud;
+mod drive;
 mod image_io;
 mod labels;
 
 pub use calib::Calib;
 pub use cloud::PointCloud;
+pub use drive::{discover, find_frame, Drive, FrameFiles, Layout};
 pub use image_io::{decode_image, image_header};
 pub use labels::{parse_labels, LabelObject};
 
 use crate::error::{Error, Result};
 use std::path::{Path, PathBuf};
 
-/// Explicit input limits; the server makes each one configurable.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Limits {
-    /// Most points in one scan (an HDL-64E scan has ~120k; 10x that is refused).
-    pub max_points: usize,
-    /// Most pixels (width x height) in one image, checked from the header before decoding, so a
-    /// decompression bomb is refused without allocating its pixels.
-    pub max_image_pixels: u64,
-}
-
-impl Default for Limits {
-    fn default() -> Self {
-        Limits {
-            max_points: 1_000_000,
-            max_image_pixels: 16_000_000,
-        }
+crate::params! {
+    /// Explicit input limits; the server makes each one configurable.
+    #[derive(Copy, Eq)]
+    pub struct Limits {
+        /// Most points in one scan (an HDL-64E scan has ~120k; 10x that is refused).
+        pub max_points: usize = 1_000_000,
+        /// Most pixels (width x height) in one image, checked from the header before
+        /// decoding, so a decompression bomb is refused without allocating its pixels.
+        pub max_image_pixels: u64 = 16_000_000,
     }
 }
 

@@ -7,7 +7,8 @@
 //! connected set of segments is a cluster.
 
 use super::ground::GroundGrid;
-use super::{Cluster, Params, ViewPoint};
+use super::{Cluster, Params, ViewIdx, ViewPoint};
+use crate::api::Box2;
 
 struct UnionFind(Vec<u32>);
 
@@ -239,34 +240,43 @@ pub fn components(view: &[ViewPoint], ro: &RingOrder, p: &Params) -> Components 
     Components { members, start }
 }
 
+/// What `filter` made of the components.
+#[derive(Debug, Clone, Default)]
+pub struct Filtered {
+    /// Kept clusters, nearest first.
+    pub kept: Vec<Cluster>,
+    /// The points of components removed as background.
+    pub background: Vec<ViewIdx>,
+    /// The points of components removed only for their size: those may hold a road user
+    /// standing against a wall or hedge.
+    pub oversized: Vec<ViewIdx>,
+}
+
+fn view_ids(members: &[u32]) -> impl Iterator<Item = ViewIdx> + '_ {
+    members.iter().map(|&i| ViewIdx(i))
+}
+
 /// Computes each cluster's extent and drops background: too few points, too low, too tall,
-/// floating, or too long to be a road user. Returns (kept clusters sorted by distance, view
-/// indices of the removed clusters' points, view indices of the clusters removed only for
-/// their size: those may hold a road user standing against a wall or hedge).
+/// floating, or too long to be a road user. `image` is the (width, height) its image boxes
+/// are clipped to.
 pub fn filter(
     found: &Components,
     view: &[ViewPoint],
     grid: &GroundGrid,
+    image: (u32, u32),
     p: &Params,
-) -> (Vec<Cluster>, Vec<u32>, Vec<u32>) {
-    let mut kept = Vec::new();
-    let mut background = Vec::new();
-    let mut oversized = Vec::new();
+) -> Filtered {
+    let mut out = Filtered::default();
     for members in found.iter() {
         // Most components are a few stray returns: background, without computing an extent
         // or copying their indices (the same verdict the checks below would give).
         if members.len() < p.min_points {
-            background.extend_from_slice(members);
+            out.background.extend(view_ids(members));
             continue;
         }
         let mut min = [f32::INFINITY; 3];
         let mut max = [f32::NEG_INFINITY; 3];
-        let mut ibox = [
-            f32::INFINITY,
-            f32::INFINITY,
-            f32::NEG_INFINITY,
-            f32::NEG_INFINITY,
-        ];
+        let mut ibox = Box2::empty();
         let mut dist = f32::INFINITY;
         let (mut sx, mut sy) = (0.0f32, 0.0f32);
         for &i in members {
@@ -275,12 +285,7 @@ pub fn filter(
                 min[k] = min[k].min(v);
                 max[k] = max[k].max(v);
             }
-            ibox = [
-                ibox[0].min(vp.u),
-                ibox[1].min(vp.v),
-                ibox[2].max(vp.u),
-                ibox[3].max(vp.v),
-            ];
+            ibox = ibox.add_pixel(vp.u, vp.v);
             dist = dist.min(vp.range);
             sx += vp.x;
             sy += vp.y;
@@ -289,12 +294,12 @@ pub fn filter(
         let ground_z = grid.height_at(sx / n, sy / n);
         let c = Cluster {
             points: members.iter().map(|&i| view[i as usize].idx).collect(),
-            view_points: members.to_vec(),
+            view_points: view_ids(members).collect(),
             min,
             max,
             ground_z,
             distance: dist,
-            image_box: ibox,
+            image_box: ibox.clip(image.0, image.1),
         };
         let keep = c.points.len() >= p.min_points
             && c.height_above_ground() >= p.min_height_m
@@ -305,13 +310,13 @@ pub fn filter(
         let too_big = c.points.len() >= p.min_points
             && (c.length() > p.max_length_m || c.height_above_ground() > p.max_height_m);
         if keep {
-            kept.push(c);
+            out.kept.push(c);
         } else if too_big {
-            oversized.extend_from_slice(&c.view_points);
+            out.oversized.extend_from_slice(&c.view_points);
         } else {
-            background.extend_from_slice(&c.view_points);
+            out.background.extend_from_slice(&c.view_points);
         }
     }
-    kept.sort_by(|a, b| a.distance.total_cmp(&b.distance));
-    (kept, background, oversized)
+    out.kept.sort_by(|a, b| a.distance.total_cmp(&b.distance));
+    out
 }

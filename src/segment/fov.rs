@@ -1,7 +1,7 @@
 //! Field-of-view crop: keep the returns in front of the camera that project into the image.
 
 use super::rings::{self, RingTracker};
-use super::{fast_atan2, Params, ViewPoint};
+use super::{fast_atan2, CloudIdx, Params, ViewPoint};
 use crate::frame::Calib;
 
 /// Nearest camera depth a point may have (the homogeneous divide blows up near zero).
@@ -64,13 +64,14 @@ impl Projector {
         let nv = m[1][0] * x + m[1][1] * y + m[1][2] * z + m[1][3];
         // Rounding of the product may land exactly on the far edge: keep u < w, v < h.
         ViewPoint {
-            idx: i as u32,
+            idx: CloudIdx(i as u32),
             x,
             y,
             z,
             range: (x * x + y * y).sqrt(),
             azimuth: fast_atan2(y, x),
             ring,
+            ground: false,
             u: (nu * inv).min(self.w_below),
             v: (nv * inv).min(self.h_below),
         }

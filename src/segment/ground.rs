@@ -12,20 +12,6 @@
 use super::{fast_atan2, Params, ViewPoint};
 use std::f32::consts::FRAC_PI_2;
 
-/// Vertical noise of the HDL-64E (~2 cm) with margin, allowed on top of the grade.
-const NOISE_M: f32 = 0.05;
-/// Longest stretch (metres) over which the ground may climb at the steepest grade without a
-/// return in between.
-const MAX_GAP_M: f32 = 5.0;
-/// Most a cell's ground may stand above that of the sectors beside it (a curb is ~0.15 m).
-const STEP_M: f32 = 0.2;
-/// A cell whose returns at the range of its lowest one (within FACE_RANGE_M) rise more than
-/// FACE_HEIGHT_M holds a vertical face; its foot is ground only within FACE_STEP_M of the
-/// ground before it.
-const FACE_RANGE_M: f32 = 0.5;
-const FACE_HEIGHT_M: f32 = 0.3;
-const FACE_STEP_M: f32 = 0.12;
-
 /// The estimated ground height over the view.
 #[derive(Debug, Clone, Default)]
 pub struct GroundGrid {
@@ -119,7 +105,7 @@ pub fn remove_ground(view: &[ViewPoint], p: &Params) -> (GroundGrid, Vec<bool>) 
     let mut face = vec![0.0f32; n_cells];
     for (vp, &c) in view.iter().zip(&cells) {
         let (z0, r0) = low[c as usize];
-        if (vp.range - r0).abs() < FACE_RANGE_M {
+        if (vp.range - r0).abs() < p.ground_face_range_m {
             face[c as usize] = face[c as usize].max(vp.z - z0);
         }
     }
@@ -149,12 +135,12 @@ pub fn remove_ground(view: &[ViewPoint], p: &Params) -> (GroundGrid, Vec<bool>) 
         for b in 0..n_bins {
             let c = s * n_bins + b;
             let (z, rz) = low[c];
-            // The grade is followed over at most MAX_GAP_M: behind an occluder the next return
+            // The grade is followed over at most `ground_max_gap_m`: behind an occluder the next return
             // may be a wall's upper part far away, which a long gap would let pass as a climb.
-            let slack = if face[c] > FACE_HEIGHT_M {
-                FACE_STEP_M
+            let slack = if face[c] > p.ground_face_height_m {
+                p.ground_face_step_m
             } else {
-                grade * (rz - r).clamp(0.0, MAX_GAP_M) + NOISE_M
+                grade * (rz - r).clamp(0.0, p.ground_max_gap_m) + p.ground_noise_m
             };
             if z.is_finite() && (z - g).abs() <= slack {
                 if rz - r > 0.5 {
@@ -185,7 +171,7 @@ pub fn remove_ground(view: &[ViewPoint], p: &Params) -> (GroundGrid, Vec<bool>) 
                 n += 1;
                 low = low.min(first[cc]);
             }
-            if n >= 2 && first[c] - low > STEP_M {
+            if n >= 2 && first[c] - low > p.ground_step_m {
                 accepted[c] = false;
             }
         }

@@ -11,86 +11,103 @@ pub mod rings;
 #[cfg(test)]
 pub mod synthetic;
 
-use crate::api::{label, SegmentStats};
+use crate::api::{Box2, Class, SegmentStats};
 use crate::frame::Calib;
 use std::time::Instant;
 
-/// Segmentation parameters, in physical units.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Params {
-    /// Height of the LiDAR above the road (KITTI: 1.73 m). Seeds the ground search only: the
-    /// ground itself is followed outwards cell by cell, so slopes and curbs are handled.
-    pub sensor_height_m: f32,
-    /// Points nearer than this (the ego vehicle) or farther than `max_range_m` are ignored.
-    pub min_range_m: f32,
-    pub max_range_m: f32,
-    /// Steepest road grade followed by the ground search (10 deg ~ an 18% ramp).
-    pub max_ground_slope_deg: f32,
-    /// Points up to this height above the local ground are ground (road texture, curb edges).
-    pub ground_thickness_m: f32,
-    /// Width of the ground grid's azimuth sectors.
-    pub ground_sector_deg: f32,
-    /// Two neighbouring returns belong to one object when closer than
-    /// `link_distance_m + link_distance_per_m * range`: the beams spread with range.
-    pub link_distance_m: f32,
-    pub link_distance_per_m: f32,
-    /// A cluster needs this many points (the study: a third of the objects under 25 px tall
-    /// have fewer than 10 returns, so this stays low).
-    pub min_points: usize,
-    /// Kept clusters reach at least `min_height_m` above the local ground and at most
-    /// `max_height_m` (taller is a building, tree or pole), and their bottom lies at most
-    /// `max_floor_gap_m` above it (higher is a canopy or a sign).
-    pub min_height_m: f32,
-    pub max_height_m: f32,
-    pub max_floor_gap_m: f32,
-    /// Longest horizontal side of a kept cluster (a car is ~4.5 m; walls and hedges are longer).
-    pub max_length_m: f32,
-    /// Shortest longest-horizontal-side of a kept cluster: a single column of returns (a pole,
-    /// a strip of wall seen edge-on) is no road user; a person is 0.3 m or more.
-    pub min_footprint_m: f32,
-    /// A cluster "looks like a road user" when it stands on the ground (bottom within this of
-    /// it) and reaches this high (0.5 m: a car's body seen past an occluder still does; a curb
-    /// or a low bush does not): the region planner keeps those first when pixels are short.
-    pub plausible_floor_gap_m: f32,
-    pub plausible_min_height_m: f32,
-    /// The tallest car, pedestrian or cyclist. Taller kept clusters (vans, trucks, hedges,
-    /// walls, trees) are the first the region planner leaves out when pixels are short: on
-    /// the 22 KITTI frames they are most of the region area and 5 of 88 road-user clusters.
-    pub road_user_max_height_m: f32,
-    /// Clusters removed as too big are cut again with the link distance times this.
-    pub resplit_factor: f32,
+crate::params! {
+    /// Segmentation parameters, in physical units (HDL-64E / KITTI defaults).
+    pub struct Params {
+        /// Height of the LiDAR above the road (KITTI: 1.73 m). Seeds the ground search only:
+        /// the ground itself is followed outwards cell by cell, so slopes and curbs are handled.
+        pub sensor_height_m: f32 = 1.73,
+        /// Points nearer than this (the ego vehicle) are ignored.
+        pub min_range_m: f32 = 2.0,
+        /// Points farther than this are ignored.
+        pub max_range_m: f32 = 80.0,
+        /// Steepest road grade followed by the ground search (10 deg ~ an 18% ramp).
+        pub max_ground_slope_deg: f32 = 10.0,
+        /// Points up to this height above the local ground are ground (road texture, curb
+        /// edges).
+        pub ground_thickness_m: f32 = 0.15,
+        /// Width of the ground grid's azimuth sectors.
+        pub ground_sector_deg: f32 = 2.0,
+        /// Vertical noise of the HDL-64E (~2 cm) with margin, allowed on top of the grade.
+        pub ground_noise_m: f32 = 0.05,
+        /// Longest stretch over which the ground may climb at the steepest grade without a
+        /// return in between (behind an occluder the next return may be far).
+        pub ground_max_gap_m: f32 = 5.0,
+        /// Most a cell's ground may stand above that of the sectors beside it (a curb is
+        /// ~0.15 m).
+        pub ground_step_m: f32 = 0.2,
+        /// A cell whose returns within this range of its lowest one rise more than
+        /// `ground_face_height_m` holds a vertical face ...
+        pub ground_face_range_m: f32 = 0.5,
+        /// ... (the rise that makes a face) ...
+        pub ground_face_height_m: f32 = 0.3,
+        /// ... and its foot is ground only within this of the ground before it.
+        pub ground_face_step_m: f32 = 0.12,
+        /// Two neighbouring returns belong to one object when closer than
+        /// `link_distance_m + link_distance_per_m * range`: the beams spread with range.
+        pub link_distance_m: f32 = 0.45,
+        /// See `link_distance_m`.
+        pub link_distance_per_m: f32 = 0.012,
+        /// A cluster needs this many points (a third of the objects under 25 px tall have
+        /// fewer than 10 returns, so this stays low).
+        pub min_points: usize = 5,
+        /// Kept clusters reach at least this high above the local ground.
+        pub min_height_m: f32 = 0.4,
+        /// Kept clusters reach at most this high (taller is a building, tree or pole).
+        pub max_height_m: f32 = 3.2,
+        /// The bottom of a kept cluster lies at most this above the ground (higher is a
+        /// canopy or a sign).
+        pub max_floor_gap_m: f32 = 1.2,
+        /// Longest horizontal side of a kept cluster (a car is ~4.5 m; walls and hedges are
+        /// longer).
+        pub max_length_m: f32 = 7.5,
+        /// Shortest longest-horizontal-side of a kept cluster: a single column of returns (a
+        /// pole, a strip of wall seen edge-on) is no road user; a person is 0.3 m or more.
+        pub min_footprint_m: f32 = 0.2,
+        /// A cluster "looks like a road user" when its bottom is within this of the ground ...
+        pub plausible_floor_gap_m: f32 = 0.6,
+        /// ... and it reaches this high (a car's body seen past an occluder still does; a curb
+        /// or a low bush does not): the region planner keeps those first when pixels are short.
+        pub plausible_min_height_m: f32 = 0.5,
+        /// The tallest car, pedestrian or cyclist. Taller kept clusters (vans, trucks, hedges,
+        /// walls, trees) are the first the region planner leaves out when pixels are short.
+        pub road_user_max_height_m: f32 = 2.0,
+        /// Clusters removed as too big are cut again with the link distance times this (a
+        /// person against a wall parts from it).
+        pub resplit_factor: f32 = 0.5,
+    }
 }
 
-impl Default for Params {
-    fn default() -> Self {
-        Params {
-            sensor_height_m: 1.73,
-            min_range_m: 2.0,
-            max_range_m: 80.0,
-            max_ground_slope_deg: 10.0,
-            ground_thickness_m: 0.15,
-            ground_sector_deg: 2.0,
-            link_distance_m: 0.45,
-            link_distance_per_m: 0.012,
-            min_points: 5,
-            min_height_m: 0.4,
-            max_height_m: 3.2,
-            max_floor_gap_m: 1.2,
-            max_length_m: 7.5,
-            min_footprint_m: 0.2,
-            plausible_floor_gap_m: 0.6,
-            plausible_min_height_m: 0.5,
-            road_user_max_height_m: 2.0,
-            resplit_factor: 0.5,
-        }
+/// Index of a point in the input cloud (and of its point label).
+#[repr(transparent)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default)]
+pub struct CloudIdx(pub u32);
+
+/// Index of a point in `Segmentation::view`.
+#[repr(transparent)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default)]
+pub struct ViewIdx(pub u32);
+
+impl CloudIdx {
+    pub fn get(self) -> usize {
+        self.0 as usize
+    }
+}
+
+impl ViewIdx {
+    pub fn get(self) -> usize {
+        self.0 as usize
     }
 }
 
 /// A point inside the camera's view.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct ViewPoint {
-    /// Index into the input cloud.
-    pub idx: u32,
+    pub idx: CloudIdx,
     pub x: f32,
     pub y: f32,
     pub z: f32,
@@ -99,6 +116,8 @@ pub struct ViewPoint {
     /// Azimuth (radians, 0 = forward, positive to the left).
     pub azimuth: f32,
     pub ring: u16,
+    /// Removed as ground (set by the ground stage).
+    pub ground: bool,
     /// Image pixel.
     pub u: f32,
     pub v: f32,
@@ -107,18 +126,16 @@ pub struct ViewPoint {
 /// One object candidate: a connected set of non-ground points.
 #[derive(Debug, Clone)]
 pub struct Cluster {
-    /// Indices into the input cloud.
-    pub points: Vec<u32>,
-    /// Indices into `Segmentation::view`.
-    pub view_points: Vec<u32>,
+    pub points: Vec<CloudIdx>,
+    pub view_points: Vec<ViewIdx>,
     pub min: [f32; 3],
     pub max: [f32; 3],
     /// Local ground height under the cluster.
     pub ground_z: f32,
     /// Nearest horizontal range of any point.
     pub distance: f32,
-    /// Image bounds of the points `[u_min, v_min, u_max, v_max]`.
-    pub image_box: [f32; 4],
+    /// The tight image box of the points (each one pixel wide), clipped to the image.
+    pub image_box: Box2,
 }
 
 /// How much a kept cluster looks like a car, pedestrian or cyclist, lowest first (the region
@@ -166,12 +183,10 @@ pub struct StageTimes {
 #[derive(Debug, Clone, Default)]
 pub struct Segmentation {
     pub view: Vec<ViewPoint>,
-    /// Per view point: is it ground?
-    pub ground: Vec<bool>,
-    /// Kept clusters (road-user candidates).
+    /// Kept clusters (road-user candidates), nearest first.
     pub clusters: Vec<Cluster>,
     /// Clusters removed as background (their view points).
-    pub background: Vec<u32>,
+    pub background: Vec<ViewIdx>,
     pub stats: SegmentStats,
     pub times: StageTimes,
     pub ground_model: ground::GroundGrid,
@@ -197,15 +212,23 @@ pub fn segment(
     let t_rings = 0.0;
 
     let t = Instant::now();
+    let mut view = view;
     let (ground_model, ground) = ground::remove_ground(&view, p);
+    for (vp, &g) in view.iter_mut().zip(&ground) {
+        vp.ground = g;
+    }
     let t_ground = ms(t);
 
     let t = Instant::now();
     let ring_order = cluster::RingOrder::new(&view, &ground, n_rings);
     let found = cluster::components(&view, &ring_order, p);
     let mut n_found = found.len();
-    let (mut clusters, mut background, oversized) =
-        cluster::filter(&found, &view, &ground_model, p);
+    let image = (width, height);
+    let cluster::Filtered {
+        kept: mut clusters,
+        mut background,
+        oversized,
+    } = cluster::filter(&found, &view, &ground_model, image, p);
     // A person against a wall, or a car against a hedge, is joined to it and the whole is too
     // big. Cut what was too big again with half the link distance: the gap between a road user
     // and a wall is wider than the spacing of returns on either, so they part and the wall
@@ -213,7 +236,7 @@ pub fn segment(
     if !oversized.is_empty() {
         let mut keep = vec![false; view.len()];
         for &i in &oversized {
-            keep[i as usize] = true;
+            keep[i.get()] = true;
         }
         let tight = Params {
             link_distance_m: p.link_distance_m * p.resplit_factor,
@@ -222,10 +245,10 @@ pub fn segment(
         };
         let again = cluster::components(&view, &ring_order.subset(&keep), &tight);
         n_found += again.len();
-        let (more, bg, still_big) = cluster::filter(&again, &view, &ground_model, p);
-        clusters.extend(more);
-        background.extend(bg);
-        background.extend(still_big);
+        let more = cluster::filter(&again, &view, &ground_model, image, p);
+        clusters.extend(more.kept);
+        background.extend(more.background);
+        background.extend(more.oversized);
         clusters.sort_by(|a, b| a.distance.total_cmp(&b.distance));
     }
     let t_clusters = ms(t);
@@ -234,13 +257,12 @@ pub fn segment(
         points: points.len() as u32,
         points_in_view: view.len() as u32,
         rings: n_rings as u32,
-        ground_points: ground.iter().filter(|g| **g).count() as u32,
+        ground_points: view.iter().filter(|vp| vp.ground).count() as u32,
         clusters_found: n_found as u32,
         clusters_kept: clusters.len() as u32,
     };
     Segmentation {
         view,
-        ground,
         clusters,
         background,
         stats,
@@ -255,21 +277,24 @@ pub fn segment(
 }
 
 impl Segmentation {
+    /// The view point `i`.
+    pub fn at(&self, i: ViewIdx) -> &ViewPoint {
+        &self.view[i.get()]
+    }
+
     /// Per-point labels for the whole cloud from segmentation alone: ground, background,
     /// obstacle (every kept cluster). Fusion then overwrites the clusters' points with classes.
-    pub fn base_labels(&self, n_points: usize) -> Vec<u8> {
-        let mut labels = vec![label::NONE; n_points];
-        for (vp, g) in self.view.iter().zip(&self.ground) {
-            if *g {
-                labels[vp.idx as usize] = label::GROUND;
-            }
+    pub fn base_labels(&self, n_points: usize) -> Vec<Class> {
+        let mut labels = vec![Class::None; n_points];
+        for vp in self.view.iter().filter(|vp| vp.ground) {
+            labels[vp.idx.get()] = Class::Ground;
         }
         for &i in &self.background {
-            labels[self.view[i as usize].idx as usize] = label::BACKGROUND;
+            labels[self.at(i).idx.get()] = Class::Background;
         }
         for c in &self.clusters {
             for &i in &c.points {
-                labels[i as usize] = label::OBSTACLE;
+                labels[i.get()] = Class::Obstacle;
             }
         }
         labels
@@ -340,8 +365,8 @@ mod tests {
         assert_eq!(seg.stats.rings, 64);
         let p = Params::default();
         let (mut ground_ok, mut ground_n) = (0, 0);
-        for (vp, g) in seg.view.iter().zip(&seg.ground) {
-            let pt = &pts[vp.idx as usize];
+        for vp in &seg.view {
+            let (pt, g) = (&pts[vp.idx.get()], vp.ground);
             if on_buildings(pt) {
                 // The lowest return on a wall 18 m past the last ground return is ambiguous
                 // (0.45 m up is a 2.5% climb); above 0.7 m it is a wall.
@@ -350,7 +375,7 @@ mod tests {
                 }
             } else if !all.iter().any(|b| on_box(pt, b)) {
                 ground_n += 1;
-                ground_ok += *g as usize;
+                ground_ok += g as usize;
             } else if pt[2] > ground(pt[0], pt[1]) + p.ground_thickness_m + 0.1 {
                 // The ground estimate is the lowest return of a cell, a few cm up on a wall's
                 // foot: 0.1 m of slack above the ground band.
@@ -359,8 +384,8 @@ mod tests {
         }
         assert!(ground_n > 1000);
         if (ground_ok as f32) < 0.99 * ground_n as f32 {
-            for (vp, g) in seg.view.iter().zip(&seg.ground) {
-                let pt = &pts[vp.idx as usize];
+            for vp in &seg.view {
+                let (pt, g) = (&pts[vp.idx.get()], vp.ground);
                 if !g && !on_buildings(pt) && !all.iter().any(|b| on_box(pt, b)) {
                     eprintln!(
                         "missed ground {pt:?} r {:.1} az {:.1}",
@@ -381,11 +406,11 @@ mod tests {
                 .collect::<Vec<_>>()
         );
         for b in objects {
-            let above: Vec<u32> = seg
+            let above: Vec<CloudIdx> = seg
                 .view
                 .iter()
                 .filter(|vp| {
-                    let pt = &pts[vp.idx as usize];
+                    let pt = &pts[vp.idx.get()];
                     on_box(pt, b) && pt[2] > b.bottom + p.ground_thickness_m + 0.05
                 })
                 .map(|vp| vp.idx)
@@ -404,7 +429,7 @@ mod tests {
                 above.len()
             );
             assert!(
-                c.points.iter().all(|&i| on_box(&pts[i as usize], b)),
+                c.points.iter().all(|&i| on_box(&pts[i.get()], b)),
                 "cluster of {b:?} holds other returns"
             );
             let gz = ground(b.cx, b.cy);
@@ -436,9 +461,9 @@ mod tests {
             .windows(2)
             .all(|w| (w[0].ring, w[0].azimuth) <= (w[1].ring, w[1].azimuth)));
         // ... and holds the same returns with the same rings as the two-pass one.
-        let mut one: Vec<(u32, u16)> = one.iter().map(|v| (v.idx, v.ring)).collect();
+        let mut one: Vec<(CloudIdx, u16)> = one.iter().map(|v| (v.idx, v.ring)).collect();
         one.sort_unstable();
-        let two: Vec<(u32, u16)> = two.iter().map(|v| (v.idx, v.ring)).collect();
+        let two: Vec<(CloudIdx, u16)> = two.iter().map(|v| (v.idx, v.ring)).collect();
         assert_eq!(one, two);
     }
 
@@ -508,7 +533,7 @@ mod tests {
             max: [11.0, 1.0, -1.73 + top],
             ground_z: -1.73,
             distance: 10.0,
-            image_box: [0.0; 4],
+            image_box: Box2::default(),
         };
         assert_eq!(at(0.1, 1.5).priority(&p), Priority::RoadUser); // a car
         assert_eq!(at(0.0, 1.9).priority(&p), Priority::RoadUser); // a tall person

@@ -122,10 +122,8 @@ impl From<Error> for ApiError {
         match e {
             // Parse errors of the parts are 400; a frame whose parts parse but do not fit
             // together (calibration for another image) is 422.
-            Error::Invalid { field, message } if message.contains("do not match") => {
-                ApiError::Unprocessable { field, message }
-            }
             Error::Invalid { field, message } => ApiError::BadRequest { field, message },
+            Error::Mismatch { field, message } => ApiError::Unprocessable { field, message },
             Error::TooLarge {
                 field,
                 message,
@@ -134,8 +132,9 @@ impl From<Error> for ApiError {
                 field,
                 message: format!("{message} exceeds the limit of {limit}"),
             },
-            Error::Detector(m) | Error::Setup(m) => ApiError::Internal(m),
-            Error::Io { path, source } => ApiError::Internal(format!("{path}: {source}")),
+            e @ (Error::Detector { .. } | Error::Setup { .. } | Error::Io { .. }) => {
+                ApiError::Internal(e.chain())
+            }
         }
     }
 }

@@ -43,14 +43,14 @@ fn to_proto(frame_id: String, r: &api::DetectResult) -> proto::DetectResponse {
             .map(|o| proto::Object {
                 id: o.id,
                 class: o.class.clone(),
-                class_id: o.class_id as u32,
+                class_id: o.class_id.id() as u32,
                 score: o.score,
                 source: serde_json::to_value(o.source)
                     .unwrap()
                     .as_str()
                     .unwrap_or("")
                     .to_string(),
-                box_2d: o.box_2d.to_vec(),
+                box_2d: o.box_2d.to_array().to_vec(),
                 clusters: o.clusters.clone(),
                 num_points: o.num_points,
                 box_3d: o.box_3d.as_ref().map(|b| proto::Box3d {

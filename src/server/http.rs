@@ -3,7 +3,7 @@
 use super::error::ApiError;
 use super::pool::{FrameInput, Want};
 use super::State;
-use crate::api::{label, Options};
+use crate::api::{Class, Options};
 use axum::extract::{DefaultBodyLimit, FromRequest, Multipart, Request};
 use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
@@ -384,13 +384,25 @@ async fn info(
     axum::extract::State(state): axum::extract::State<Arc<State>>,
 ) -> Json<serde_json::Value> {
     let c = &state.config;
+    let service = [
+        Class::Car,
+        Class::Pedestrian,
+        Class::Cyclist,
+        Class::Truck,
+        Class::Obstacle,
+    ];
+    let classes: Vec<&str> = service
+        .iter()
+        .map(|c| c.name())
+        .chain(["<other COCO names>"])
+        .collect();
     Json(serde_json::json!({
         "version": crate::api::VERSION,
         "model": *state.pool.model.lock().unwrap(),
         "ready": state.pool.is_ready(),
         "modes": ["ryolo", "full", "full-native"],
-        "classes": ["car", "pedestrian", "cyclist", "truck", "obstacle", "<other COCO names>"],
-        "point_labels": label::TABLE.iter().map(|(v, n)| serde_json::json!({"value": v, "name": n})).collect::<Vec<_>>(),
+        "classes": classes,
+        "point_labels": Class::ALL.iter().map(|c| serde_json::json!({"value": c.id(), "name": c.name()})).collect::<Vec<_>>(),
         "defaults": Options::default(),
         "limits": {
             "max_body_bytes": c.max_body_bytes,

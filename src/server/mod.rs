@@ -41,6 +41,12 @@ pub struct ServerConfig {
     pub detector: Option<DetectorFactory>,
 }
 
+/// A worker could not load its pipeline (model or runtime missing, broken or failing its
+/// warm-up run): `serve` stops with this error and `ryolo serve` exits with status 2.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot load the model: {}", .0.chain())]
+pub struct ModelLoadFailed(pub crate::Error);
+
 pub struct State {
     pub pool: Arc<pool::Pool>,
     pub metrics: Arc<metrics::Metrics>,
@@ -70,19 +76,15 @@ pub async fn serve(
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
     let metrics = Arc::new(metrics::Metrics::new());
-    let fatal: Arc<dyn Fn(String) + Send + Sync> = Arc::new(|e: String| {
-        tracing::error!(error = %e, "cannot load the model");
-        eprintln!("error: {e}");
-        std::process::exit(2);
-    });
-    let pool = pool::Pool::start(
-        cfg.workers,
-        cfg.queue,
-        cfg.model.clone(),
-        cfg.detector.clone(),
-        cfg.pipeline.clone(),
+    let (pool, mut fatal) = pool::Pool::start(
+        pool::PoolConfig {
+            workers: cfg.workers,
+            queue: cfg.queue,
+            model: cfg.model.clone(),
+            detector: cfg.detector.clone(),
+            pipeline: cfg.pipeline.clone(),
+        },
         metrics.clone(),
-        fatal,
     );
     let state = Arc::new(State {
         pool: pool.clone(),
@@ -160,7 +162,15 @@ pub async fn serve(
             })
             .await
     });
-    let (h, g) = tokio::join!(http_task, grpc_task);
+    let served = async { tokio::join!(http_task, grpc_task) };
+    let (h, g) = tokio::select! {
+        r = served => r,
+        Some(e) = fatal.recv() => {
+            tracing::error!(error = %e.chain(), "cannot load the model");
+            pool.close();
+            return Err(ModelLoadFailed(e).into());
+        }
+    };
     h??;
     g??;
     pool.close();

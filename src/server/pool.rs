@@ -48,7 +48,7 @@ pub fn admit(
     opts: &Options,
     limits: &crate::frame::Limits,
 ) -> Result<(), ApiError> {
-    opts.validate().map_err(|(f, m)| ApiError::bad(f, m))?;
+    opts.validate()?;
     crate::frame::Frame::precheck(&input.points, &input.image, &input.calib, limits)?;
     Ok(())
 }
@@ -64,18 +64,32 @@ pub struct Pool {
     limits: crate::frame::Limits,
 }
 
+/// What the pool is made of.
+#[derive(Debug, Clone)]
+pub struct PoolConfig {
+    pub workers: usize,
+    pub queue: usize,
+    pub model: YoloxConfig,
+    /// `None`: each worker loads YOLOX from `model`.
+    pub detector: Option<super::DetectorFactory>,
+    pub pipeline: Config,
+}
+
+/// Errors of workers that could not load their pipeline (one per such worker).
+pub type Fatal = tokio::sync::mpsc::UnboundedReceiver<crate::Error>;
+
 impl Pool {
-    /// Starts `workers` threads; each loads its own pipeline. `on_fatal` is called (once per
-    /// worker) when a model cannot be loaded.
-    pub fn start(
-        workers: usize,
-        queue: usize,
-        model: YoloxConfig,
-        detector: Option<super::DetectorFactory>,
-        config: Config,
-        metrics: Arc<Metrics>,
-        on_fatal: Arc<dyn Fn(String) + Send + Sync>,
-    ) -> Arc<Pool> {
+    /// Starts the worker threads; each loads its own pipeline. A worker that cannot sends its
+    /// error on the returned channel and stops.
+    pub fn start(cfg: PoolConfig, metrics: Arc<Metrics>) -> (Arc<Pool>, Fatal) {
+        let PoolConfig {
+            workers,
+            queue,
+            model,
+            detector,
+            pipeline: config,
+        } = cfg;
+        let (fatal_tx, fatal_rx) = tokio::sync::mpsc::unbounded_channel();
         let (tx, rx) = sync_channel::<Job>(queue);
         let rx = Arc::new(Mutex::new(rx));
         let pool = Arc::new(Pool {
@@ -99,7 +113,7 @@ impl Pool {
                 metrics.clone(),
                 pool.clone(),
                 loaded.clone(),
-                on_fatal.clone(),
+                fatal_tx.clone(),
             );
             std::thread::Builder::new()
                 .name(format!("ryolo-worker-{k}"))
@@ -110,7 +124,10 @@ impl Pool {
                     };
                     let mut pipeline = match made {
                         Ok(p) => p,
-                        Err(e) => return fatal(e.to_string()),
+                        Err(e) => {
+                            let _ = fatal.send(e);
+                            return;
+                        }
                     };
                     *pool2.model.lock().unwrap() = Some(pipeline.model_info());
                     pool2.alive.fetch_add(1, Ordering::SeqCst);
@@ -130,7 +147,7 @@ impl Pool {
                 })
                 .expect("spawn worker thread");
         }
-        pool
+        (pool, fatal_rx)
     }
 
     pub fn is_ready(&self) -> bool {

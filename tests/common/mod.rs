@@ -80,6 +80,6 @@ impl Assets {
     }
 }
 
-pub fn iou(a: &[f32; 4], b: &[f32; 4]) -> f32 {
-    ryolo::detect::iou(a, b)
+pub fn iou(a: &ryolo::api::Box2, b: &ryolo::api::Box2) -> f32 {
+    a.iou(b)
 }

@@ -1,0 +1,274 @@
+//! Drives as fleets record them: what a folder holds, found from its layout, as drives of
+//! frames in recording order.
+//!
+//! - KITTI object benchmark: `DIR[/training]/{velodyne,image_2,calib}/NNNNNN.*`, one drive.
+//! - KITTI raw, a date folder: `DATE/calib_cam_to_cam.txt`, `DATE/calib_velo_to_cam.txt` and
+//!   one or more `DATE/*_sync/{velodyne_points,image_02}/data/NNNNNNNNNN.*`, a drive each.
+//! - KITTI raw, one drive folder: `DATE/X_sync/...`, the calibration in its parent (or in it).
+//! - KITTI tracking: `DIR[/training]/{velodyne,image_02}/SSSS/NNNNNN.*` and `calib/SSSS.txt`,
+//!   a drive per sequence.
+
+use super::{kitti_frame_ids, kitti_root, read_text, Frame, Limits};
+use crate::error::{Error, Result};
+use std::path::{Path, PathBuf};
+
+/// Which layout a folder holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Layout {
+    Object,
+    RawDate,
+    RawDrive,
+    Tracking,
+}
+
+/// The files of one frame. `calib` holds one file, or a raw drive's two
+/// (`calib_cam_to_cam.txt`, `calib_velo_to_cam.txt`), read one after the other.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FrameFiles {
+    /// The frame's own name (the file stem: `000008`, `0000000017`).
+    pub name: String,
+    pub points: PathBuf,
+    pub image: PathBuf,
+    pub calib: Vec<PathBuf>,
+}
+
+impl FrameFiles {
+    /// The calibration text (the files joined).
+    pub fn calib_text(&self) -> Result<String> {
+        let parts: Vec<String> = self
+            .calib
+            .iter()
+            .map(|p| read_text(p))
+            .collect::<Result<_>>()?;
+        Ok(parts.join("\n"))
+    }
+
+    pub fn load(&self, limits: &Limits) -> Result<Frame> {
+        Frame::from_bytes(
+            &super::read_bytes(&self.points)?,
+            &super::read_bytes(&self.image)?,
+            &self.calib_text()?,
+            limits,
+        )
+    }
+}
+
+/// One recording: its name (the output subfolder) and its frames in recording order.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Drive {
+    pub name: String,
+    pub layout: Layout,
+    pub frames: Vec<FrameFiles>,
+}
+
+fn is_dir(p: &Path) -> bool {
+    p.is_dir()
+}
+
+fn name_of(p: &Path) -> String {
+    p.file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "drive".into())
+}
+
+/// Sub-folders of `dir`, sorted by name.
+fn subdirs(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| Error::io(dir.display().to_string(), e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir())
+        .collect();
+    v.sort();
+    Ok(v)
+}
+
+/// Stems of the `ext` files in `dir` in recording order: numerically where the names are
+/// numbers (KITTI's zero-padded frame numbers), else by name.
+fn stems(dir: &Path, ext: &str) -> Result<Vec<String>> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .map_err(|e| Error::io(dir.display().to_string(), e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == ext))
+        .filter_map(|p| p.file_stem()?.to_str().map(str::to_owned))
+        .collect();
+    v.sort_by(|a, b| match (a.parse::<u64>(), b.parse::<u64>()) {
+        (Ok(x), Ok(y)) => x.cmp(&y).then(a.cmp(b)),
+        _ => a.cmp(b),
+    });
+    Ok(v)
+}
+
+/// The image of frame `stem` in `dir`: PNG, else JPEG.
+fn image_in(dir: &Path, stem: &str) -> PathBuf {
+    ["png", "jpg", "jpeg"]
+        .iter()
+        .map(|e| dir.join(format!("{stem}.{e}")))
+        .find(|p| p.exists())
+        .unwrap_or_else(|| dir.join(format!("{stem}.png")))
+}
+
+const CAM_TO_CAM: &str = "calib_cam_to_cam.txt";
+const VELO_TO_CAM: &str = "calib_velo_to_cam.txt";
+
+fn raw_calib_in(dir: &Path) -> Option<Vec<PathBuf>> {
+    let pair = vec![dir.join(CAM_TO_CAM), dir.join(VELO_TO_CAM)];
+    pair.iter().all(|p| p.is_file()).then_some(pair)
+}
+
+fn is_raw_drive(dir: &Path) -> bool {
+    is_dir(&dir.join("velodyne_points/data")) && is_dir(&dir.join("image_02/data"))
+}
+
+fn raw_drive(dir: &Path, calib: Vec<PathBuf>) -> Result<Drive> {
+    let scans = dir.join("velodyne_points/data");
+    let images = dir.join("image_02/data");
+    let frames = stems(&scans, "bin")?
+        .into_iter()
+        .map(|name| FrameFiles {
+            points: scans.join(format!("{name}.bin")),
+            image: image_in(&images, &name),
+            calib: calib.clone(),
+            name,
+        })
+        .collect();
+    Ok(Drive {
+        name: name_of(dir),
+        layout: Layout::RawDrive,
+        frames,
+    })
+}
+
+fn tracking_root(dir: &Path) -> Option<PathBuf> {
+    [dir.to_path_buf(), dir.join("training")]
+        .into_iter()
+        .find(|d| {
+            is_dir(&d.join("velodyne")) && is_dir(&d.join("image_02")) && is_dir(&d.join("calib"))
+        })
+}
+
+/// What `dir` holds, as drives (see the module docs).
+pub fn discover(dir: &Path) -> Result<Vec<Drive>> {
+    if !dir.is_dir() {
+        return Err(Error::invalid(
+            "input",
+            format!("{} is not a folder", dir.display()),
+        ));
+    }
+    if let Some(calib) = raw_calib_in(dir) {
+        let drives: Vec<PathBuf> = subdirs(dir)?
+            .into_iter()
+            .filter(|d| is_raw_drive(d))
+            .collect();
+        if !drives.is_empty() {
+            return drives
+                .iter()
+                .map(|d| {
+                    let mut drive = raw_drive(d, calib.clone())?;
+                    drive.layout = Layout::RawDate;
+                    Ok(drive)
+                })
+                .collect();
+        }
+    }
+    if is_raw_drive(dir) {
+        let calib = dir
+            .parent()
+            .and_then(raw_calib_in)
+            .or_else(|| raw_calib_in(dir))
+            .ok_or_else(|| {
+                Error::invalid(
+                    "input",
+                    format!(
+                        "{} is a KITTI raw drive, but neither it nor its parent holds \
+                         {CAM_TO_CAM} and {VELO_TO_CAM}",
+                        dir.display()
+                    ),
+                )
+            })?;
+        return Ok(vec![raw_drive(dir, calib)?]);
+    }
+    if let Some(root) = tracking_root(dir) {
+        let mut drives = Vec::new();
+        for seq in subdirs(&root.join("velodyne"))? {
+            let name = name_of(&seq);
+            let images = root.join("image_02").join(&name);
+            let calib = vec![root.join("calib").join(format!("{name}.txt"))];
+            let frames = stems(&seq, "bin")?
+                .into_iter()
+                .map(|f| FrameFiles {
+                    points: seq.join(format!("{f}.bin")),
+                    image: image_in(&images, &f),
+                    calib: calib.clone(),
+                    name: f,
+                })
+                .collect();
+            drives.push(Drive {
+                name,
+                layout: Layout::Tracking,
+                frames,
+            });
+        }
+        return Ok(drives);
+    }
+    if let Ok(root) = kitti_root(dir) {
+        let frames = kitti_frame_ids(&root)?
+            .into_iter()
+            .map(|id| {
+                let p = super::KittiPaths::new(&root, &id)?;
+                Ok(FrameFiles {
+                    name: id,
+                    points: p.velodyne,
+                    image: p.image,
+                    calib: vec![p.calib],
+                })
+            })
+            .collect::<Result<_>>()?;
+        return Ok(vec![Drive {
+            name: name_of(dir),
+            layout: Layout::Object,
+            frames,
+        }]);
+    }
+    Err(Error::invalid(
+        "input",
+        format!(
+            "{} holds no KITTI layout: expected velodyne/ + image_2/ + calib/ (object), \
+             {CAM_TO_CAM} + {VELO_TO_CAM} with *_sync/velodyne_points/data (raw), \
+             velodyne_points/data + image_02/data (a raw drive) or velodyne/SSSS/ + \
+             image_02/SSSS/ + calib/SSSS.txt (tracking)",
+            dir.display()
+        ),
+    ))
+}
+
+/// Frame `name` of the drives: `DRIVE/FRAME`, or `FRAME` alone when one drive holds it.
+pub fn find_frame<'a>(drives: &'a [Drive], name: &str) -> Result<(&'a Drive, &'a FrameFiles)> {
+    let (drive, frame) = match name.split_once('/') {
+        Some((d, f)) => (Some(d), f),
+        None => (None, name),
+    };
+    let hits: Vec<(&Drive, &FrameFiles)> = drives
+        .iter()
+        .filter(|d| drive.is_none_or(|want| d.name == want))
+        .flat_map(|d| d.frames.iter().map(move |f| (d, f)))
+        .filter(|(_, f)| f.name == frame)
+        .collect();
+    match hits.as_slice() {
+        [one] => Ok(*one),
+        [] => Err(Error::invalid(
+            "frame",
+            format!("no frame {name:?} in the input"),
+        )),
+        _ => Err(Error::invalid(
+            "frame",
+            format!(
+                "frame {frame:?} is in {} drives: name it DRIVE/{frame} ({})",
+                hits.len(),
+                hits.iter()
+                    .map(|(d, _)| d.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        )),
+    }
+}

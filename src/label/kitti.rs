@@ -1,0 +1,38 @@
+//! The KITTI `label_2` writer.
+
+use crate::api::DetectResult;
+
+/// The result's detected objects as KITTI `label_2` lines, score as the 16th field:
+/// `type truncated occluded alpha x1 y1 x2 y2 h w l x y z rotation_y score`.
+/// Truncation is not estimated (0), occlusion is "unknown" (3). Objects without 3D geometry
+/// (camera-only, when gating is off) get KITTI's "unknown" 3D values (-1 sizes, -1000
+/// location, -10 angles), as its DontCare lines do.
+pub fn kitti_lines(r: &DetectResult) -> String {
+    let mut s = String::new();
+    for o in &r.objects {
+        // LiDAR-only obstacles have no KITTI type: they stay in the JSON and the point labels.
+        let (Some(kind), Some(score)) = (o.class_id.kitti_type(), o.score) else {
+            continue;
+        };
+        let b = o.box_2d;
+        let (alpha, hwl, loc, ry) = match &o.box_3d {
+            Some(b3) => {
+                let [x, _, z] = b3.location_cam;
+                let mut alpha = b3.rotation_y - x.atan2(z);
+                if alpha > std::f32::consts::PI {
+                    alpha -= std::f32::consts::TAU;
+                } else if alpha < -std::f32::consts::PI {
+                    alpha += std::f32::consts::TAU;
+                }
+                let [l, w, h] = b3.size;
+                (alpha, [h, w, l], b3.location_cam, b3.rotation_y)
+            }
+            None => (-10.0, [-1.0; 3], [-1000.0; 3], -10.0),
+        };
+        s.push_str(&format!(
+            "{kind} 0.00 3 {alpha:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {ry:.2} {score:.4}\n",
+            b.x1, b.y1, b.x2, b.y2, hwl[0], hwl[1], hwl[2], loc[0], loc[1], loc[2]
+        ));
+    }
+    s
+}

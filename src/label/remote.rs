@@ -1,0 +1,309 @@
+//! The remote runner: frames streamed to ryolo servers over gRPC `DetectStream`, with retries
+//! and backoff across servers.
+
+use super::report::{done, failed};
+use super::{Job, OutDir, Outcome, RunOptions};
+use crate::api::{Class, Options};
+use crate::client::{from_response, to_proto_options, ClientError, GrpcClient};
+use crate::error::{Error, Result};
+use crate::frame::read_bytes;
+use crate::proto;
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// How the remote runner talks to servers.
+#[derive(Debug, Clone)]
+pub struct RemoteConfig {
+    /// gRPC URLs (`http://host:50051`).
+    pub servers: Vec<String>,
+    /// Frames in flight on each server's stream.
+    pub depth: usize,
+    /// Tries after the first for a frame refused with 429/503 or lost with a broken stream,
+    /// and reconnects in a row before a server is given up.
+    pub retries: u32,
+    /// First backoff; doubles each retry.
+    pub backoff: Duration,
+    /// Longest wait for the next answer on a stream before it counts as broken (a server
+    /// that hangs must not hang the run).
+    pub timeout: Duration,
+}
+
+struct Pending {
+    job: Job,
+    attempts: u32,
+    not_before: Instant,
+    last_error: String,
+}
+
+/// The work the lanes share: frames waiting (some until a backoff ends) and frames not yet
+/// finished, so an idle lane knows whether a retry may still come.
+struct Queue {
+    waiting: Mutex<VecDeque<Pending>>,
+    unfinished: AtomicUsize,
+}
+
+impl Queue {
+    fn pop_due(&self) -> Option<Pending> {
+        let mut q = self.waiting.lock().unwrap();
+        let now = Instant::now();
+        let i = q.iter().position(|p| p.not_before <= now)?;
+        q.remove(i)
+    }
+    fn push(&self, p: Pending) {
+        self.waiting.lock().unwrap().push_back(p);
+    }
+}
+
+/// Labels `jobs` on ryolo servers: one `DetectStream` per server with `depth` frames in
+/// flight; frames refused as overloaded (429) or unavailable (503), and frames in flight on a
+/// stream that broke, are retried with backoff on any server; a frame's own error (bad scan)
+/// fails it at once. When every server is given up, the frames left fail with that error.
+pub async fn run_remote(
+    jobs: Vec<Job>,
+    out: Arc<OutDir>,
+    cfg: RemoteConfig,
+    run: RunOptions,
+    on: Arc<dyn Fn(&Outcome) + Send + Sync>,
+) -> Vec<Outcome> {
+    let n = jobs.len();
+    let now = Instant::now();
+    let queue = Arc::new(Queue {
+        waiting: Mutex::new(
+            jobs.into_iter()
+                .map(|job| Pending {
+                    job,
+                    attempts: 0,
+                    not_before: now,
+                    last_error: String::new(),
+                })
+                .collect(),
+        ),
+        unfinished: AtomicUsize::new(n),
+    });
+    let results = Arc::new(Mutex::new(Vec::with_capacity(n)));
+    let run = RunOptions {
+        options: Options {
+            point_labels: true,
+            ..run.options
+        },
+        ..run
+    };
+    let mut lanes = Vec::new();
+    for url in cfg.servers.clone() {
+        let lane = Lane {
+            url,
+            cfg: cfg.clone(),
+            run: run.clone(),
+            queue: queue.clone(),
+            out: out.clone(),
+            results: results.clone(),
+            on: on.clone(),
+        };
+        lanes.push(tokio::spawn(lane.run()));
+    }
+    for l in lanes {
+        let _ = l.await;
+    }
+    let mut v = std::mem::take(&mut *results.lock().unwrap());
+    // Whatever no lane could finish (every server given up) fails with its last error.
+    for p in queue.waiting.lock().unwrap().drain(..) {
+        let o = failed(
+            &p.job,
+            p.attempts,
+            format!("no server could take the frame: {}", p.last_error),
+        );
+        on(&o);
+        v.push(o);
+    }
+    v
+}
+
+struct Lane {
+    url: String,
+    cfg: RemoteConfig,
+    run: RunOptions,
+    queue: Arc<Queue>,
+    out: Arc<OutDir>,
+    results: Arc<Mutex<Vec<Outcome>>>,
+    on: Arc<dyn Fn(&Outcome) + Send + Sync>,
+}
+
+enum Reply {
+    /// Finished for good (done or failed).
+    Final(Outcome),
+    /// Worth another try.
+    Retry(String),
+}
+
+impl Lane {
+    fn finish(&self, o: Outcome) {
+        (self.on)(&o);
+        self.results.lock().unwrap().push(o);
+        self.queue.unfinished.fetch_sub(1, Ordering::SeqCst);
+    }
+
+    fn requeue(&self, mut p: Pending, why: String) {
+        p.attempts += 1;
+        if p.attempts > self.cfg.retries {
+            let o = failed(&p.job, p.attempts, format!("gave up: {why}"));
+            self.finish(o);
+            return;
+        }
+        p.not_before = Instant::now() + self.cfg.backoff * 2u32.saturating_pow(p.attempts - 1);
+        p.last_error = why;
+        self.queue.push(p);
+    }
+
+    async fn run(self) {
+        let mut broken = 0u32;
+        let mut backoff = self.cfg.backoff;
+        loop {
+            if self.queue.unfinished.load(Ordering::SeqCst) == 0 {
+                break;
+            }
+            match self.stream_until_broken().await {
+                Ok(()) => break,
+                Err(e) => {
+                    broken += 1;
+                    tracing::warn!(server = %self.url, error = %e, "stream failed");
+                    if broken > self.cfg.retries {
+                        tracing::error!(server = %self.url, "giving this server up");
+                        break;
+                    }
+                    tokio::time::sleep(backoff).await;
+                    backoff *= 2;
+                }
+            }
+        }
+    }
+
+    /// Streams frames until the work is done (Ok) or the connection fails (Err, with every
+    /// frame in flight put back in the queue).
+    async fn stream_until_broken(&self) -> std::result::Result<(), String> {
+        let client = GrpcClient::connect(self.url.clone())
+            .await
+            .map_err(|e| e.to_string())?;
+        let depth = self.cfg.depth.max(1);
+        let (tx, mut rx) = client.stream(depth).await.map_err(|e| e.to_string())?;
+        let mut inflight: VecDeque<(Pending, Instant)> = VecDeque::new();
+        let result = loop {
+            while inflight.len() < depth {
+                let Some(p) = self.queue.pop_due() else { break };
+                match read_request(&p.job, &self.run.options).await {
+                    Ok(req) => {
+                        if tx.send(req).await.is_err() {
+                            self.queue.push(p);
+                            break;
+                        }
+                        inflight.push_back((p, Instant::now()));
+                    }
+                    // A missing or unreadable input file: the frame's own fault.
+                    Err(e) => self.finish(failed(&p.job, p.attempts + 1, e)),
+                }
+            }
+            if inflight.is_empty() {
+                if self.queue.unfinished.load(Ordering::SeqCst) == 0 {
+                    break Ok(());
+                }
+                // Other lanes hold the rest, or a retry is backing off: look again soon.
+                tokio::time::sleep(Duration::from_millis(20)).await;
+                continue;
+            }
+            let next = match tokio::time::timeout(self.cfg.timeout, rx.message()).await {
+                Ok(m) => m,
+                Err(_) => {
+                    break Err(format!(
+                        "no answer within {} ms",
+                        self.cfg.timeout.as_millis()
+                    ))
+                }
+            };
+            match next {
+                Ok(Some(resp)) => {
+                    let (p, t0) = inflight.pop_front().expect("a frame in flight");
+                    if resp.frame_id != p.job.key() {
+                        break Err(format!(
+                            "answer for frame {:?} while {:?} was next",
+                            resp.frame_id,
+                            p.job.key()
+                        ));
+                    }
+                    match self.reply(&p, resp, t0).await {
+                        Reply::Final(o) => self.finish(o),
+                        Reply::Retry(why) => self.requeue(p, why),
+                    }
+                }
+                Ok(None) => break Err("the server closed the stream".into()),
+                Err(s) => break Err(ClientError::from(s).to_string()),
+            }
+        };
+        // Frames sent on a broken stream may or may not have been labelled there: run them
+        // again (outputs are written atomically, so a second write is harmless).
+        for (p, _) in inflight {
+            self.requeue(p, "stream broken".into());
+        }
+        drop(tx);
+        result
+    }
+
+    async fn reply(&self, p: &Pending, resp: proto::DetectResponse, t0: Instant) -> Reply {
+        let attempts = p.attempts + 1;
+        match from_response(resp) {
+            Ok(mut r) => {
+                let labels = r.point_labels.take().unwrap_or_default();
+                let (out, job, run) = (self.out.clone(), p.job.clone(), self.run.clone());
+                let written = tokio::task::spawn_blocking(move || {
+                    if run.renders(&job) {
+                        render_here(&out, &job, &run, &r, &labels)?;
+                    }
+                    out.write(&job, &r, &labels).map(|_| r)
+                })
+                .await;
+                match written {
+                    Ok(Ok(r)) => Reply::Final(done(&p.job, &r, attempts, t0)),
+                    Ok(Err(e)) => Reply::Final(failed(&p.job, attempts, e)),
+                    Err(e) => Reply::Final(failed(&p.job, attempts, e)),
+                }
+            }
+            Err(e) if e.retryable() || matches!(e, ClientError::Server { status: 504, .. }) => {
+                Reply::Retry(e.to_string())
+            }
+            Err(e) => Reply::Final(failed(&p.job, attempts, e)),
+        }
+    }
+}
+
+/// The rendered view of a frame labelled on a server: the frame is decoded here, the labels
+/// are the server's.
+fn render_here(
+    out: &OutDir,
+    job: &Job,
+    run: &RunOptions,
+    r: &crate::api::DetectResult,
+    labels: &[u8],
+) -> Result<()> {
+    let frame = job.frame.load(&run.limits)?;
+    let labels: Vec<Class> = labels
+        .iter()
+        .map(|&v| Class::from_id(v).unwrap_or_default())
+        .collect();
+    out.write_render(job, &crate::render::render(&frame, r, &labels))
+}
+
+async fn read_request(job: &Job, opts: &Options) -> Result<proto::DetectRequest> {
+    let job = job.clone();
+    let opts = to_proto_options(opts);
+    tokio::task::spawn_blocking(move || {
+        Ok(proto::DetectRequest {
+            frame_id: job.key(),
+            points: read_bytes(&job.frame.points)?,
+            image: read_bytes(&job.frame.image)?,
+            calib: job.frame.calib_text()?,
+            options: Some(opts),
+        })
+    })
+    .await
+    .map_err(|e| Error::setup_from("reading the frame's files", e))?
+}

@@ -232,6 +232,7 @@ impl GrpcClient {
                 points: frame.points.to_vec(),
                 image: frame.image.to_vec(),
                 calib: frame.calib.to_string(),
+                calib_velo: String::new(),
                 options: Some(to_proto_options(options)),
             });
             req.set_timeout(self.timeout);

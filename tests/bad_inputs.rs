@@ -166,6 +166,8 @@ async fn every_bad_request_gets_its_status_and_a_named_problem() {
         ("calib with 11 numbers in P2", post().multipart(with_calib(&p, calib_line(&p.calib, "P2", "P2: 1 2 3 4 5 6 7 8 9 10 11"))), 400, "P2"),
         ("singular R0_rect", post().multipart(with_calib(&p, calib_line(&p.calib, "R0_rect", "R0_rect: 0 0 0 0 0 0 0 0 0"))), 400, "calib.R0_rect: not a rotation"),
         ("calib not UTF-8", post().multipart(form(&p).part("calib", Part::bytes(vec![0xff, 0xfe, 0x00]))), 400, "calib"),
+        ("calib naming no KITTI form", post().multipart(with_calib(&p, "calib_time: 09-Jan-2012 13:57:47\nK_00: 1 0 0 0 1 0 0 0 1\n".into())), 400, "calib: names none of the KITTI calibration forms"),
+        ("raw calib_cam_to_cam without calib_velo", post().multipart(with_calib(&p, p.calib.replace("P2:", "P_rect_02:").replace("R0_rect:", "R_rect_00:").replace("Tr_velo_to_cam:", "Tr_velo_to_cam_off:"))), 400, "calib.R: missing key R for the KITTI Raw form"),
         ("calib for another camera", post().multipart(with_calib(&p, p.calib.replace("6.095593000000e+02", "5.095593000000e+03"))), 422, "do not match"),
         // Images.
         ("image that is not an image", post().multipart(with_image(&p, b"%PDF-1.4 not an image".to_vec())), 400, "not a PNG or JPEG"),
@@ -241,6 +243,7 @@ async fn every_bad_request_gets_its_status_and_a_named_problem() {
         points,
         image: p.image.clone(),
         calib: calib.to_string(),
+        calib_velo: String::new(),
         options: Some(PbOptions {
             mode: mode.into(),
             ..Default::default()

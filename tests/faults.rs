@@ -115,6 +115,7 @@ async fn a_panicking_or_failing_detector_fails_only_its_job() {
             points: p,
             image: i,
             calib: cal,
+            calib_velo: String::new(),
             ..Default::default()
         })
         .await

@@ -446,6 +446,7 @@ async fn grpc_detect_stream_and_health() {
             points: p,
             image: i,
             calib: c,
+            calib_velo: String::new(),
             options: Some(PbOptions {
                 mode: "ryolo".into(),
                 ..Default::default()

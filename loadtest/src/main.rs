@@ -253,6 +253,7 @@ async fn send(client: &Client, frame: &Frame, args: &Args) -> Outcome {
                 points: frame.points.clone(),
                 image: frame.image.clone(),
                 calib: frame.calib.clone(),
+                calib_velo: String::new(),
                 options: Some(ryolo::proto::Options {
                     mode: args.mode.clone(),
                     ..Default::default()

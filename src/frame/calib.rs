@@ -17,42 +17,67 @@ pub struct Calib {
     pub velo_to_rect: Matrix4<f64>,
 }
 
-/// Accepted spellings: KITTI object (`R0_rect`, `Tr_velo_to_cam`) and KITTI tracking / raw
-/// (`R_rect`, `Tr_velo_cam`).
-const KEYS: [(&str, &[&str], usize); 3] = [
-    ("P2", &["P2"], 12),
-    ("R0_rect", &["R0_rect", "R_rect", "R_rect_00"], 9),
-    ("Tr_velo_to_cam", &["Tr_velo_to_cam", "Tr_velo_cam"], 12),
+/// The KITTI calibration layouts, told apart by their keys.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CalibForm {
+    /// Object benchmark `calib/NNNNNN.txt`: `P2:`, `R0_rect:`, `Tr_velo_to_cam:`.
+    Object,
+    /// Tracking benchmark `calib/SSSS.txt`: `P2:`, then `R_rect` and `Tr_velo_cam` (written
+    /// without a colon in the released files; with one is accepted too).
+    Tracking,
+    /// Raw data: `calib_cam_to_cam.txt` (`P_rect_02:`, `R_rect_00:`) with
+    /// `calib_velo_to_cam.txt` (`R:`, `T:`), the two texts one after the other.
+    Raw,
+}
+
+/// The keys read (everything else, `calib_time: 09-Jan-2012 13:57:47` included, is skipped),
+/// with their number counts.
+const KEYS: [(&str, usize); 9] = [
+    ("P2", 12),
+    ("R0_rect", 9),
+    ("Tr_velo_to_cam", 12),
+    ("R_rect", 9),
+    ("Tr_velo_cam", 12),
+    ("P_rect_02", 12),
+    ("R_rect_00", 9),
+    ("R", 9),
+    ("T", 3),
 ];
 
-impl Calib {
-    /// Parses KITTI calib text: one `KEY: n n n ...` line per matrix, row-major.
-    pub fn parse(text: &str) -> Result<Calib> {
-        let mut found: [Option<Vec<f64>>; 3] = [None, None, None];
+/// `KEY: n n n`, `KEY:n n n` or `KEY n n n` -> (key, rest).
+fn split_key(line: &str) -> Option<(&str, &str)> {
+    let line = line.trim();
+    let first = line.split_whitespace().next()?;
+    let key = first.split(':').next().unwrap_or(first);
+    let rest = line[key.len()..].trim_start();
+    Some((key, rest.strip_prefix(':').unwrap_or(rest)))
+}
+
+/// The numbers of each known key found in the text, by key.
+struct Found(Vec<(&'static str, Vec<f64>)>);
+
+impl Found {
+    fn read(text: &str) -> Result<Found> {
+        let mut found = Vec::new();
         for (lineno, line) in text.lines().enumerate() {
-            let line = line.trim();
-            if line.is_empty() {
-                continue;
-            }
-            let Some((key, rest)) = line.split_once(':') else {
+            let Some((key, rest)) = split_key(line) else {
                 continue;
             };
-            let key = key.trim();
-            let Some(slot) = KEYS.iter().position(|(_, names, _)| names.contains(&key)) else {
+            let Some(&(key, n)) = KEYS.iter().find(|(k, _)| *k == key) else {
                 continue;
             };
-            let (canon, _, n) = KEYS[slot];
+            let field = || format!("calib.{key}");
             let mut values = Vec::with_capacity(n);
             for tok in rest.split_whitespace() {
                 let v: f64 = tok.parse().map_err(|_| {
                     Error::invalid(
-                        format!("calib.{canon}"),
+                        field(),
                         format!("line {}: {tok:?} is not a number", lineno + 1),
                     )
                 })?;
                 if !v.is_finite() {
                     return Err(Error::invalid(
-                        format!("calib.{canon}"),
+                        field(),
                         format!("line {}: non-finite value {tok}", lineno + 1),
                     ));
                 }
@@ -60,31 +85,112 @@ impl Calib {
             }
             if values.len() != n {
                 return Err(Error::invalid(
-                    format!("calib.{canon}"),
+                    field(),
                     format!("expected {n} numbers, found {}", values.len()),
                 ));
             }
-            found[slot] = Some(values);
+            found.retain(|(k, _)| *k != key);
+            found.push((key, values));
         }
-        let mut take = |i: usize| {
-            found[i].take().ok_or_else(|| {
-                Error::invalid(
-                    format!("calib.{}", KEYS[i].0),
-                    format!(
-                        "missing key {} (need P2, R0_rect, Tr_velo_to_cam)",
-                        KEYS[i].0
-                    ),
-                )
-            })
+        Ok(Found(found))
+    }
+
+    fn get(&self, key: &str) -> Option<&[f64]> {
+        self.0.iter().find(|(k, _)| *k == key).map(|(_, v)| &v[..])
+    }
+
+    /// The first of `keys` present, or an error naming the key the form needs.
+    fn one_of(&self, keys: &[&str], form: CalibForm) -> Result<&[f64]> {
+        keys.iter().find_map(|k| self.get(k)).ok_or_else(|| {
+            let want = keys[0];
+            let also = if keys.len() > 1 {
+                format!(" (or {})", keys[1..].join(", "))
+            } else {
+                String::new()
+            };
+            let hint = match form {
+                CalibForm::Raw if want == "R" || want == "T" => {
+                    ": it is in calib_velo_to_cam.txt, sent after calib_cam_to_cam.txt (the \
+                     `calib_velo` part)"
+                }
+                _ => "",
+            };
+            Error::invalid(
+                format!("calib.{want}"),
+                format!("missing key {want}{also} for the KITTI {form:?} form{hint}"),
+            )
+        })
+    }
+}
+
+impl Calib {
+    /// Parses KITTI calibration text of any of the three forms (`CalibForm`), told apart by
+    /// its keys: one `KEY: n n n ...` line per matrix, row-major.
+    pub fn parse(text: &str) -> Result<Calib> {
+        Ok(Calib::parse_form(text)?.0)
+    }
+
+    /// Parses a raw drive's two files (`calib_cam_to_cam.txt`, `calib_velo_to_cam.txt`).
+    pub fn parse_raw(cam_to_cam: &str, velo_to_cam: &str) -> Result<Calib> {
+        Calib::parse(&format!("{cam_to_cam}\n{velo_to_cam}"))
+    }
+
+    /// `parse`, also saying which form the text was. The form is told by the keys only it
+    /// has; each form also takes the others' spellings of a matrix, so the form decides only
+    /// what a missing key is called.
+    pub fn parse_form(text: &str) -> Result<(Calib, CalibForm)> {
+        let f = Found::read(text)?;
+        let has = |keys: &[&str]| keys.iter().any(|k| f.get(k).is_some());
+        let form = if has(&["P_rect_02", "R_rect_00", "R", "T"]) {
+            CalibForm::Raw
+        } else if has(&["R_rect", "Tr_velo_cam"]) {
+            CalibForm::Tracking
+        } else if has(&["P2", "R0_rect", "Tr_velo_to_cam"]) {
+            CalibForm::Object
+        } else {
+            return Err(Error::invalid(
+                "calib",
+                "names none of the KITTI calibration forms: need P2, R0_rect, Tr_velo_to_cam \
+                 (object), P2, R_rect, Tr_velo_cam (tracking) or P_rect_02, R_rect_00 \
+                 (raw calib_cam_to_cam.txt) with R, T (calib_velo_to_cam.txt)",
+            ));
         };
-        let p2 = take(0)?;
-        let r0 = take(1)?;
-        let tr = take(2)?;
-        Calib::from_matrices(
-            Matrix3x4::from_row_slice(&p2),
-            Matrix3::from_row_slice(&r0),
+        let (proj, rect, tr): (&[&str], &[&str], &[&str]) = match form {
+            CalibForm::Object => (
+                &["P2", "P_rect_02"],
+                &["R0_rect", "R_rect", "R_rect_00"],
+                &["Tr_velo_to_cam", "Tr_velo_cam"],
+            ),
+            CalibForm::Tracking => (
+                &["P2", "P_rect_02"],
+                &["R_rect", "R0_rect", "R_rect_00"],
+                &["Tr_velo_cam", "Tr_velo_to_cam"],
+            ),
+            CalibForm::Raw => (
+                &["P_rect_02", "P2"],
+                &["R_rect_00", "R0_rect", "R_rect"],
+                &["Tr_velo_to_cam", "Tr_velo_cam"],
+            ),
+        };
+        let p2 = f.one_of(proj, form)?;
+        let r0 = f.one_of(rect, form)?;
+        let tr = match (form, tr.iter().find_map(|k| f.get(k))) {
+            (_, Some(tr)) => tr.to_vec(),
+            (CalibForm::Raw, None) => {
+                let (r, t) = (f.one_of(&["R"], form)?, f.one_of(&["T"], form)?);
+                // [R | T], row by row.
+                (0..3)
+                    .flat_map(|i| [r[3 * i], r[3 * i + 1], r[3 * i + 2], t[i]])
+                    .collect()
+            }
+            (_, None) => f.one_of(tr, form)?.to_vec(),
+        };
+        let calib = Calib::from_matrices(
+            Matrix3x4::from_row_slice(p2),
+            Matrix3::from_row_slice(r0),
             Matrix3x4::from_row_slice(&tr),
-        )
+        )?;
+        Ok((calib, form))
     }
 
     /// Builds from matrices (the JSON API sends them directly); checks that none is singular.
@@ -253,6 +359,48 @@ Tr_imu_to_velo: 9.999976000000e-01 7.553071000000e-04 -2.035826000000e-03 -8.086
         assert!(e.to_string().contains("principal point"), "{e}");
     }
 
+    /// The same camera in the three layouts gives the same matrices. The tracking file is
+    /// written as the devkit documents it (`R_rect` and `Tr_velo_cam` without a colon), the raw
+    /// pair as `calib_cam_to_cam.txt` (text lines, other cameras) + `calib_velo_to_cam.txt`.
+    #[test]
+    fn object_tracking_and_raw_forms_agree() {
+        let line = |key: &str| {
+            KITTI_000008
+                .lines()
+                .find_map(|l| l.strip_prefix(&format!("{key}: ")))
+                .unwrap()
+                .to_string()
+        };
+        let (p2, r0, tr) = (line("P2"), line("R0_rect"), line("Tr_velo_to_cam"));
+        let (object, form) = Calib::parse_form(KITTI_000008).unwrap();
+        assert_eq!(form, CalibForm::Object);
+        let tracking = format!(
+            "P0: {p2}\nP1: {p2}\nP2: {p2}\nP3: {p2}\nR_rect {r0}\nTr_velo_cam {tr}\nTr_imu_velo {tr}\n"
+        );
+        let (t, form) = Calib::parse_form(&tracking).unwrap();
+        assert_eq!(form, CalibForm::Tracking);
+        assert_eq!(t, object);
+        let trv: Vec<&str> = tr.split_whitespace().collect();
+        let r: Vec<&str> = [0, 1, 2, 4, 5, 6, 8, 9, 10]
+            .iter()
+            .map(|&i| trv[i])
+            .collect();
+        let tt: Vec<&str> = [3, 7, 11].iter().map(|&i| trv[i]).collect();
+        let cam_to_cam = format!(
+            "calib_time: 09-Jan-2012 13:57:47\ncorner_dist: 9.950000e-02\nS_00: 1.392000e+03 5.120000e+02\n\
+             R_rect_00: {r0}\nP_rect_00: {p2}\nR_rect_02: 1 0 0 0 1 0 0 0 1\nP_rect_02: {p2}\n"
+        );
+        let velo_to_cam = format!(
+            "calib_time: 15-Mar-2012 11:37:16\nR: {}\nT: {}\ndelta_f: 0 0\n",
+            r.join(" "),
+            tt.join(" ")
+        );
+        let (raw, form) = Calib::parse_form(&format!("{cam_to_cam}\n{velo_to_cam}")).unwrap();
+        assert_eq!(form, CalibForm::Raw);
+        assert!((raw.velo_to_image - object.velo_to_image).abs().max() < 1e-9);
+        assert_eq!(Calib::parse_raw(&cam_to_cam, &velo_to_cam).unwrap(), raw);
+    }
+
     #[test]
     fn errors_name_the_key() {
         let no_p2: String = KITTI_000008
@@ -262,7 +410,20 @@ Tr_imu_to_velo: 9.999976000000e-01 7.553071000000e-04 -2.035826000000e-03 -8.086
             .join("\n");
         assert_eq!(
             Calib::parse(&no_p2).unwrap_err().to_string(),
-            "calib.P2: missing key P2 (need P2, R0_rect, Tr_velo_to_cam)"
+            "calib.P2: missing key P2 (or P_rect_02) for the KITTI Object form"
+        );
+        let e = Calib::parse("calib_time: 09-Jan-2012\nK_00: 1 0 0 0 1 0 0 0 1\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("calib: names none of the KITTI"), "{e}");
+        let no_r0: String = KITTI_000008
+            .lines()
+            .filter(|l| !l.starts_with("R0_rect"))
+            .collect::<Vec<_>>()
+            .join("\n");
+        assert_eq!(
+            Calib::parse(&no_r0).unwrap_err().to_string(),
+            "calib.R0_rect: missing key R0_rect (or R_rect, R_rect_00) for the KITTI Object form"
         );
         let bad = KITTI_000008.replace("R0_rect: 9.999239000000e-01", "R0_rect: abc");
         let e = Calib::parse(&bad).unwrap_err().to_string();
@@ -280,6 +441,20 @@ Tr_imu_to_velo: 9.999976000000e-01 7.553071000000e-04 -2.035826000000e-03 -8.086
         let e = Calib::parse(&zero).unwrap_err().to_string();
         assert_eq!(e, "calib.P2: singular projection matrix");
         assert!(Calib::parse("").is_err());
+        let raw_without_velo = "P_rect_02: 721.5 0 609.6 44.9 0 721.5 172.9 0.2 0 0 1 0.003\n\
+                                R_rect_00: 1 0 0 0 1 0 0 0 1\n";
+        let tracking_without_tr = "P2: 721.5 0 609.6 44.9 0 721.5 172.9 0.2 0 0 1 0.003\n\
+                                   R_rect 1 0 0 0 1 0 0 0 1\n";
+        let e = Calib::parse(tracking_without_tr).unwrap_err().to_string();
+        assert!(
+            e.starts_with("calib.Tr_velo_cam: missing key Tr_velo_cam"),
+            "{e}"
+        );
+        let e = Calib::parse(raw_without_velo).unwrap_err().to_string();
+        assert!(
+            e.starts_with("calib.R: missing key R for the KITTI Raw form"),
+            "{e}"
+        );
         assert!(Calib::parse(&KITTI_000008.replace("2.745884000000e-03", "nan")).is_err());
     }
 }

@@ -7,7 +7,7 @@ mod drive;
 mod image_io;
 mod labels;
 
-pub use calib::Calib;
+pub use calib::{Calib, CalibForm};
 pub use cloud::PointCloud;
 pub use drive::{discover, find_frame, Drive, FrameFiles, Layout};
 pub use image_io::{decode_image, image_header};

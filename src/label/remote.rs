@@ -301,6 +301,7 @@ async fn read_request(job: &Job, opts: &Options) -> Result<proto::DetectRequest>
             points: read_bytes(&job.frame.points)?,
             image: read_bytes(&job.frame.image)?,
             calib: job.frame.calib_text()?,
+            calib_velo: String::new(),
             options: Some(opts),
         })
     })

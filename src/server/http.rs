@@ -48,6 +48,14 @@ pub(crate) struct Bundle {
     pub(crate) opts: Options,
 }
 
+/// A raw drive's two calibration files are one text, `calib_cam_to_cam.txt` first.
+pub(crate) fn join_calib(calib: String, calib_velo: Option<String>) -> String {
+    match calib_velo {
+        Some(velo) if !velo.is_empty() => format!("{calib}\n{velo}"),
+        _ => calib,
+    }
+}
+
 /// JSON body: binary fields base64; calibration as KITTI text or as matrices.
 #[derive(serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -55,6 +63,9 @@ struct JsonBody {
     points: String,
     image: String,
     calib: CalibJson,
+    /// A raw drive's `calib_velo_to_cam.txt` (with `calib_cam_to_cam.txt` as `calib`).
+    #[serde(default)]
+    calib_velo: Option<String>,
     #[serde(default)]
     options: Option<Options>,
 }
@@ -141,7 +152,8 @@ pub(crate) async fn bundle(req: Request, max_body: usize) -> Result<Bundle, ApiE
         let mut mp = Multipart::from_request(req, &())
             .await
             .map_err(|e| ApiError::bad("body", format!("bad multipart body: {e}")))?;
-        let (mut points, mut image, mut calib, mut opts) = (None, None, None, None);
+        let (mut points, mut image, mut calib, mut calib_velo, mut opts) =
+            (None, None, None, None, None);
         while let Some(field) = mp.next_field().await.map_err(multipart_error)? {
             let name = field.name().unwrap_or("").to_string();
             let data = field.bytes().await.map_err(multipart_error)?;
@@ -149,11 +161,12 @@ pub(crate) async fn bundle(req: Request, max_body: usize) -> Result<Bundle, ApiE
                 "points" => points.replace(data).is_some(),
                 "image" => image.replace(data).is_some(),
                 "calib" => calib.replace(data).is_some(),
+                "calib_velo" => calib_velo.replace(data).is_some(),
                 "options" => opts.replace(data).is_some(),
                 other => {
                     return Err(ApiError::bad(
                         other.to_string(),
-                        "unknown part (expected points, image, calib, options)",
+                        "unknown part (expected points, image, calib, calib_velo, options)",
                     ))
                 }
             };
@@ -164,14 +177,16 @@ pub(crate) async fn bundle(req: Request, max_body: usize) -> Result<Bundle, ApiE
         let need = |v: Option<bytes::Bytes>, name: &str| {
             v.ok_or_else(|| ApiError::bad(name, "missing part"))
         };
-        let calib = need(calib, "calib")?;
-        let calib = String::from_utf8(calib.to_vec())
-            .map_err(|_| ApiError::bad("calib", "not UTF-8 text"))?;
+        let text = |v: bytes::Bytes, name: &str| {
+            String::from_utf8(v.to_vec()).map_err(|_| ApiError::bad(name, "not UTF-8 text"))
+        };
+        let calib = text(need(calib, "calib")?, "calib")?;
+        let calib_velo = calib_velo.map(|v| text(v, "calib_velo")).transpose()?;
         Ok(Bundle {
             input: FrameInput {
                 points: need(points, "points")?,
                 image: need(image, "image")?,
-                calib,
+                calib: join_calib(calib, calib_velo),
             },
             opts: opts
                 .map(|o| parse_options(&o))
@@ -218,13 +233,13 @@ pub(crate) async fn bundle(req: Request, max_body: usize) -> Result<Bundle, ApiE
             input: FrameInput {
                 points: b64("points", &j.points)?,
                 image: b64("image", &j.image)?,
-                calib,
+                calib: join_calib(calib, j.calib_velo),
             },
             opts: j.options.unwrap_or_default(),
         })
     } else {
         Err(ApiError::UnsupportedMediaType(format!(
-            "content type {ct:?}: send multipart/form-data (parts points, image, calib, options) or application/json"
+            "content type {ct:?}: send multipart/form-data (parts points, image, calib, calib_velo, options) or application/json"
         )))
     }
 }

@@ -1,0 +1,357 @@
+//! Drives as fleets record them: the real KITTI raw drive in `../shared/data/kitti-raw` (its
+//! own calibration pair), a tracking sequence laid out from object frames, labelling a whole
+//! drive with the real binary (kill -9 and resume, shards across two drives, renders), and the
+//! raw calibration pair over HTTP and gRPC against a real server.
+
+mod common;
+#[path = "common/server.rs"]
+mod srv;
+
+use ryolo::api::{Class, DetectResult, Mode, Options, Source};
+use ryolo::frame::{discover, find_frame, Layout, Limits};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+const DRIVE: &str = "2011_09_26_drive_sfnd_sync";
+
+/// `../shared/data/kitti-raw/2011_09_26`, beside the object frames.
+fn raw_date(a: &common::Assets) -> Option<PathBuf> {
+    let d = a.kitti.parent()?.join("kitti-raw/2011_09_26");
+    if d.is_dir() {
+        Some(d)
+    } else {
+        common::missing(&format!("{} missing", d.display()));
+        None
+    }
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("ryolo-drives-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn bin(a: &common::Assets) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_ryolo"));
+    c.env("RYOLO_MODEL", &a.model)
+        .env("ORT_DYLIB_PATH", &a.ort_lib)
+        .env_remove("JOB_COMPLETION_INDEX")
+        .env_remove("RYOLO_SHARDS");
+    c
+}
+
+fn count(dir: &Path, ext: &str) -> usize {
+    std::fs::read_dir(dir)
+        .map(|d| {
+            d.flatten()
+                .filter(|e| e.path().extension().is_some_and(|x| x == ext))
+                .count()
+        })
+        .unwrap_or(0)
+}
+
+fn in_view_share(r: &DetectResult) -> f32 {
+    r.segmentation.points_in_view as f32 / r.segmentation.points as f32
+}
+
+#[test]
+fn raw_drive_projects_and_finds_road_users() {
+    let Some(a) = common::assets() else { return };
+    let Some(date) = raw_date(&a) else { return };
+    let drives = discover(&date).unwrap();
+    assert_eq!(drives.len(), 1);
+    let d = &drives[0];
+    assert_eq!((d.name.as_str(), d.layout), (DRIVE, Layout::RawDate));
+    let names: Vec<String> = (0..20).map(|k| format!("{k:010}")).collect();
+    assert_eq!(
+        d.frames.iter().map(|f| f.name.clone()).collect::<Vec<_>>(),
+        names,
+        "recording order"
+    );
+    // The drive folder alone finds the calibration in its parent.
+    let alone = discover(&date.join(DRIVE)).unwrap();
+    assert_eq!(alone[0].frames, d.frames);
+    assert_eq!(alone[0].layout, Layout::RawDrive);
+
+    let mut p = a.pipeline();
+    let opts = Options::default();
+    // The object frames' share of points in the camera's view, with their own calibrations:
+    // the raw calibration must put about as many of a scan's points into the image.
+    let mut object = Vec::new();
+    for id in ryolo::frame::kitti_frame_ids(&a.kitti).unwrap() {
+        let f = a.paths(&id).load(&Limits::default()).unwrap();
+        object.push(in_view_share(&p.run(&f, &opts).unwrap().result));
+    }
+    let lo = object.iter().copied().fold(f32::INFINITY, f32::min);
+    let hi = object.iter().copied().fold(0.0, f32::max);
+    let mut with_road_users = 0;
+    for f in &d.frames {
+        let frame = f.load(&Limits::default()).unwrap();
+        let r = p.run(&frame, &opts).unwrap().result;
+        let share = in_view_share(&r);
+        assert!(
+            share >= 0.8 * lo && share <= 1.25 * hi,
+            "{}: {share:.3} of the points in view; object frames {lo:.3}..{hi:.3}",
+            f.name
+        );
+        let fused_road_user = r
+            .objects
+            .iter()
+            .any(|o| matches!(o.class_id, Class::Car | Class::Truck) && o.source == Source::Fused);
+        with_road_users += fused_road_user as usize;
+    }
+    assert!(
+        with_road_users >= 10,
+        "a fused car or truck on {with_road_users} of 20 frames"
+    );
+}
+
+/// A tracking sequence (`velodyne/0000/`, `image_02/0000/`, `calib/0000.txt` with `R_rect` and
+/// `Tr_velo_cam` without colons, as the devkit writes them) made of an object frame gives
+/// that frame's result.
+#[test]
+fn tracking_sequence_gives_the_object_frames_result() {
+    let Some(a) = common::assets() else { return };
+    let root = tmp("tracking");
+    let src = a.paths("000008");
+    for d in ["velodyne/0000", "image_02/0000", "calib"] {
+        std::fs::create_dir_all(root.join(d)).unwrap();
+    }
+    for k in ["000000", "000001"] {
+        std::os::unix::fs::symlink(&src.velodyne, root.join(format!("velodyne/0000/{k}.bin")))
+            .unwrap();
+        std::os::unix::fs::symlink(&src.image, root.join(format!("image_02/0000/{k}.png")))
+            .unwrap();
+    }
+    let object = std::fs::read_to_string(&src.calib).unwrap();
+    let tracking: String = object
+        .lines()
+        .map(|l| {
+            if let Some(v) = l.strip_prefix("R0_rect: ") {
+                format!("R_rect {v}\n")
+            } else if let Some(v) = l.strip_prefix("Tr_velo_to_cam: ") {
+                format!("Tr_velo_cam {v}\n")
+            } else if let Some(v) = l.strip_prefix("Tr_imu_to_velo: ") {
+                format!("Tr_imu_velo {v}\n")
+            } else {
+                format!("{l}\n")
+            }
+        })
+        .collect();
+    assert!(!tracking.contains("R_rect:") && tracking.contains("R_rect "));
+    std::fs::write(root.join("calib/0000.txt"), tracking).unwrap();
+
+    let drives = discover(&root).unwrap();
+    assert_eq!(drives.len(), 1);
+    assert_eq!(
+        (drives[0].name.as_str(), drives[0].layout),
+        ("0000", Layout::Tracking)
+    );
+    let (_, files) = find_frame(&drives, "0000/000001").unwrap();
+    let mut p = a.pipeline();
+    let opts = Options {
+        mode: Mode::Ryolo,
+        point_labels: true,
+        ..Options::default()
+    };
+    let got = p
+        .run(&files.load(&Limits::default()).unwrap(), &opts)
+        .unwrap();
+    let want = p
+        .run(&src.load(&Limits::default()).unwrap(), &opts)
+        .unwrap();
+    assert_eq!(got.result.objects, want.result.objects);
+    assert_eq!(got.labels, want.labels);
+    assert!(find_frame(&drives, "000002").is_err());
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+#[test]
+fn labels_a_raw_drive_resumes_after_kill_and_renders() {
+    let Some(a) = common::assets() else { return };
+    let Some(date) = raw_date(&a) else { return };
+    let out = tmp("label");
+    let drive_out = out.join(DRIVE);
+    let label = |extra: &[&str]| {
+        let mut c = bin(&a);
+        c.args(["label", "--quiet", "--render-every", "5"])
+            .args(extra)
+            .arg("--input")
+            .arg(&date)
+            .arg("--out")
+            .arg(&out);
+        c
+    };
+    let mut child = label(&["--workers", "1"])
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while count(&drive_out.join("json"), "json") < 3 && t0.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let partial = count(&drive_out.join("json"), "json");
+    assert!(
+        (3..20).contains(&partial),
+        "{partial} finished before the kill"
+    );
+
+    let o = label(&[]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(s["skipped"].as_u64(), Some(partial as u64), "{s}");
+    assert_eq!(s["labelled"].as_u64(), Some(20 - partial as u64), "{s}");
+    let part = &s["drives"][DRIVE];
+    assert_eq!(part["frames"], 20, "{s}");
+    assert!(part["objects"]["car"].as_u64().unwrap_or(0) > 0, "{s}");
+    // Each frame once, under its own name, with all three outputs.
+    for k in 0..20 {
+        let name = format!("{k:010}");
+        for (dir, ext) in [("json", "json"), ("label_2", "txt"), ("labels", "label")] {
+            assert!(
+                drive_out.join(dir).join(format!("{name}.{ext}")).is_file(),
+                "{dir}/{name}.{ext}"
+            );
+        }
+    }
+    assert_eq!(count(&drive_out.join("json"), "json"), 20);
+    let labels = std::fs::read(drive_out.join("labels/0000000007.label")).unwrap();
+    let scan = std::fs::metadata(date.join(DRIVE).join("velodyne_points/data/0000000007.bin"))
+        .unwrap()
+        .len();
+    assert_eq!(labels.len() as u64, scan / 16, "one label per point");
+    // Every 5th frame rendered (frames 0, 5, 10, 15), whichever run labelled it.
+    let renders: Vec<String> = (0..20)
+        .filter(|k| drive_out.join(format!("render/{k:010}.png")).is_file())
+        .map(|k| format!("{k:010}"))
+        .collect();
+    assert_eq!(
+        renders,
+        ["0000000000", "0000000005", "0000000010", "0000000015"]
+    );
+    assert_eq!(count(&drive_out.join("render"), "png"), 4);
+    let png = image::open(drive_out.join("render/0000000015.png")).unwrap();
+    assert_eq!(png.width(), 1242, "the camera view's width");
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+/// Two drives (the shared one and a copy under another name) labelled as two shards into one
+/// folder: the shards tile the sorted (drive, frame) list, so each takes one whole drive here.
+#[test]
+fn shards_tile_frames_across_drives() {
+    let Some(a) = common::assets() else { return };
+    let Some(date) = raw_date(&a) else { return };
+    let two = tmp("two-drives");
+    for f in ["calib_cam_to_cam.txt", "calib_velo_to_cam.txt"] {
+        std::fs::copy(date.join(f), two.join(f)).unwrap();
+    }
+    for name in ["2011_09_26_drive_a_sync", "2011_09_26_drive_b_sync"] {
+        for sub in ["image_02", "velodyne_points"] {
+            std::fs::create_dir_all(two.join(name).join(sub)).unwrap();
+            std::os::unix::fs::symlink(
+                date.join(DRIVE).join(sub).join("data"),
+                two.join(name).join(sub).join("data"),
+            )
+            .unwrap();
+        }
+    }
+    let out = tmp("two-drives-out");
+    let mut labelled = 0;
+    for (shard, drive) in [
+        ("0/2", "2011_09_26_drive_a_sync"),
+        ("1/2", "2011_09_26_drive_b_sync"),
+    ] {
+        let o = bin(&a)
+            .args(["label", "--quiet", "--shard", shard, "--input"])
+            .arg(&two)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let drives = s["drives"].as_object().unwrap();
+        assert_eq!(drives.keys().collect::<Vec<_>>(), vec![drive], "{s}");
+        assert_eq!(drives[drive]["labelled"], 20, "{s}");
+        labelled += s["labelled"].as_u64().unwrap();
+    }
+    assert_eq!(labelled, 40);
+    for drive in ["2011_09_26_drive_a_sync", "2011_09_26_drive_b_sync"] {
+        assert_eq!(count(&out.join(drive).join("json"), "json"), 20, "{drive}");
+    }
+    assert!(out.join("summary-0-of-2.json").is_file() && out.join("summary-1-of-2.json").is_file());
+    for d in [two, out] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
+
+/// The raw pair over the wire: `calib` + `calib_velo` (multipart parts, JSON fields, proto
+/// fields) on a raw frame; `calib_cam_to_cam.txt` alone is refused naming the missing key.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn raw_calibration_pair_over_http_and_grpc() {
+    let Some(a) = common::assets() else { return };
+    let Some(date) = raw_date(&a) else { return };
+    let server = srv::start(&a, 1, 4, 32 << 20).await;
+    let url = format!("{}/v1/detect", server.http);
+    let frame = date.join(DRIVE);
+    let points = std::fs::read(frame.join("velodyne_points/data/0000000007.bin")).unwrap();
+    let image = std::fs::read(frame.join("image_02/data/0000000007.png")).unwrap();
+    let cam = std::fs::read_to_string(date.join("calib_cam_to_cam.txt")).unwrap();
+    let velo = std::fs::read_to_string(date.join("calib_velo_to_cam.txt")).unwrap();
+    use reqwest::multipart::{Form, Part};
+    let form = |with_velo: bool| {
+        let f = Form::new()
+            .part("points", Part::bytes(points.clone()))
+            .part("image", Part::bytes(image.clone()))
+            .part("calib", Part::text(cam.clone()));
+        if with_velo {
+            f.part("calib_velo", Part::text(velo.clone()))
+        } else {
+            f
+        }
+    };
+    let c = reqwest::Client::new();
+    let r = c.post(&url).multipart(form(true)).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let body: DetectResult = r.json().await.unwrap();
+    assert!(
+        body.objects.iter().any(|o| o.source == Source::Fused),
+        "{body:?}"
+    );
+
+    let r = c.post(&url).multipart(form(false)).send().await.unwrap();
+    assert_eq!(r.status(), 400);
+    let e: serde_json::Value = r.json().await.unwrap();
+    assert_eq!(e["error"]["field"], "calib.R", "{e}");
+
+    use base64::Engine;
+    let b64 = |v: &[u8]| base64::engine::general_purpose::STANDARD.encode(v);
+    let j = serde_json::json!({"points": b64(&points), "image": b64(&image), "calib": cam, "calib_velo": velo});
+    let r = c.post(&url).json(&j).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let json_body: DetectResult = r.json().await.unwrap();
+    assert_eq!(json_body.objects, body.objects);
+
+    let mut grpc = ryolo::proto::ryolo_client::RyoloClient::connect(server.grpc.clone())
+        .await
+        .unwrap()
+        .max_decoding_message_size(64 << 20);
+    let resp = grpc
+        .detect(ryolo::proto::DetectRequest {
+            frame_id: "7".into(),
+            points: points.clone(),
+            image: image.clone(),
+            calib: cam.clone(),
+            calib_velo: velo.clone(),
+            options: None,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(resp.objects.len(), body.objects.len());
+    server.stop().await;
+}

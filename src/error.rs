@@ -22,6 +22,9 @@ pub enum Error {
         message: String,
         limit: u64,
     },
+    /// The caller's deadline passed while the pipeline ran: it stopped at `stage`.
+    #[error("the deadline passed during {stage}")]
+    Deadline { stage: &'static str },
     /// The detector or its runtime failed (a server-side fault, not the client's).
     #[error("detector: {message}")]
     Detector {

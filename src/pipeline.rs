@@ -43,6 +43,23 @@ fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
+/// When a run must stop: the caller's deadline, checked between the stages and before each
+/// detector run (every stage's cost is bounded by `Limits`, so none runs long past it).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Deadline(pub Option<Instant>);
+
+impl Deadline {
+    pub const NONE: Deadline = Deadline(None);
+
+    /// `Error::Deadline` naming `stage` once the deadline has passed.
+    pub fn check(&self, stage: &'static str) -> Result<()> {
+        match self.0 {
+            Some(d) if Instant::now() >= d => Err(Error::Deadline { stage }),
+            _ => Ok(()),
+        }
+    }
+}
+
 /// Runs `f`, adding its milliseconds to `slot`.
 fn timed<T>(slot: &mut f64, f: impl FnOnce() -> T) -> T {
     let t = Instant::now();
@@ -84,9 +101,16 @@ impl Pipeline {
         Ok((frame, ms(t)))
     }
 
-    /// Runs on a decoded frame and books `decode_ms` into the result's timings.
-    pub fn run_decoded(&mut self, frame: &Frame, decode_ms: f64, opts: &Options) -> Result<Output> {
-        let mut out = self.run(frame, opts)?;
+    /// Runs on a decoded frame until `deadline` and books `decode_ms` into the result's
+    /// timings.
+    pub fn run_decoded(
+        &mut self,
+        frame: &Frame,
+        decode_ms: f64,
+        opts: &Options,
+        deadline: Deadline,
+    ) -> Result<Output> {
+        let mut out = self.run_until(frame, opts, deadline)?;
         out.result.timings_ms.decode = decode_ms;
         out.result.timings_ms.total += decode_ms;
         Ok(out)
@@ -101,20 +125,34 @@ impl Pipeline {
         opts: &Options,
     ) -> Result<Output> {
         let (frame, decode_ms) = self.decode(points, image, calib)?;
-        self.run_decoded(&frame, decode_ms, opts)
+        self.run_decoded(&frame, decode_ms, opts, Deadline::NONE)
     }
 
     /// Segmentation, ROIs, regions, detection, fusion.
     pub fn run(&mut self, frame: &Frame, opts: &Options) -> Result<Output> {
+        self.run_until(frame, opts, Deadline::NONE)
+    }
+
+    /// `run`, stopping with `Error::Deadline` once `deadline` passes.
+    pub fn run_until(
+        &mut self,
+        frame: &Frame,
+        opts: &Options,
+        deadline: Deadline,
+    ) -> Result<Output> {
         opts.validate()?;
+        self.config.limits.check_options(opts)?;
         frame.check()?;
         let t_all = Instant::now();
         let (w, h) = frame.image.dimensions();
         let mut t = Timings::default();
         let seg = self.segment(frame, &mut t);
+        deadline.check("segmentation")?;
         let rois = timed(&mut t.rois, || rois(&seg));
         let regions = timed(&mut t.regions, || self.plan(&seg, opts, w, h));
-        let detections = self.detect(frame, &regions, opts, &mut t)?;
+        deadline.check("regions")?;
+        let detections = self.detect(frame, &regions, opts, deadline, &mut t)?;
+        deadline.check("detection")?;
         let fused = timed(&mut t.fusion, || {
             let input = FuseInput {
                 detections: &detections,
@@ -155,7 +193,8 @@ impl Pipeline {
     fn segment(&self, frame: &Frame, t: &mut Timings) -> Segmentation {
         let (w, h) = frame.image.dimensions();
         let p = &self.config.segment;
-        let seg = segment::segment(&frame.points.points, &frame.calib, w, h, p);
+        let mut seg = segment::segment(&frame.points.points, &frame.calib, w, h, p);
+        seg.keep_nearest(self.config.limits.max_clusters);
         t.fov = seg.times.fov;
         t.rings = seg.times.rings;
         t.ground = seg.times.ground;
@@ -164,14 +203,27 @@ impl Pipeline {
         seg
     }
 
-    /// Where the detector looks in `mode`.
+    /// Where the detector looks in `mode`, within `limits.max_detector_pixels`.
     fn plan(&self, seg: &Segmentation, opts: &Options, w: u32, h: u32) -> Vec<PlannedRegion> {
+        let stride = self.detector.stride() as u32;
+        let regions = self.plan_uncapped(seg, opts, w, h);
+        crate::roi::fit(regions, self.config.limits.max_detector_pixels, stride)
+    }
+
+    fn plan_uncapped(
+        &self,
+        seg: &Segmentation,
+        opts: &Options,
+        w: u32,
+        h: u32,
+    ) -> Vec<PlannedRegion> {
         match opts.mode {
             Mode::Ryolo => {
                 let sp = &self.config.segment;
                 let inputs: Vec<RoiInput> = seg
                     .clusters
                     .iter()
+                    .take(self.config.limits.max_rois)
                     .map(|c| RoiInput {
                         ctx: with_margin(&c.image_box, &self.config.roi, w, h),
                         height: c.image_box.height(),
@@ -192,12 +244,15 @@ impl Pipeline {
         frame: &Frame,
         regions: &[PlannedRegion],
         opts: &Options,
+        deadline: Deadline,
         t: &mut Timings,
     ) -> Result<Vec<RawDetection>> {
         let (w, h) = frame.image.dimensions();
         let rp = &self.config.regions;
+        let limits = &self.config.limits;
         let mut raw: Vec<RawDetection> = Vec::new();
         for r in regions {
+            deadline.check("detection")?;
             timed(&mut t.preprocess, || self.pre.fill(&frame.image, &r.crop()));
             let found = timed(&mut t.inference, || {
                 self.detector
@@ -215,8 +270,14 @@ impl Pipeline {
             });
         }
         let kept = timed(&mut t.postprocess, || {
+            if raw.len() > limits.max_candidates {
+                let k = limits.max_candidates;
+                raw.select_nth_unstable_by(k, |a, b| b.score.total_cmp(&a.score));
+                raw.truncate(k);
+            }
             let mut kept = nms(raw, opts.nms_threshold);
             kept.retain(|d| d.bbox.is_proper());
+            kept.truncate(limits.max_detections);
             kept
         });
         t.detection = t.preprocess + t.inference + t.postprocess;

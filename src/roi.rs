@@ -119,6 +119,18 @@ impl PlannedRegion {
             || (self.y1 < height && b.y2 >= c.y2 - tol)
     }
 
+    /// The same crop at `factor` times its scale.
+    pub fn rescaled(&self, factor: f32, stride: u32) -> PlannedRegion {
+        PlannedRegion::new(
+            self.x0,
+            self.y0,
+            self.x1,
+            self.y1,
+            self.scale * factor,
+            stride,
+        )
+    }
+
     /// What the preprocessor cuts out of the image for this region.
     pub fn crop(&self) -> Crop {
         Crop {
@@ -255,6 +267,25 @@ impl RegionParams {
             it.scale,
             self.stride,
         )
+    }
+}
+
+/// `regions` scaled down alike until their tensors hold at most `max_pixels` together (a
+/// huge image, or regions over a huge image, cost no more than that); unchanged when they fit.
+pub fn fit(regions: Vec<PlannedRegion>, max_pixels: u64, stride: u32) -> Vec<PlannedRegion> {
+    let total = |r: &[PlannedRegion]| r.iter().map(|g| g.pixels() as u64).sum::<u64>();
+    let t = total(&regions);
+    if t <= max_pixels {
+        return regions;
+    }
+    let mut f = (max_pixels as f64 / t as f64).sqrt() as f32;
+    loop {
+        let scaled: Vec<PlannedRegion> = regions.iter().map(|r| r.rescaled(f, stride)).collect();
+        // Tensors round up to the stride: shrink a little more until they fit (or cannot).
+        if total(&scaled) <= max_pixels || f < 1e-3 {
+            return scaled;
+        }
+        f *= 0.95;
     }
 }
 
@@ -457,6 +488,25 @@ mod tests {
         // Never below one level: with only road users over budget, they all stay.
         let r = plan_at(0.01);
         assert!(covers(&r, 500.0, 700.0), "{r:?}");
+    }
+
+    #[test]
+    fn fit_caps_the_detector_pixels() {
+        // A 4000 x 3999 image at native scale: 4000 x 4000 tensor pixels, 8x the cap.
+        let whole = PlannedRegion::whole(4000, 3999, 32);
+        assert_eq!(whole.pixels(), 4000 * 4000);
+        let fitted = fit(vec![whole], 2_000_000, 32);
+        assert!(fitted[0].pixels() <= 2_000_000, "{:?}", fitted[0]);
+        // Shrunk by about sqrt(8), not more than the stride rounding needs.
+        assert!(fitted[0].pixels() >= 1_800_000, "{:?}", fitted[0]);
+        assert_eq!(
+            (fitted[0].x1, fitted[0].y1),
+            (4000, 3999),
+            "the whole image is seen"
+        );
+        // Within the cap, nothing changes.
+        let small = PlannedRegion::whole(1242, 375, 32);
+        assert_eq!(fit(vec![small], 2_000_000, 32), vec![small]);
     }
 
     #[test]

@@ -287,3 +287,69 @@ async fn every_bad_request_gets_its_status_and_a_named_problem() {
     assert!(cars >= 5, "{cars} cars");
     server.stop().await;
 }
+
+/// Cost bounded by the request's size, not its content: a 16-megapixel image of one grey
+/// colour at full native resolution with the lowest allowed score threshold (at threshold 0
+/// this took minutes and gigabytes) is answered within seconds, its detector input scaled down
+/// to `limits.max_detector_pixels` and its detections capped; a threshold below the limit is
+/// refused naming it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_huge_flat_image_at_the_lowest_threshold_costs_bounded_work() {
+    let Some(a) = common::assets() else { return };
+    let server = srv::start_with(srv::config(&a, 1, 4, 64 << 20)).await;
+    let url = format!("{}/v1/detect", server.http);
+    let (points, _, calib) = a.bytes("000008");
+    let grey = image::RgbImage::from_pixel(4000, 3999, image::Rgb([128, 128, 128]));
+    let mut png = Vec::new();
+    grey.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .unwrap();
+    let form = |options: &str| {
+        Form::new()
+            .part("points", Part::bytes(points.clone()))
+            .part("image", Part::bytes(png.clone()))
+            .part("calib", Part::text(calib.clone()))
+            .part("options", Part::text(options.to_string()))
+    };
+    let c = reqwest::Client::new();
+    let limits = ryolo::frame::Limits::default();
+    let t0 = std::time::Instant::now();
+    let r = c
+        .post(&url)
+        .multipart(form(r#"{"mode":"full-native","score_threshold":0.01}"#))
+        .send()
+        .await
+        .unwrap();
+    let took = t0.elapsed();
+    assert_eq!(r.status(), 200);
+    let body: ryolo::api::DetectResult = r.json().await.unwrap();
+    assert!(took < std::time::Duration::from_secs(20), "took {took:?}");
+    let pixels: u64 = body
+        .regions
+        .iter()
+        .map(|g| g.input[0] as u64 * g.input[1] as u64)
+        .sum();
+    assert!(
+        pixels <= limits.max_detector_pixels,
+        "{pixels} detector pixels"
+    );
+    assert_eq!(body.regions[0].box_2d.x2, 4000.0, "the whole image is seen");
+    assert!(body.detections.len() <= limits.max_detections);
+
+    let r = c
+        .post(&url)
+        .multipart(form(r#"{"mode":"full-native","score_threshold":0}"#))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 400);
+    let e: serde_json::Value = r.json().await.unwrap();
+    assert_eq!(e["error"]["field"], "options.score_threshold", "{e}");
+    assert!(
+        e["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("limits.min_score_threshold"),
+        "{e}"
+    );
+    server.stop().await;
+}

@@ -34,12 +34,7 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn bin(a: &common::Assets) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_ryolo"));
-    c.env("RYOLO_MODEL", &a.model)
-        .env("ORT_DYLIB_PATH", &a.ort_lib)
-        .env_remove("JOB_COMPLETION_INDEX")
-        .env_remove("RYOLO_SHARDS");
-    c
+    srv::ryolo_bin(a)
 }
 
 fn count(dir: &Path, ext: &str) -> usize {

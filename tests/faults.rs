@@ -18,6 +18,8 @@ use std::time::{Duration, Instant};
 const OK: u8 = 0;
 const PANIC: u8 = 1;
 const FAIL: u8 = 2;
+/// Each inference takes 400 ms longer.
+const SLOW: u8 = 3;
 
 /// The real detector, with a switch that makes its next inferences panic or fail.
 struct Faulty {
@@ -41,6 +43,10 @@ impl Detector for Faulty {
         match self.mode.load(Ordering::SeqCst) {
             PANIC => panic!("injected panic"),
             FAIL => Err(ryolo::Error::detector("injected failure")),
+            SLOW => {
+                std::thread::sleep(Duration::from_millis(400));
+                self.inner.infer(chw, shape, score_threshold)
+            }
             _ => self.inner.infer(chw, shape, score_threshold),
         }
     }
@@ -54,6 +60,19 @@ async fn post(c: &reqwest::Client, url: &str, a: &common::Assets) -> reqwest::Re
         .unwrap()
 }
 
+/// A server whose `workers` detectors are `Faulty`, switched by `mode`.
+async fn faulty_server(a: &common::Assets, workers: usize, mode: &Arc<AtomicU8>) -> srv::Running {
+    let mut cfg = srv::config(a, workers, 8, 32 << 20);
+    let (model, m) = (a.yolox(), mode.clone());
+    cfg.detector = Some(DetectorFactory(Arc::new(move || {
+        Ok(Box::new(Faulty {
+            inner: Yolox::load(&model)?,
+            mode: m.clone(),
+        }) as Box<dyn Detector>)
+    })));
+    srv::start_with(cfg).await
+}
+
 async fn metric(http: &str, name: &str) -> f64 {
     let m = srv::metrics_text(http).await;
     m.lines()
@@ -62,19 +81,49 @@ async fn metric(http: &str, name: &str) -> f64 {
         .unwrap_or_else(|| panic!("{name} not in /metrics"))
 }
 
+/// A deadline that passes while the job runs stops it between detector runs: 504 in about
+/// one slow inference (400 ms), not the two the frame's two regions would take, and the worker
+/// takes the next job at once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_deadline_stops_a_running_job() {
+    let Some(a) = common::assets() else { return };
+    let mode = Arc::new(AtomicU8::new(SLOW));
+    let server = faulty_server(&a, 1, &mode).await;
+    let c = reqwest::Client::new();
+    let url = format!("{}/v1/detect", server.http);
+    // 000000 gets two regions in ryolo mode (the golden snapshot), so two inferences.
+    let t0 = Instant::now();
+    let r = c
+        .post(&url)
+        .multipart(form(&a, "000000"))
+        .header("x-request-timeout-ms", "200")
+        .send()
+        .await
+        .unwrap();
+    let took = t0.elapsed();
+    assert_eq!(r.status(), 504);
+    let body = r.text().await.unwrap();
+    assert!(body.contains("the deadline passed during"), "{body}");
+    assert!(took < Duration::from_millis(750), "answered after {took:?}");
+    let m = srv::metrics_text(&server.http).await;
+    assert!(
+        m.contains("ryolo_rejections_total{reason=\"deadline_exceeded\"} 1"),
+        "{m}"
+    );
+    // The one worker is free again: a good request is answered right away.
+    mode.store(OK, Ordering::SeqCst);
+    let t0 = Instant::now();
+    let r = post(&c, &url, &a).await;
+    assert_eq!(r.status(), 200);
+    assert!(t0.elapsed() < Duration::from_secs(5));
+    server.stop().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_panicking_or_failing_detector_fails_only_its_job() {
     let Some(a) = common::assets() else { return };
     let mode = Arc::new(AtomicU8::new(OK));
-    let mut cfg = srv::config(&a, 2, 8, 32 << 20);
-    let (model, m) = (a.yolox(), mode.clone());
-    cfg.detector = Some(DetectorFactory(Arc::new(move || {
-        Ok(Box::new(Faulty {
-            inner: Yolox::load(&model)?,
-            mode: m.clone(),
-        }) as Box<dyn Detector>)
-    })));
-    let server = srv::start_with(cfg).await;
+    let server = faulty_server(&a, 2, &mode).await;
     let c = reqwest::Client::new();
     let url = format!("{}/v1/detect", server.http);
     // More panics than workers: if a panic killed its worker, the later requests would hang.
@@ -283,7 +332,13 @@ async fn sigterm_drains_every_accepted_request() {
     let n = 8;
     let mut calls = Vec::new();
     for _ in 0..n {
-        let (c, url, f) = (c.clone(), format!("{http}/v1/detect"), form(&a, "000008"));
+        // Full-native: each job takes a few times longer than the uploads, so all eight pile
+        // up even when other tests load the cores.
+        let f = form(&a, "000008").part(
+            "options",
+            reqwest::multipart::Part::text(r#"{"mode":"full-native"}"#),
+        );
+        let (c, url) = (c.clone(), format!("{http}/v1/detect"));
         calls.push(tokio::spawn(async move {
             let r = c.post(url).multipart(f).send().await?;
             let status = r.status().as_u16();

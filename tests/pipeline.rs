@@ -318,6 +318,7 @@ fn bad_inputs_get_errors_naming_the_field() {
             limits: Limits {
                 max_points: 1000,
                 max_image_pixels: 1000,
+                ..Limits::default()
             },
             ..Default::default()
         },

@@ -348,6 +348,22 @@ async fn http_detects_and_refuses_bad_input() {
         .await
         .unwrap();
     assert_eq!(info["limits"]["workers"], 1);
+    // Every bound on a request's work is published.
+    for (k, v) in [
+        ("min_score_threshold", serde_json::json!(0.01)),
+        ("max_detector_pixels", 2_000_000.into()),
+        ("max_candidates", 1000.into()),
+        ("max_detections", 300.into()),
+        ("max_clusters", 2000.into()),
+        ("max_rois", 256.into()),
+        ("max_points", 1_000_000.into()),
+    ] {
+        let got = &info["limits"][k];
+        assert!(
+            (got.as_f64().unwrap() - v.as_f64().unwrap()).abs() < 1e-6,
+            "{k}: {got}"
+        );
+    }
     let oa: serde_json::Value = c
         .get(format!("{}/openapi.json", srv.http))
         .send()

@@ -80,7 +80,8 @@ async fn report_counts_match_the_servers_metrics() {
         )
     };
     let k = kitti.display().to_string();
-    // Open loop over HTTP, well past one worker's capacity: some 200s, some fast 429s.
+    // Open loop over HTTP, well past one worker's capacity (~35 req/s on this machine): some
+    // 200s, some fast 429s.
     let (code, out, err) = run(vec![
         "--url".into(),
         http.clone(),
@@ -89,7 +90,7 @@ async fn report_counts_match_the_servers_metrics() {
         "--frames".into(),
         "3".into(),
         "--rate".into(),
-        "40".into(),
+        "60".into(),
         "--duration".into(),
         "2".into(),
         "--json".into(),
@@ -98,8 +99,8 @@ async fn report_counts_match_the_servers_metrics() {
         serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out} {err}"));
     let ok = rep["status"]["200"].as_u64().unwrap_or(0);
     let refused = rep["status"]["429"].as_u64().unwrap_or(0);
-    assert_eq!(rep["sent"].as_u64().unwrap(), 80);
-    assert_eq!(rep["completed"].as_u64().unwrap(), 80);
+    assert_eq!(rep["sent"].as_u64().unwrap(), 120);
+    assert_eq!(rep["completed"].as_u64().unwrap(), 120);
     assert!(ok >= 5 && refused >= 10, "{rep}");
     assert!(rep["latency_ms"]["p99"].as_f64().unwrap() > 0.0);
     assert!(rep["server_stages_ms"]["inference"].as_f64().unwrap() > 0.0);

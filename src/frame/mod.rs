@@ -18,13 +18,46 @@ use std::path::{Path, PathBuf};
 
 crate::params! {
     /// Explicit input limits; the server makes each one configurable.
-    #[derive(Copy, Eq)]
+    #[derive(Copy)]
     pub struct Limits {
         /// Most points in one scan (an HDL-64E scan has ~120k; 10x that is refused).
         pub max_points: usize = 1_000_000,
         /// Most pixels (width x height) in one image, checked from the header before
         /// decoding, so a decompression bomb is refused without allocating its pixels.
         pub max_image_pixels: u64 = 16_000_000,
+        /// Lowest score threshold a request may ask for: below it nearly every anchor is a
+        /// candidate (threshold 0 made one request take minutes).
+        pub min_score_threshold: f32 = 0.01,
+        /// Most detector pixels (tensor width x height, all regions together) one request
+        /// may cost: a larger full-native image, or larger regions, are scaled down to fit
+        /// (4x a KITTI frame's 1248x384).
+        pub max_detector_pixels: u64 = 2_000_000,
+        /// Most candidate detections kept for NMS (the best-scoring ones).
+        pub max_candidates: usize = 1000,
+        /// Most detections kept after NMS (the best-scoring ones).
+        pub max_detections: usize = 300,
+        /// Most clusters kept after segmentation (the nearest): more become background, so
+        /// fusion and the result stay bounded (a KITTI frame has up to ~130).
+        pub max_clusters: usize = 2000,
+        /// Most ROIs the region planner merges (the nearest clusters'; the others stay
+        /// obstacles, unseen by the detector): planning is cubic in them.
+        pub max_rois: usize = 256,
+    }
+}
+
+impl Limits {
+    /// The request options within these limits (`Options::validate` checks their ranges).
+    pub fn check_options(&self, opts: &crate::api::Options) -> Result<()> {
+        if opts.score_threshold < self.min_score_threshold {
+            return Err(Error::invalid(
+                "options.score_threshold",
+                format!(
+                    "{} is below the lowest allowed, {} (limits.min_score_threshold)",
+                    opts.score_threshold, self.min_score_threshold
+                ),
+            ));
+        }
+        Ok(())
     }
 }
 

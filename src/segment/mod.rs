@@ -277,6 +277,17 @@ pub fn segment(
 }
 
 impl Segmentation {
+    /// Keeps the `max` nearest clusters; the farther ones become background.
+    pub fn keep_nearest(&mut self, max: usize) {
+        if self.clusters.len() <= max {
+            return;
+        }
+        for c in self.clusters.split_off(max) {
+            self.background.extend(c.view_points);
+        }
+        self.stats.clusters_kept = self.clusters.len() as u32;
+    }
+
     /// The view point `i`.
     pub fn at(&self, i: ViewIdx) -> &ViewPoint {
         &self.view[i.get()]

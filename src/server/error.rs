@@ -124,6 +124,7 @@ impl From<Error> for ApiError {
             // together (calibration for another image) is 422.
             Error::Invalid { field, message } => ApiError::BadRequest { field, message },
             Error::Mismatch { field, message } => ApiError::Unprocessable { field, message },
+            e @ Error::Deadline { .. } => ApiError::DeadlineExceeded(e.to_string()),
             Error::TooLarge {
                 field,
                 message,

@@ -411,6 +411,12 @@ async fn info(
         .map(|c| c.name())
         .chain(["<other COCO names>"])
         .collect();
+    // The pipeline's limits (`limits.*` parameters) and the server's own.
+    let mut limits = serde_json::to_value(c.pipeline.limits).expect("limits serialise");
+    limits["max_body_bytes"] = c.max_body_bytes.into();
+    limits["queue"] = state.pool.queue.into();
+    limits["workers"] = state.pool.workers.into();
+    limits["default_timeout_ms"] = c.default_timeout_ms.into();
     Json(serde_json::json!({
         "version": crate::api::VERSION,
         "model": *state.pool.model.lock().unwrap(),
@@ -419,14 +425,7 @@ async fn info(
         "classes": classes,
         "point_labels": Class::ALL.iter().map(|c| serde_json::json!({"value": c.id(), "name": c.name()})).collect::<Vec<_>>(),
         "defaults": Options::default(),
-        "limits": {
-            "max_body_bytes": c.max_body_bytes,
-            "max_points": c.pipeline.limits.max_points,
-            "max_image_pixels": c.pipeline.limits.max_image_pixels,
-            "queue": state.pool.queue,
-            "workers": state.pool.workers,
-            "default_timeout_ms": c.default_timeout_ms,
-        }
+        "limits": limits,
     }))
 }
 

@@ -49,6 +49,7 @@ pub fn admit(
     limits: &crate::frame::Limits,
 ) -> Result<(), ApiError> {
     opts.validate()?;
+    limits.check_options(opts)?;
     crate::frame::Frame::precheck(&input.points, &input.image, &input.calib, limits)?;
     Ok(())
 }
@@ -237,7 +238,8 @@ fn worker(pipeline: &mut Pipeline, rx: &Mutex<Receiver<Job>>, metrics: &Metrics)
         let outcome = catch_unwind(AssertUnwindSafe(|| -> Result<Reply, ApiError> {
             // Decoded once: the render (when asked) draws the same frame.
             let (frame, decode_ms) = pipeline.decode(&input.points, &input.image, &input.calib)?;
-            let mut out = pipeline.run_decoded(&frame, decode_ms, &job.opts)?;
+            let deadline = crate::pipeline::Deadline(job.deadline);
+            let mut out = pipeline.run_decoded(&frame, decode_ms, &job.opts, deadline)?;
             out.result.timings_ms.queue = queue_ms;
             out.result.timings_ms.total += queue_ms;
             let png = match job.want {

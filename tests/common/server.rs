@@ -63,6 +63,16 @@ impl Running {
     }
 }
 
+/// The `ryolo` binary with the test's model and runtime, and no shard settings from outside.
+pub fn ryolo_bin(a: &Assets) -> std::process::Command {
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_ryolo"));
+    c.env("RYOLO_MODEL", &a.model)
+        .env("ORT_DYLIB_PATH", &a.ort_lib)
+        .env_remove("JOB_COMPLETION_INDEX")
+        .env_remove("RYOLO_SHARDS");
+    c
+}
+
 /// The multipart body of a KITTI frame, as a client uploads it.
 pub fn form(a: &Assets, id: &str) -> reqwest::multipart::Form {
     let (p, i, c) = a.bytes(id);

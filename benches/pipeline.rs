@@ -90,6 +90,7 @@ fn bench(c: &mut Criterion) {
             .map(PathBuf::from)
             .unwrap_or_else(|| root().join(".local/lib/libonnxruntime.so")),
         intra_threads: 1,
+        arena: Default::default(),
     };
     let mut pipeline = match Pipeline::load(&model, Config::default()) {
         Ok(p) => p,

@@ -13,7 +13,7 @@ while [ $# -gt 0 ]; do
     *) targets+=("$1"); shift ;;
   esac
 done
-[ ${#targets[@]} -gt 0 ] || targets=(velodyne calib labels image http_request grpc_request)
+[ ${#targets[@]} -gt 0 ] || targets=(velodyne calib labels image http_request grpc_request pipeline)
 export RUSTC_BOOTSTRAP=1
 for t in "${targets[@]}"; do
   mkdir -p "corpus-new/$t" "corpus/$t"

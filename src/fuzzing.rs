@@ -93,21 +93,165 @@ pub fn grpc_request(data: &[u8]) {
         let input = pool::FrameInput {
             points: r.points.into(),
             image: r.image.into(),
-            calib: r.calib,
+            calib: http::join_calib(r.calib, Some(r.calib_velo)),
         };
         admit(&input, &opts);
     }
+}
+
+/// A detector that returns boxes made of the fuzz input: arbitrary places, sizes, scores and
+/// classes, in the coordinates of whatever tensor it is given.
+struct StubDetector {
+    boxes: Vec<[u8; 6]>,
+}
+
+impl crate::detect::Detector for StubDetector {
+    fn name(&self) -> &str {
+        "stub"
+    }
+    fn sha256(&self) -> &str {
+        "0000000000000000000000000000000000000000000000000000000000000000"
+    }
+    fn infer(
+        &mut self,
+        chw: &[f32],
+        shape: crate::detect::TensorShape,
+        score_threshold: f32,
+    ) -> crate::Result<Vec<crate::detect::RawDetection>> {
+        assert_eq!(
+            chw.len(),
+            3 * shape.pixels(),
+            "the tensor matches its shape"
+        );
+        let (w, h) = (shape.width as f32, shape.height as f32);
+        let at = |v: u8, side: f32| v as f32 / 255.0 * side * 1.2 - side * 0.1;
+        Ok(self
+            .boxes
+            .iter()
+            .map(|b| {
+                let (x, y) = (at(b[0], w), at(b[1], h));
+                crate::detect::RawDetection {
+                    bbox: crate::api::Box2::new(x, y, x + at(b[2], w), y + at(b[3], h)),
+                    score: b[4] as f32 / 255.0,
+                    coco: crate::api::CocoClass(b[5] % 80),
+                }
+            })
+            .filter(|d| d.score >= score_threshold)
+            .collect())
+    }
+}
+
+/// The whole pipeline past the parsers: an arbitrary finite point cloud, image size, camera
+/// placement, mode and detector output through segmentation, region planning, the detector
+/// stage and fusion. Byte 0..2: image size; 2: mode and gating; 3: focal length; 4: number of
+/// stub boxes (6 bytes each, next); the rest: points (16 bytes each, non-finite ones dropped).
+pub fn pipeline(data: &[u8]) {
+    let _ = run_pipeline(data);
+}
+
+/// `pipeline`, returning the result of the inputs that make a frame.
+pub fn run_pipeline(data: &[u8]) -> Option<crate::api::DetectResult> {
+    use crate::api::{Class, Mode, Options};
+    use crate::pipeline::{Config, Pipeline};
+    if data.len() < 5 {
+        return None;
+    }
+    let (width, height) = (64 + data[0] as u32 * 8, 32 + data[1] as u32 * 4);
+    let mode = Mode::ALL[data[2] as usize % 3];
+    let focal = 100.0 + data[3] as f64 * 8.0;
+    let n_boxes = (data[4] as usize % 32).min((data.len() - 5) / 6);
+    let boxes: Vec<[u8; 6]> = data[5..5 + 6 * n_boxes]
+        .chunks_exact(6)
+        .map(|c| c.try_into().unwrap())
+        .collect();
+    let points: Vec<[f32; 4]> = data[5 + 6 * n_boxes..]
+        .chunks_exact(16)
+        .map(|c| {
+            std::array::from_fn(|k| f32::from_le_bytes(c[4 * k..4 * k + 4].try_into().unwrap()))
+        })
+        .filter(|p: &[f32; 4]| p.iter().all(|v| v.is_finite() && v.abs() < 1e6))
+        .collect();
+    if points.is_empty() {
+        return None;
+    }
+    // A camera looking along +x from the LiDAR, principal point at the image centre.
+    let p2 = nalgebra::Matrix3x4::new(
+        focal,
+        0.0,
+        width as f64 / 2.0,
+        0.0,
+        0.0,
+        focal,
+        height as f64 / 2.0,
+        0.0,
+        0.0,
+        0.0,
+        1.0,
+        0.0,
+    );
+    let tr = nalgebra::Matrix3x4::new(0.0, -1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0);
+    let calib = Calib::from_matrices(p2, nalgebra::Matrix3::identity(), tr).expect("a camera");
+    let frame = crate::frame::Frame {
+        points: PointCloud::from_points(points),
+        image: image::RgbImage::new(width, height),
+        calib,
+    };
+    let config = Config::default();
+    let limits = config.limits;
+    let mut p = Pipeline::new(Box::new(StubDetector { boxes }), config);
+    let opts = Options {
+        mode,
+        gate: Some(data[2] & 4 != 0),
+        point_labels: true,
+        ..Options::default()
+    };
+    let out = p.run(&frame, &opts).expect("a valid frame runs");
+    let r = &out.result;
+    assert_eq!(out.labels.len(), frame.points.len(), "a label per point");
+    assert_eq!(
+        r.point_labels.as_ref().map(Vec::len),
+        Some(frame.points.len())
+    );
+    assert!(r.segmentation.clusters_kept as usize <= limits.max_clusters);
+    assert!(r.detections.len() <= limits.max_detections);
+    let pixels: u64 = r
+        .regions
+        .iter()
+        .map(|g| g.input[0] as u64 * g.input[1] as u64)
+        .sum();
+    assert!(
+        pixels <= limits.max_detector_pixels,
+        "{pixels} detector pixels"
+    );
+    for g in &r.regions {
+        let b = g.box_2d;
+        assert!(b.x1 >= 0.0 && b.y1 >= 0.0 && b.x2 <= width as f32 && b.y2 <= height as f32);
+    }
+    // Every cluster is reported, in an object or as an obstacle; objects cite real clusters.
+    let mut covered = vec![false; r.rois.len()];
+    for o in &r.objects {
+        for &c in &o.clusters {
+            covered[c as usize] = true;
+        }
+        assert!(o.class_id.is_object() || o.class_id == Class::Obstacle);
+        if let Some(b) = &o.box_3d {
+            assert!(b.size.iter().chain(&b.center).all(|v| v.is_finite()));
+        }
+    }
+    assert!(covered.iter().all(|c| *c), "a cluster was dropped");
+    Some(out.result)
 }
 
 /// A fuzz target's body.
 pub type Target = fn(&[u8]);
 
 /// The targets by name, for the corpus replay.
-pub const TARGETS: [(&str, Target); 6] = [
+pub const TARGETS: [(&str, Target); 7] = [
     ("velodyne", velodyne),
     ("calib", calib),
     ("labels", labels),
     ("image", image),
     ("http_request", http_request),
     ("grpc_request", grpc_request),
+    ("pipeline", pipeline),
 ];

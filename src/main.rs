@@ -434,6 +434,10 @@ pub struct ModelArgs {
     /// Threads ONNX Runtime uses inside one inference.
     #[arg(long, env = "RYOLO_INTRA_THREADS", default_value_t = 1)]
     intra_threads: usize,
+    /// ONNX Runtime's CPU memory arena: `shrink` (kept, shrunk after every run), `off`, or
+    /// `keep` (a worker then keeps the peak memory of its largest input).
+    #[arg(long, env = "RYOLO_ORT_ARENA", default_value = "shrink")]
+    ort_arena: ryolo::detect::yolox::Arena,
     /// Override a pipeline parameter, NAME=VALUE (repeatable; `--set help` lists them).
     #[arg(long = "set", value_name = "NAME=VALUE")]
     set: Vec<String>,
@@ -455,6 +459,7 @@ impl ModelArgs {
             model: self.model.clone(),
             ort_lib: self.ort_lib.clone(),
             intra_threads: self.intra_threads,
+            arena: self.ort_arena,
         }
     }
 }

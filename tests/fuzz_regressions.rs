@@ -26,3 +26,21 @@ fn corpus_and_found_crashes_replay_without_panic() {
     }
     assert!(failures.is_empty(), "panicked on: {failures:?}");
 }
+
+/// The pipeline target's seed of a street (ground, a car at 12 m, a person at 8 m, three stub
+/// boxes) reaches every stage: clusters, regions, detections and fused objects.
+#[test]
+fn the_pipeline_seed_reaches_fusion() {
+    let seed =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/pipeline/kitti_like_ryolo.bin");
+    let r = ryolo::fuzzing::run_pipeline(&std::fs::read(seed).unwrap()).expect("a frame");
+    assert!(r.segmentation.clusters_kept >= 2, "{:?}", r.segmentation);
+    assert!(!r.regions.is_empty() && !r.detections.is_empty());
+    assert!(
+        r.objects
+            .iter()
+            .any(|o| o.source == ryolo::api::Source::Fused),
+        "{:#?}",
+        r.objects
+    );
+}

@@ -47,6 +47,7 @@ async fn report_counts_match_the_servers_metrics() {
             model,
             ort_lib: lib,
             intra_threads: 1,
+            arena: Default::default(),
         },
         pipeline: Default::default(),
         detector: None,

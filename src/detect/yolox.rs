@@ -7,7 +7,7 @@
 use super::{onnx_edit, Detector, RawDetection, TensorShape};
 use crate::api::{Box2, CocoClass};
 use crate::error::{Error, Result};
-use ort::session::{builder::GraphOptimizationLevel, Session};
+use ort::session::{builder::GraphOptimizationLevel, RunOptions, Session};
 use ort::value::TensorRef;
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
@@ -65,6 +65,33 @@ pub struct YoloxConfig {
     pub ort_lib: PathBuf,
     /// Threads ONNX Runtime uses inside one inference.
     pub intra_threads: usize,
+    /// What ONNX Runtime's CPU memory arena keeps between runs.
+    pub arena: Arena,
+}
+
+/// ONNX Runtime's CPU memory arena.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Arena {
+    /// Kept, and shrunk back after every run: one large input does not pin its peak for the
+    /// life of the worker.
+    #[default]
+    Shrink,
+    /// No arena: every run allocates from the system.
+    Off,
+    /// Kept whole: fastest reuse, but a worker keeps the peak of its largest input.
+    Keep,
+}
+
+impl std::str::FromStr for Arena {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Arena, String> {
+        match s {
+            "shrink" => Ok(Arena::Shrink),
+            "off" => Ok(Arena::Off),
+            "keep" => Ok(Arena::Keep),
+            o => Err(format!("arena {o:?}: expected shrink, off or keep")),
+        }
+    }
 }
 
 impl Default for YoloxConfig {
@@ -73,6 +100,7 @@ impl Default for YoloxConfig {
             model: default_model(),
             ort_lib: default_ort_lib(),
             intra_threads: 1,
+            arena: Arena::default(),
         }
     }
 }
@@ -81,6 +109,7 @@ pub struct Yolox {
     session: Session,
     name: String,
     sha256: String,
+    run_options: RunOptions,
 }
 
 fn sha256_hex(bytes: &[u8]) -> String {
@@ -129,6 +158,12 @@ impl Yolox {
             // Workers share the cores: a spinning thread pool would steal them from each other.
             .with_intra_op_spinning(false)
             .map_err(|e| setup(e.into()))?
+            .with_memory_pattern(cfg.arena != Arena::Off)
+            .map_err(|e| setup(e.into()))?
+            .with_execution_providers([ort::ep::CPU::default()
+                .with_arena_allocator(cfg.arena != Arena::Off)
+                .build()])
+            .map_err(|e| setup(e.into()))?
             .commit_from_memory(&edited)
             .map_err(setup)?;
         let name = cfg
@@ -136,10 +171,17 @@ impl Yolox {
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| "yolox".into());
+        let mut run_options = RunOptions::new().map_err(setup)?;
+        if cfg.arena == Arena::Shrink {
+            run_options
+                .set("memory.enable_memory_arena_shrinkage", "cpu:0")
+                .map_err(setup)?;
+        }
         let mut me = Yolox {
             session,
             name,
             sha256,
+            run_options,
         };
         // One small run proves the graph works at a non-native size, and warms it up.
         let probe = vec![114.0f32; 3 * 64 * 96];
@@ -181,7 +223,7 @@ impl Detector for Yolox {
             .map_err(|e| Error::detector_from("input tensor", e))?;
         let outputs = self
             .session
-            .run(ort::inputs![INPUT => input])
+            .run_with_options(ort::inputs![INPUT => input], &self.run_options)
             .map_err(|e| Error::detector_from("inference", e))?;
         let (out_shape, data) = outputs[OUTPUT]
             .try_extract_tensor::<f32>()

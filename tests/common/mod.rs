@@ -62,6 +62,7 @@ impl Assets {
             model: self.model.clone(),
             ort_lib: self.ort_lib.clone(),
             intra_threads: 1,
+            arena: Default::default(),
         }
     }
     pub fn pipeline(&self) -> ryolo::pipeline::Pipeline {

@@ -5,7 +5,7 @@
 //! A change that alters results on purpose updates the file in its own commit and says why:
 //!
 //! ```sh
-//! RYOLO_UPDATE_GOLDEN=1 ./scripts/test.sh --test golden
+//! RYOLO_UPDATE_GOLDEN=1 cargo test --test golden
 //! ```
 //!
 //! The model runs on one ONNX Runtime thread, so the same machine gives the same bytes; on a

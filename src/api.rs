@@ -279,7 +279,7 @@ pub struct DetectResult {
     pub detections: Vec<Detection>,
     pub segmentation: SegmentStats,
     pub timings_ms: Timings,
-    /// One value per input point, in input order (see `label`); present when asked for.
+    /// One value per input point, in input order (the `Class` values); present when asked for.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub point_labels: Option<Vec<u8>>,
 }

@@ -4,20 +4,24 @@
 //!
 //! What it promises a fleet labelling service:
 //! - **no half-written file**: every output goes to a temporary file in `OUT/.tmp`, is synced,
-//!   then renamed into place; the JSON result is written last and marks the frame finished;
+//!   then renamed into place and its folder synced; the JSON result is written last and marks
+//!   the frame finished;
 //! - **resumable**: a rerun skips frames whose three outputs exist;
 //! - **no overlap, no gap** between shards: `Shard` splits the sorted frame list into N
 //!   contiguous ranges that cover it exactly;
 //! - a failed frame is reported with its error and does not stop the run.
 //!
-//! Output layout under `OUT`:
+//! Output layout under `OUT/<drive>/` for drives (`--input`), under `OUT/` itself for `--kitti`
+//! and frame lists:
 //! - `label_2/ID.txt`: KITTI label lines with the score as 16th field (see `kitti_lines`);
 //! - `labels/ID.label`: one byte per input point, in the order of the `.bin`, with the values
-//!   of `api::label` (0 none, 1 ground, 2 background, 3 obstacle, 4 car, 5 pedestrian,
+//!   of `Class` (0 none, 1 ground, 2 background, 3 obstacle, 4 car, 5 pedestrian,
 //!   6 cyclist, 7 truck, 8 other) — SemanticKITTI's idea (a flat file beside the scan, one
 //!   entry per point) with one byte, since our label set is small;
 //! - `json/ID.json`: the `DetectResult` (without the point labels, which are in `labels/`);
-//! - `summary.json` (or `summary-I-of-N.json` for a shard): counts, failures, speed.
+//! - `render/ID.png` with `--render-every N`: the rendered view of every Nth frame;
+//! - `OUT/summary.json` (or `summary-I-of-N.json` for a shard): counts, failures, speed, and
+//!   the same per drive.
 
 mod jobs;
 mod kitti;

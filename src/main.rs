@@ -347,6 +347,10 @@ struct ServeArgs {
     /// Largest request body (a full scan plus a PNG is ~3 MB).
     #[arg(long, env = "RYOLO_MAX_BODY_BYTES", default_value_t = 32 << 20)]
     max_body_bytes: usize,
+    /// Request body bytes held at once across HTTP requests (uploading, queued or running);
+    /// beyond it 503 with Retry-After.
+    #[arg(long, env = "RYOLO_MAX_INFLIGHT_BODY_BYTES", default_value_t = 256 << 20)]
+    max_inflight_body_bytes: usize,
     /// Deadline for requests that bring none (x-request-timeout-ms / grpc-timeout); 0: none.
     #[arg(long, env = "RYOLO_DEFAULT_TIMEOUT_MS", default_value_t = 10_000)]
     default_timeout_ms: u64,
@@ -389,6 +393,7 @@ fn serve(a: ServeArgs) -> anyhow::Result<ExitCode> {
         workers,
         queue: a.queue,
         max_body_bytes: a.max_body_bytes,
+        max_inflight_body_bytes: a.max_inflight_body_bytes,
         default_timeout_ms: a.default_timeout_ms,
         model: a.model.yolox(),
         pipeline,

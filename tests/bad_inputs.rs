@@ -353,3 +353,58 @@ async fn a_huge_flat_image_at_the_lowest_threshold_costs_bounded_work() {
     );
     server.stop().await;
 }
+
+/// Request bodies in flight are bounded across connections: two uploads that declared 3 MB
+/// and stalled hold 6 of the 7 MiB budget, so a third frame (~2.9 MB) gets 503 with
+/// Retry-After at once; when the stalled connections close, their bytes return and the frame
+/// is answered.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn uploads_in_flight_are_bounded_across_connections() {
+    let Some(a) = common::assets() else { return };
+    let mut cfg = srv::config(&a, 1, 4, 4 << 20);
+    cfg.max_inflight_body_bytes = 7 << 20;
+    let server = srv::start_with(cfg).await;
+    let addr = server.http.trim_start_matches("http://").to_string();
+    let mut stalled = Vec::new();
+    for _ in 0..2 {
+        let mut s = tokio::net::TcpStream::connect(&addr).await.unwrap();
+        let head = "POST /v1/detect HTTP/1.1\r\nHost: x\r\nContent-Type: multipart/form-data; boundary=X\r\nContent-Length: 3000000\r\n\r\n";
+        s.write_all(head.as_bytes()).await.unwrap();
+        s.write_all(&[b'-'; 1000]).await.unwrap();
+        stalled.push(s);
+    }
+    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    let c = reqwest::Client::new();
+    let url = format!("{}/v1/detect", server.http);
+    let t0 = std::time::Instant::now();
+    let r = c
+        .post(&url)
+        .multipart(srv::form(&a, "000008"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 503);
+    assert_eq!(r.headers()["retry-after"], "1");
+    let e: serde_json::Value = r.json().await.unwrap();
+    assert_eq!(e["error"]["code"], "busy", "{e}");
+    assert!(t0.elapsed() < std::time::Duration::from_secs(5));
+    drop(stalled);
+    let mut status = 0;
+    for _ in 0..40 {
+        let r = c
+            .post(&url)
+            .multipart(srv::form(&a, "000008"))
+            .send()
+            .await
+            .unwrap();
+        status = r.status().as_u16();
+        if status == 200 {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+    assert_eq!(status, 200, "the stalled uploads' bytes came back");
+    let m = srv::metrics_text(&server.http).await;
+    assert!(m.contains("ryolo_rejections_total{reason=\"busy\"}"), "{m}");
+    server.stop().await;
+}

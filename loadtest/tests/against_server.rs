@@ -42,6 +42,7 @@ async fn report_counts_match_the_servers_metrics() {
         workers: 1,
         queue: 2,
         max_body_bytes: 32 << 20,
+        max_inflight_body_bytes: 256 << 20,
         default_timeout_ms: 10_000,
         model: ryolo::detect::yolox::YoloxConfig {
             model,

@@ -16,6 +16,8 @@ pub enum ApiError {
     UnsupportedMediaType(String),
     /// Queue full (429, Retry-After).
     Overloaded { retry_after_s: u64 },
+    /// Request bodies in flight over `--max-inflight-body-bytes` (503, Retry-After).
+    Busy { retry_after_s: u64 },
     /// Model not loaded yet, or shutting down (503).
     NotReady(String),
     /// The request's deadline passed before it ran (504).
@@ -39,7 +41,7 @@ impl ApiError {
             ApiError::TooLarge { .. } => StatusCode::PAYLOAD_TOO_LARGE,
             ApiError::UnsupportedMediaType(_) => StatusCode::UNSUPPORTED_MEDIA_TYPE,
             ApiError::Overloaded { .. } => StatusCode::TOO_MANY_REQUESTS,
-            ApiError::NotReady(_) => StatusCode::SERVICE_UNAVAILABLE,
+            ApiError::NotReady(_) | ApiError::Busy { .. } => StatusCode::SERVICE_UNAVAILABLE,
             ApiError::DeadlineExceeded(_) => StatusCode::GATEWAY_TIMEOUT,
             ApiError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
@@ -53,7 +55,7 @@ impl ApiError {
             ApiError::TooLarge { .. } | ApiError::Overloaded { .. } => {
                 tonic::Code::ResourceExhausted
             }
-            ApiError::NotReady(_) => tonic::Code::Unavailable,
+            ApiError::NotReady(_) | ApiError::Busy { .. } => tonic::Code::Unavailable,
             ApiError::DeadlineExceeded(_) => tonic::Code::DeadlineExceeded,
             ApiError::Internal(_) => tonic::Code::Internal,
         }
@@ -68,6 +70,7 @@ impl ApiError {
             ApiError::UnsupportedMediaType(_) => "unsupported_media_type",
             ApiError::Overloaded { .. } => "overloaded",
             ApiError::NotReady(_) => "not_ready",
+            ApiError::Busy { .. } => "busy",
             ApiError::DeadlineExceeded(_) => "deadline_exceeded",
             ApiError::Internal(_) => "internal",
         }
@@ -95,6 +98,9 @@ impl ApiError {
             | ApiError::Internal(m) => m.clone(),
             ApiError::Overloaded { retry_after_s } => {
                 format!("the queue is full: retry after {retry_after_s} s")
+            }
+            ApiError::Busy { retry_after_s } => {
+                format!("too many request bodies in flight: retry after {retry_after_s} s")
             }
         }
     }
@@ -146,7 +152,7 @@ impl IntoResponse for ApiError {
             "error": { "code": self.code(), "message": self.message(), "field": self.field(), "status": self.status().as_u16() }
         });
         let mut resp = (self.status(), axum::Json(body)).into_response();
-        if let ApiError::Overloaded { retry_after_s } = self {
+        if let ApiError::Overloaded { retry_after_s } | ApiError::Busy { retry_after_s } = self {
             resp.headers_mut().insert(
                 "retry-after",
                 HeaderValue::from_str(&retry_after_s.to_string()).unwrap(),

@@ -290,7 +290,23 @@ async fn run(
     // answering before it would make the server close a connection the client is still
     // writing to, and the client would see a reset instead of the 400.
     let dl = deadline(headers, state.config.default_timeout_ms);
-    let b = bundle(req, state.config.max_body_bytes).await?;
+    // The body's bytes are held from here to the answer: its declared length (or the body
+    // limit, when none is declared) must fit the budget of bytes in flight.
+    let max_body = state.config.max_body_bytes;
+    let declared = headers
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok()?.parse::<u64>().ok());
+    let claim = declared.unwrap_or(max_body as u64).min(max_body as u64);
+    let permits = u32::try_from(claim.div_ceil(1024).max(1)).unwrap_or(u32::MAX);
+    let Ok(_held) = state.body_budget.clone().try_acquire_many_owned(permits) else {
+        // Read and drop what fits the limit (memory stays flat), so the client reads the 503.
+        if declared.is_some_and(|n| n <= max_body as u64 + DRAIN_SLACK) {
+            let mut data = req.into_body().into_data_stream();
+            while let Some(Ok(_)) = futures::StreamExt::next(&mut data).await {}
+        }
+        return Err(ApiError::Busy { retry_after_s: 1 });
+    };
+    let b = bundle(req, max_body).await?;
     let dl = dl?;
     state.pool.run(b.input, b.opts, want, dl).await
 }
@@ -414,6 +430,7 @@ async fn info(
     // The pipeline's limits (`limits.*` parameters) and the server's own.
     let mut limits = serde_json::to_value(c.pipeline.limits).expect("limits serialise");
     limits["max_body_bytes"] = c.max_body_bytes.into();
+    limits["max_inflight_body_bytes"] = c.max_inflight_body_bytes.into();
     limits["queue"] = state.pool.queue.into();
     limits["workers"] = state.pool.workers.into();
     limits["default_timeout_ms"] = c.default_timeout_ms.into();

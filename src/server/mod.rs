@@ -33,6 +33,10 @@ pub struct ServerConfig {
     pub workers: usize,
     pub queue: usize,
     pub max_body_bytes: usize,
+    /// Request body bytes held at once across all HTTP requests (uploading, queued or
+    /// running); a request that would exceed it gets 503 with Retry-After. At least
+    /// `max_body_bytes`.
+    pub max_inflight_body_bytes: usize,
     /// Applied when the client sends no deadline; 0: none.
     pub default_timeout_ms: u64,
     pub model: YoloxConfig,
@@ -51,6 +55,8 @@ pub struct State {
     pub pool: Arc<pool::Pool>,
     pub metrics: Arc<metrics::Metrics>,
     pub config: ServerConfig,
+    /// `max_inflight_body_bytes` in KiB permits.
+    pub body_budget: Arc<tokio::sync::Semaphore>,
 }
 
 /// Bound listeners, so tests can ask for port 0 and learn the ports.
@@ -86,10 +92,15 @@ pub async fn serve(
         },
         metrics.clone(),
     );
+    let budget_kib = cfg
+        .max_inflight_body_bytes
+        .max(cfg.max_body_bytes)
+        .div_ceil(1024);
     let state = Arc::new(State {
         pool: pool.clone(),
         metrics,
         config: cfg,
+        body_budget: Arc::new(tokio::sync::Semaphore::new(budget_kib)),
     });
     let (tx, rx) = tokio::sync::watch::channel(false);
     let mut rx_http = rx.clone();

@@ -19,6 +19,7 @@ pub fn config(a: &Assets, workers: usize, queue: usize, max_body: usize) -> Serv
         workers,
         queue,
         max_body_bytes: max_body,
+        max_inflight_body_bytes: 256 << 20,
         default_timeout_ms: 30_000,
         model: a.yolox(),
         pipeline: Default::default(),

@@ -12,7 +12,7 @@
 //!   cyclist.
 //! - Clusters no detection explains are reported as `obstacle`s: never dropped.
 
-use crate::api::{Box2, Box3d, Class, CocoClass, Object, Source};
+use crate::api::{Box2, Box3d, Class, Object, Source};
 use crate::detect::RawDetection;
 use crate::frame::Calib;
 use crate::segment::{Cluster, Segmentation, ViewIdx};
@@ -100,24 +100,6 @@ impl FuseParams {
     }
 }
 
-/// A detection as fusion sees it.
-#[derive(Debug, Clone)]
-struct Det {
-    class: Class,
-    coco: CocoClass,
-    score: f32,
-    b: Box2,
-}
-
-impl Det {
-    fn wire_name(&self) -> &'static str {
-        match self.class {
-            Class::Other => self.coco.wire_name(),
-            c => c.name(),
-        }
-    }
-}
-
 /// What fusion works on: the detections after NMS (image pixels) and the segmentation they
 /// are matched to.
 pub struct FuseInput<'a> {
@@ -177,8 +159,8 @@ pub fn fuse(input: &FuseInput, p: &FuseParams) -> Fused {
         for &vi in &claim.points {
             labels[seg.at(vi).idx.get()] = class;
         }
-        let name = if class == d.class {
-            d.wire_name()
+        let name = if class == d.class() {
+            d.coco.wire_name()
         } else {
             class.name()
         };
@@ -188,7 +170,7 @@ pub fn fuse(input: &FuseInput, p: &FuseParams) -> Fused {
             class_id: class,
             score: Some(d.score),
             source: Source::Fused,
-            box_2d: d.b,
+            box_2d: d.bbox,
             clusters: claim.members,
             num_points: claim.points.len() as u32,
             box_3d: Some(geom.box3d(class, input.calib, p, p.complete_boxes)),
@@ -204,24 +186,15 @@ pub fn fuse(input: &FuseInput, p: &FuseParams) -> Fused {
 
 /// The detections fusion considers, best first: bicycles joined with their riders, and
 /// (when gating) only those overlapping some cluster's box.
-fn candidates(input: &FuseInput, p: &FuseParams) -> Vec<Det> {
-    let mut dets: Vec<Det> = input
-        .detections
-        .iter()
-        .map(|d| Det {
-            class: d.class(),
-            coco: d.coco,
-            score: d.score,
-            b: d.bbox,
-        })
-        .collect();
+fn candidates(input: &FuseInput, p: &FuseParams) -> Vec<RawDetection> {
+    let mut dets = input.detections.to_vec();
     join_bicycles_and_riders(&mut dets, p.rider_ios);
     if input.gate {
         let clusters = &input.seg.clusters;
         dets.retain(|d| {
-            clusters
-                .iter()
-                .any(|c| d.b.iou(&c.image_box) >= p.gate_iou || d.b.ios(&c.image_box) >= p.gate_ios)
+            clusters.iter().any(|c| {
+                d.bbox.iou(&c.image_box) >= p.gate_iou || d.bbox.ios(&c.image_box) >= p.gate_ios
+            })
         });
     }
     dets.sort_by(|a, b| b.score.total_cmp(&a.score));
@@ -235,17 +208,17 @@ fn candidates(input: &FuseInput, p: &FuseParams) -> Vec<Det> {
 /// a person against a hedge); they give only their points inside the box. The candidate with
 /// most free points inside the box sets the depth; the others join within the class's depth
 /// tolerance behind it.
-fn claim(d: &Det, seg: &Segmentation, claims: &mut Claims, p: &FuseParams) -> Claim {
+fn claim(d: &RawDetection, seg: &Segmentation, claims: &mut Claims, p: &FuseParams) -> Claim {
     let clusters = &seg.clusters;
     let mut cands: Vec<(usize, bool)> = Vec::new();
     for (i, c) in clusters.iter().enumerate() {
         let b = &c.image_box;
-        if claims.whole[i] || b.intersection(&d.b) <= 0.0 {
+        if claims.whole[i] || b.intersection(&d.bbox) <= 0.0 {
             continue;
         }
-        if b.covered_by(&d.b) >= p.cover {
+        if b.covered_by(&d.bbox) >= p.cover {
             cands.push((i, true));
-        } else if d.b.covered_by(b) >= p.cover {
+        } else if d.bbox.covered_by(b) >= p.cover {
             cands.push((i, false));
         }
     }
@@ -253,7 +226,7 @@ fn claim(d: &Det, seg: &Segmentation, claims: &mut Claims, p: &FuseParams) -> Cl
     let free = |vi: &&ViewIdx| !used[vi.get()];
     let inside = |vi: &&ViewIdx| {
         let vp = seg.at(**vi);
-        d.b.contains(vp.u, vp.v, p.box_tolerance_px)
+        d.bbox.contains(vp.u, vp.v, p.box_tolerance_px)
     };
     let free_inside = |i: usize| clusters[i].view_points.iter().filter(free).filter(inside);
     let mut out = Claim {
@@ -271,7 +244,7 @@ fn claim(d: &Det, seg: &Segmentation, claims: &mut Claims, p: &FuseParams) -> Cl
     let base = free_inside(primary)
         .map(|&vi| seg.at(vi).range)
         .fold(f32::INFINITY, f32::min);
-    let tol = p.depth_tolerance(d.class);
+    let tol = p.depth_tolerance(d.class());
     let near = |r: f32| r >= base - p.depth_slack_m && r <= base + tol;
     for &(i, is_whole) in &cands {
         let c = &clusters[i];
@@ -294,30 +267,30 @@ fn claim(d: &Det, seg: &Segmentation, claims: &mut Claims, p: &FuseParams) -> Cl
 /// The class the LiDAR agrees with: a person long on the ground is a cyclist, unless another
 /// person detection touches this one (two people side by side are long too: 000142, two
 /// people 35 m away at IoU 0.18, were a "cyclist").
-fn classify(d: &Det, dets: &[Det], geom: &Geometry, p: &FuseParams) -> Class {
-    if d.class != Class::Pedestrian {
-        return d.class;
+fn classify(d: &RawDetection, dets: &[RawDetection], geom: &Geometry, p: &FuseParams) -> Class {
+    if d.class() != Class::Pedestrian {
+        return d.class();
     }
     let crowd = dets.iter().any(|o| {
-        o.class == Class::Pedestrian && !std::ptr::eq(o, d) && o.b.intersection(&d.b) > 0.0
+        o.class() == Class::Pedestrian && !std::ptr::eq(o, d) && o.bbox.intersection(&d.bbox) > 0.0
     });
-    if !crowd && geom.looks_like_bicycle(&d.b, p) {
+    if !crowd && geom.looks_like_bicycle(&d.bbox, p) {
         Class::Cyclist
     } else {
-        d.class
+        d.class()
     }
 }
 
 /// A detection with nothing in the LiDAR behind it (it passed the gate, when on, by
 /// overlapping some cluster): no 3D geometry.
-fn camera_object(d: &Det) -> Object {
+fn camera_object(d: &RawDetection) -> Object {
     Object {
         id: 0,
-        class: d.wire_name().to_string(),
-        class_id: d.class,
+        class: d.coco.wire_name().to_string(),
+        class_id: d.class(),
         score: Some(d.score),
         source: Source::Camera,
-        box_2d: d.b,
+        box_2d: d.bbox,
         clusters: vec![],
         num_points: 0,
         box_3d: None,
@@ -382,22 +355,22 @@ fn weighted_ground<'a>(clusters: impl Iterator<Item = &'a Cluster>) -> f32 {
 /// A bicycle seen with a person on it is one cyclist: the union of both boxes, the better
 /// score. (This COCO model rarely sees the bicycle of a small cyclist; the LiDAR rule in
 /// `classify` covers that case.)
-fn join_bicycles_and_riders(dets: &mut Vec<Det>, rider_ios: f32) {
+fn join_bicycles_and_riders(dets: &mut Vec<RawDetection>, rider_ios: f32) {
     let mut i = 0;
     while i < dets.len() {
-        if dets[i].class == Class::Cyclist {
-            let bike = dets[i].b;
+        if dets[i].class() == Class::Cyclist {
+            let bike = dets[i].bbox;
             let rider = (0..dets.len())
-                .filter(|&j| dets[j].class == Class::Pedestrian)
-                .filter(|&j| dets[j].b.ios(&bike) >= rider_ios)
-                .max_by(|&a, &b| dets[a].b.ios(&bike).total_cmp(&dets[b].b.ios(&bike)));
+                .filter(|&j| dets[j].class() == Class::Pedestrian)
+                .filter(|&j| dets[j].bbox.ios(&bike) >= rider_ios)
+                .max_by(|&a, &b| dets[a].bbox.ios(&bike).total_cmp(&dets[b].bbox.ios(&bike)));
             if let Some(j) = rider {
                 let r = dets.remove(j);
                 if j < i {
                     i -= 1;
                 }
                 let d = &mut dets[i];
-                d.b = d.b.union(&r.b);
+                d.bbox = d.bbox.union(&r.bbox);
                 d.score = d.score.max(r.score);
             }
         }

@@ -195,6 +195,16 @@ pub struct Region {
     pub input: [u32; 2],
 }
 
+impl DetectResult {
+    /// Detector input pixels of all regions together (what the detector cost scales with).
+    pub fn detector_pixels(&self) -> u64 {
+        self.regions
+            .iter()
+            .map(|g| g.input[0] as u64 * g.input[1] as u64)
+            .sum()
+    }
+}
+
 /// One detector output after NMS, in full-image pixels (before fusion and gating).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Detection {

@@ -214,11 +214,7 @@ pub fn run_pipeline(data: &[u8]) -> Option<crate::api::DetectResult> {
     );
     assert!(r.segmentation.clusters_kept as usize <= limits.max_clusters);
     assert!(r.detections.len() <= limits.max_detections);
-    let pixels: u64 = r
-        .regions
-        .iter()
-        .map(|g| g.input[0] as u64 * g.input[1] as u64)
-        .sum();
+    let pixels = r.detector_pixels();
     assert!(
         pixels <= limits.max_detector_pixels,
         "{pixels} detector pixels"

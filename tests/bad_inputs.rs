@@ -323,11 +323,7 @@ async fn a_huge_flat_image_at_the_lowest_threshold_costs_bounded_work() {
     assert_eq!(r.status(), 200);
     let body: ryolo::api::DetectResult = r.json().await.unwrap();
     assert!(took < std::time::Duration::from_secs(20), "took {took:?}");
-    let pixels: u64 = body
-        .regions
-        .iter()
-        .map(|g| g.input[0] as u64 * g.input[1] as u64)
-        .sum();
+    let pixels = body.detector_pixels();
     assert!(
         pixels <= limits.max_detector_pixels,
         "{pixels} detector pixels"

@@ -179,8 +179,7 @@ fn all_modes_share_one_path_and_ryolo_computes_less() {
             .unwrap()
             .result;
         assert_eq!(r.mode, mode);
-        let px: u32 = r.regions.iter().map(|g| g.input[0] * g.input[1]).sum();
-        pixels.push(px);
+        pixels.push(r.detector_pixels());
         if mode != Mode::Ryolo {
             assert_eq!(r.regions.len(), 1);
         }
@@ -220,14 +219,8 @@ fn ryolo_regions_cost_under_half_the_native_pixels_on_every_frame_together() {
             p.run(&frame, &opts).unwrap().result
         };
         let (r, n) = (run(Mode::Ryolo), run(Mode::FullNative));
-        let px = |r: &ryolo::api::DetectResult| -> u64 {
-            r.regions
-                .iter()
-                .map(|g| g.input[0] as u64 * g.input[1] as u64)
-                .sum()
-        };
-        ryolo_px += px(&r);
-        native_px += px(&n);
+        ryolo_px += r.detector_pixels();
+        native_px += n.detector_pixels();
         for g in gt
             .iter()
             .filter(|g| g.occluded <= 1 && g.bbox.height() >= 25.0)

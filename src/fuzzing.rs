@@ -93,7 +93,7 @@ pub fn grpc_request(data: &[u8]) {
         let input = pool::FrameInput {
             points: r.points.into(),
             image: r.image.into(),
-            calib: http::join_calib(r.calib, Some(r.calib_velo)),
+            calib: crate::frame::join_calib(r.calib, Some(r.calib_velo)),
         };
         admit(&input, &opts);
     }

@@ -44,6 +44,15 @@ const KEYS: [(&str, usize); 9] = [
     ("T", 3),
 ];
 
+/// A raw drive's two calibration texts as one, `calib_cam_to_cam.txt` first (what `parse`
+/// reads); `calib` alone when there is no second text.
+pub fn join_calib(calib: String, calib_velo: Option<String>) -> String {
+    match calib_velo {
+        Some(velo) if !velo.is_empty() => format!("{calib}\n{velo}"),
+        _ => calib,
+    }
+}
+
 /// `KEY: n n n`, `KEY:n n n` or `KEY n n n` -> (key, rest).
 fn split_key(line: &str) -> Option<(&str, &str)> {
     let line = line.trim();
@@ -128,11 +137,6 @@ impl Calib {
     /// its keys: one `KEY: n n n ...` line per matrix, row-major.
     pub fn parse(text: &str) -> Result<Calib> {
         Ok(Calib::parse_form(text)?.0)
-    }
-
-    /// Parses a raw drive's two files (`calib_cam_to_cam.txt`, `calib_velo_to_cam.txt`).
-    pub fn parse_raw(cam_to_cam: &str, velo_to_cam: &str) -> Result<Calib> {
-        Calib::parse(&format!("{cam_to_cam}\n{velo_to_cam}"))
     }
 
     /// `parse`, also saying which form the text was. The form is told by the keys only it
@@ -395,10 +399,9 @@ Tr_imu_to_velo: 9.999976000000e-01 7.553071000000e-04 -2.035826000000e-03 -8.086
             r.join(" "),
             tt.join(" ")
         );
-        let (raw, form) = Calib::parse_form(&format!("{cam_to_cam}\n{velo_to_cam}")).unwrap();
+        let (raw, form) = Calib::parse_form(&join_calib(cam_to_cam, Some(velo_to_cam))).unwrap();
         assert_eq!(form, CalibForm::Raw);
         assert!((raw.velo_to_image - object.velo_to_image).abs().max() < 1e-9);
-        assert_eq!(Calib::parse_raw(&cam_to_cam, &velo_to_cam).unwrap(), raw);
     }
 
     #[test]

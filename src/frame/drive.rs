@@ -8,7 +8,7 @@
 //! - KITTI tracking: `DIR[/training]/{velodyne,image_02}/SSSS/NNNNNN.*` and `calib/SSSS.txt`,
 //!   a drive per sequence.
 
-use super::{kitti_frame_ids, kitti_root, read_text, Frame, Limits};
+use super::{image_file, join_calib, kitti_frame_ids, kitti_root, read_text, Frame, Limits};
 use crate::error::{Error, Result};
 use std::path::{Path, PathBuf};
 
@@ -33,14 +33,16 @@ pub struct FrameFiles {
 }
 
 impl FrameFiles {
-    /// The calibration text (the files joined).
+    /// The calibration text: the files one after the other (`join_calib`).
     pub fn calib_text(&self) -> Result<String> {
-        let parts: Vec<String> = self
-            .calib
-            .iter()
-            .map(|p| read_text(p))
-            .collect::<Result<_>>()?;
-        Ok(parts.join("\n"))
+        self.calib.iter().try_fold(String::new(), |text, p| {
+            let part = read_text(p)?;
+            Ok(if text.is_empty() {
+                part
+            } else {
+                join_calib(text, Some(part))
+            })
+        })
     }
 
     pub fn load(&self, limits: &Limits) -> Result<Frame> {
@@ -59,10 +61,6 @@ pub struct Drive {
     pub name: String,
     pub layout: Layout,
     pub frames: Vec<FrameFiles>,
-}
-
-fn is_dir(p: &Path) -> bool {
-    p.is_dir()
 }
 
 fn name_of(p: &Path) -> String {
@@ -98,13 +96,18 @@ fn stems(dir: &Path, ext: &str) -> Result<Vec<String>> {
     Ok(v)
 }
 
-/// The image of frame `stem` in `dir`: PNG, else JPEG.
-fn image_in(dir: &Path, stem: &str) -> PathBuf {
-    ["png", "jpg", "jpeg"]
-        .iter()
-        .map(|e| dir.join(format!("{stem}.{e}")))
-        .find(|p| p.exists())
-        .unwrap_or_else(|| dir.join(format!("{stem}.png")))
+/// The frames of one recording: each scan in `scans` with the image of its name in `images`,
+/// all with `calib`.
+fn frames_in(scans: &Path, images: &Path, calib: &[PathBuf]) -> Result<Vec<FrameFiles>> {
+    Ok(stems(scans, "bin")?
+        .into_iter()
+        .map(|name| FrameFiles {
+            points: scans.join(format!("{name}.bin")),
+            image: image_file(images, &name),
+            calib: calib.to_vec(),
+            name,
+        })
+        .collect())
 }
 
 const CAM_TO_CAM: &str = "calib_cam_to_cam.txt";
@@ -116,21 +119,15 @@ fn raw_calib_in(dir: &Path) -> Option<Vec<PathBuf>> {
 }
 
 fn is_raw_drive(dir: &Path) -> bool {
-    is_dir(&dir.join("velodyne_points/data")) && is_dir(&dir.join("image_02/data"))
+    dir.join("velodyne_points/data").is_dir() && dir.join("image_02/data").is_dir()
 }
 
 fn raw_drive(dir: &Path, calib: Vec<PathBuf>) -> Result<Drive> {
-    let scans = dir.join("velodyne_points/data");
-    let images = dir.join("image_02/data");
-    let frames = stems(&scans, "bin")?
-        .into_iter()
-        .map(|name| FrameFiles {
-            points: scans.join(format!("{name}.bin")),
-            image: image_in(&images, &name),
-            calib: calib.clone(),
-            name,
-        })
-        .collect();
+    let frames = frames_in(
+        &dir.join("velodyne_points/data"),
+        &dir.join("image_02/data"),
+        &calib,
+    )?;
     Ok(Drive {
         name: name_of(dir),
         layout: Layout::RawDrive,
@@ -142,7 +139,7 @@ fn tracking_root(dir: &Path) -> Option<PathBuf> {
     [dir.to_path_buf(), dir.join("training")]
         .into_iter()
         .find(|d| {
-            is_dir(&d.join("velodyne")) && is_dir(&d.join("image_02")) && is_dir(&d.join("calib"))
+            d.join("velodyne").is_dir() && d.join("image_02").is_dir() && d.join("calib").is_dir()
         })
 }
 
@@ -192,16 +189,8 @@ pub fn discover(dir: &Path) -> Result<Vec<Drive>> {
         for seq in subdirs(&root.join("velodyne"))? {
             let name = name_of(&seq);
             let images = root.join("image_02").join(&name);
-            let calib = vec![root.join("calib").join(format!("{name}.txt"))];
-            let frames = stems(&seq, "bin")?
-                .into_iter()
-                .map(|f| FrameFiles {
-                    points: seq.join(format!("{f}.bin")),
-                    image: image_in(&images, &f),
-                    calib: calib.clone(),
-                    name: f,
-                })
-                .collect();
+            let calib = [root.join("calib").join(format!("{name}.txt"))];
+            let frames = frames_in(&seq, &images, &calib)?;
             drives.push(Drive {
                 name,
                 layout: Layout::Tracking,
@@ -213,15 +202,7 @@ pub fn discover(dir: &Path) -> Result<Vec<Drive>> {
     if let Ok(root) = kitti_root(dir) {
         let frames = kitti_frame_ids(&root)?
             .into_iter()
-            .map(|id| {
-                let p = super::KittiPaths::new(&root, &id)?;
-                Ok(FrameFiles {
-                    name: id,
-                    points: p.velodyne,
-                    image: p.image,
-                    calib: vec![p.calib],
-                })
-            })
+            .map(|id| Ok(super::KittiPaths::new(&root, &id)?.files(&id)))
             .collect::<Result<_>>()?;
         return Ok(vec![Drive {
             name: name_of(dir),

@@ -7,7 +7,7 @@ mod drive;
 mod image_io;
 mod labels;
 
-pub use calib::{Calib, CalibForm};
+pub use calib::{join_calib, Calib, CalibForm};
 pub use cloud::PointCloud;
 pub use drive::{discover, find_frame, Drive, FrameFiles, Layout};
 pub use image_io::{decode_image, image_header};
@@ -131,11 +131,7 @@ impl KittiPaths {
         let root = kitti_root(dir)?;
         Ok(KittiPaths {
             velodyne: root.join("velodyne").join(format!("{id}.bin")),
-            image: ["png", "jpg", "jpeg"]
-                .iter()
-                .map(|e| root.join("image_2").join(format!("{id}.{e}")))
-                .find(|p| p.exists())
-                .unwrap_or_else(|| root.join("image_2").join(format!("{id}.png"))),
+            image: image_file(&root.join("image_2"), id),
             calib: root.join("calib").join(format!("{id}.txt")),
             label: root.join("label_2").join(format!("{id}.txt")),
         })
@@ -143,6 +139,16 @@ impl KittiPaths {
 
     pub fn load(&self, limits: &Limits) -> Result<Frame> {
         load_files(&self.velodyne, &self.image, &self.calib, limits)
+    }
+
+    /// The frame's input files, named `name`.
+    pub fn files(self, name: &str) -> FrameFiles {
+        FrameFiles {
+            name: name.to_string(),
+            points: self.velodyne,
+            image: self.image,
+            calib: vec![self.calib],
+        }
     }
 
     pub fn labels(&self) -> Result<Vec<LabelObject>> {
@@ -174,12 +180,23 @@ pub fn read_text(path: &Path) -> Result<String> {
     std::fs::read_to_string(path).map_err(|e| Error::io(path.display().to_string(), e))
 }
 
+/// The image of frame `stem` in `dir`: PNG, else JPEG (`.jpg`, `.jpeg`); the PNG's path
+/// when there is none, for the error.
+pub(crate) fn image_file(dir: &Path, stem: &str) -> PathBuf {
+    ["png", "jpg", "jpeg"]
+        .iter()
+        .map(|e| dir.join(format!("{stem}.{e}")))
+        .find(|p| p.exists())
+        .unwrap_or_else(|| dir.join(format!("{stem}.png")))
+}
+
 /// Loads a frame from three files.
 pub fn load_files(points: &Path, image: &Path, calib: &Path, limits: &Limits) -> Result<Frame> {
-    Frame::from_bytes(
-        &read_bytes(points)?,
-        &read_bytes(image)?,
-        &read_text(calib)?,
-        limits,
-    )
+    FrameFiles {
+        name: String::new(),
+        points: points.to_path_buf(),
+        image: image.to_path_buf(),
+        calib: vec![calib.to_path_buf()],
+    }
+    .load(limits)
 }

@@ -42,16 +42,7 @@ fn single(index: usize, frame: FrameFiles) -> Job {
 }
 
 fn kitti_job(dir: &Path, index: usize, id: &str) -> Result<Job> {
-    let p = KittiPaths::new(dir, id)?;
-    Ok(single(
-        index,
-        FrameFiles {
-            name: id.to_string(),
-            points: p.velodyne,
-            image: p.image,
-            calib: vec![p.calib],
-        },
-    ))
+    Ok(single(index, KittiPaths::new(dir, id)?.files(id)))
 }
 
 /// Every frame of `drives`, each under its drive's name.

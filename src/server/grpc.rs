@@ -115,7 +115,7 @@ async fn one(
     let input = FrameInput {
         points: req.points.into(),
         image: req.image.into(),
-        calib: super::http::join_calib(req.calib, Some(req.calib_velo)),
+        calib: crate::frame::join_calib(req.calib, Some(req.calib_velo)),
     };
     let reply = state.pool.run(input, opts, Want::Result, deadline).await?;
     Ok(to_proto(req.frame_id, &reply.result))

@@ -4,6 +4,7 @@ use super::error::ApiError;
 use super::pool::{FrameInput, Want};
 use super::State;
 use crate::api::{Class, Options};
+use crate::frame::join_calib;
 use axum::extract::{DefaultBodyLimit, FromRequest, Multipart, Request};
 use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
@@ -46,14 +47,6 @@ impl ApiError {
 pub(crate) struct Bundle {
     pub(crate) input: FrameInput,
     pub(crate) opts: Options,
-}
-
-/// A raw drive's two calibration files are one text, `calib_cam_to_cam.txt` first.
-pub(crate) fn join_calib(calib: String, calib_velo: Option<String>) -> String {
-    match calib_velo {
-        Some(velo) if !velo.is_empty() => format!("{calib}\n{velo}"),
-        _ => calib,
-    }
 }
 
 /// JSON body: binary fields base64; calibration as KITTI text or as matrices.

@@ -117,19 +117,27 @@ fn parse_options(bytes: &[u8]) -> Result<Options, ApiError> {
 /// before the 413.
 const DRAIN_SLACK: u64 = 16 << 20;
 
-pub(crate) async fn bundle(req: Request, max_body: usize) -> Result<Bundle, ApiError> {
-    // A declared length over the limit is refused before a byte of the body is read.
-    let declared = req
-        .headers()
+/// The body length the request declares (`Content-Length`), if any.
+fn declared_length(headers: &HeaderMap) -> Option<u64> {
+    headers
         .get(header::CONTENT_LENGTH)
-        .and_then(|v| v.to_str().ok()?.parse::<u64>().ok());
-    if let Some(n) = declared.filter(|&n| n > max_body as u64) {
-        // A body a little over the limit is read and dropped first, so the client (still
-        // writing it) reads the 413 instead of a reset; a far larger one is refused at once.
-        if n <= max_body as u64 + DRAIN_SLACK {
-            let mut data = req.into_body().into_data_stream();
-            while let Some(Ok(_)) = futures::StreamExt::next(&mut data).await {}
-        }
+        .and_then(|v| v.to_str().ok()?.parse::<u64>().ok())
+}
+
+/// Reads and drops a refused request's body when its declared length is at most `max_body`
+/// plus `DRAIN_SLACK` (memory stays flat), so the client, still writing it, reads the answer
+/// instead of a reset; a far larger one is not read at all.
+async fn drain(req: Request, max_body: usize) {
+    if declared_length(req.headers()).is_some_and(|n| n <= max_body as u64 + DRAIN_SLACK) {
+        let mut data = req.into_body().into_data_stream();
+        while let Some(Ok(_)) = futures::StreamExt::next(&mut data).await {}
+    }
+}
+
+pub(crate) async fn bundle(req: Request, max_body: usize) -> Result<Bundle, ApiError> {
+    // A declared length over the limit is refused before a byte of the body is kept.
+    if let Some(n) = declared_length(req.headers()).filter(|&n| n > max_body as u64) {
+        drain(req, max_body).await;
         return Err(ApiError::TooLarge {
             field: "body".into(),
             message: format!("{n} bytes exceeds the limit of {max_body}"),
@@ -286,17 +294,12 @@ async fn run(
     // The body's bytes are held from here to the answer: its declared length (or the body
     // limit, when none is declared) must fit the budget of bytes in flight.
     let max_body = state.config.max_body_bytes;
-    let declared = headers
-        .get(header::CONTENT_LENGTH)
-        .and_then(|v| v.to_str().ok()?.parse::<u64>().ok());
-    let claim = declared.unwrap_or(max_body as u64).min(max_body as u64);
+    let claim = declared_length(headers)
+        .unwrap_or(max_body as u64)
+        .min(max_body as u64);
     let permits = u32::try_from(claim.div_ceil(1024).max(1)).unwrap_or(u32::MAX);
     let Ok(_held) = state.body_budget.clone().try_acquire_many_owned(permits) else {
-        // Read and drop what fits the limit (memory stays flat), so the client reads the 503.
-        if declared.is_some_and(|n| n <= max_body as u64 + DRAIN_SLACK) {
-            let mut data = req.into_body().into_data_stream();
-            while let Some(Ok(_)) = futures::StreamExt::next(&mut data).await {}
-        }
+        drain(req, max_body).await;
         return Err(ApiError::Busy { retry_after_s: 1 });
     };
     let b = bundle(req, max_body).await?;

@@ -152,6 +152,10 @@ pub struct Box3d {
     pub location_cam: [f32; 3],
     /// KITTI `rotation_y` (camera frame).
     pub rotation_y: f32,
+    /// No seen side was longer than the class's width, so which side is the length was
+    /// guessed (the one nearer the line of sight). Front and back are never known.
+    #[serde(default)]
+    pub heading_ambiguous: bool,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]

@@ -72,12 +72,11 @@ impl Class {
         self >= Class::Car
     }
 
-    /// The service class of a COCO class: people are pedestrians, bicycles cyclists (joined
-    /// with their rider in fusion), buses and trucks trucks.
+    /// The service class of a COCO class: people are pedestrians, buses and trucks trucks; a
+    /// bicycle is an other thing (`bicycle`) until fusion finds its rider, a cyclist.
     pub fn from_coco(coco: CocoClass) -> Class {
         match coco {
             CocoClass::PERSON => Class::Pedestrian,
-            CocoClass::BICYCLE => Class::Cyclist,
             CocoClass::CAR => Class::Car,
             CocoClass::BUS | CocoClass::TRUCK => Class::Truck,
             _ => Class::Other,
@@ -278,7 +277,8 @@ mod tests {
     #[test]
     fn coco_and_kitti_mappings() {
         assert_eq!(CocoClass(0).class(), Class::Pedestrian);
-        assert_eq!(CocoClass(1).class(), Class::Cyclist);
+        assert_eq!(CocoClass(1).class(), Class::Other);
+        assert_eq!(CocoClass(1).wire_name(), "bicycle");
         assert_eq!(CocoClass(2).class(), Class::Car);
         assert_eq!(CocoClass(5).class(), Class::Truck);
         assert_eq!(CocoClass(7).class(), Class::Truck);

@@ -13,6 +13,7 @@
 //! - Clusters no detection explains are reported as `obstacle`s: never dropped.
 
 use crate::api::{Box2, Box3d, Class, Object, Source};
+use crate::class::CocoClass;
 use crate::detect::RawDetection;
 use crate::frame::Calib;
 use crate::segment::{Cluster, Segmentation, ViewIdx};
@@ -46,6 +47,10 @@ crate::params! {
         /// A person box covering this share of a bicycle box (intersection over the smaller)
         /// is its rider.
         pub rider_ios: f32 = 0.3,
+        /// A bicycle detection with no person box on it is a cyclist only when its points
+        /// reach this high above the ground (a bicycle stands ~1.1 m, a rider's head ~1.6 m);
+        /// else it is a bicycle.
+        pub rider_min_height_m: f32 = 1.35,
         /// A person whose footprint is at least this long (metres) rides a bicycle ...
         pub cyclist_min_length_m: f32 = 1.1,
         /// ... when the long side runs within acos(this) of the line of sight ...
@@ -53,8 +58,11 @@ crate::params! {
         /// ... or the image box is at least this wide for its height (seen from the side).
         pub cyclist_min_aspect: f32 = 0.9,
         /// A footprint thinner than this is one face seen: if it runs across the line of sight
-        /// it is the object's back or front, not its side.
+        /// it is the object's back or front, not its side (classes without a size prior).
         pub thin_face_m: f32 = 0.4,
+        /// A seen side longer than the class's typical width by this much is its length; when
+        /// neither is, the side nearer the line of sight is.
+        pub length_margin_m: f32 = 0.4,
         /// A face runs across the line of sight when its direction's cosine with the ray is
         /// under this.
         pub across_ray_cos: f32 = 0.5,
@@ -129,6 +137,41 @@ struct Claims {
     whole: Vec<bool>,
 }
 
+/// A detection as fusion weighs it: its class may differ from its COCO class's (a bicycle
+/// joined with its rider is a cyclist).
+#[derive(Debug, Clone)]
+struct Candidate {
+    bbox: Box2,
+    score: f32,
+    coco: CocoClass,
+    class: Class,
+}
+
+impl Candidate {
+    fn of(d: &RawDetection) -> Candidate {
+        Candidate {
+            bbox: d.bbox,
+            score: d.score,
+            coco: d.coco,
+            class: d.class(),
+        }
+    }
+
+    /// The object's `class` name: the COCO name for other classes.
+    fn name(&self) -> &'static str {
+        if self.class == self.coco.class() {
+            self.coco.wire_name()
+        } else {
+            self.class.name()
+        }
+    }
+
+    /// A bicycle no person box was joined with.
+    fn lone_bicycle(&self) -> bool {
+        self.coco == CocoClass::BICYCLE && self.class != Class::Cyclist
+    }
+}
+
 /// The clusters and points one detection takes.
 struct Claim {
     members: Vec<u32>,
@@ -159,8 +202,8 @@ pub fn fuse(input: &FuseInput, p: &FuseParams) -> Fused {
         for &vi in &claim.points {
             labels[seg.at(vi).idx.get()] = class;
         }
-        let name = if class == d.class() {
-            d.coco.wire_name()
+        let name = if class == d.class {
+            d.name()
         } else {
             class.name()
         };
@@ -186,8 +229,8 @@ pub fn fuse(input: &FuseInput, p: &FuseParams) -> Fused {
 
 /// The detections fusion considers, best first: bicycles joined with their riders, and
 /// (when gating) only those overlapping some cluster's box.
-fn candidates(input: &FuseInput, p: &FuseParams) -> Vec<RawDetection> {
-    let mut dets = input.detections.to_vec();
+fn candidates(input: &FuseInput, p: &FuseParams) -> Vec<Candidate> {
+    let mut dets: Vec<Candidate> = input.detections.iter().map(Candidate::of).collect();
     join_bicycles_and_riders(&mut dets, p.rider_ios);
     if input.gate {
         let clusters = &input.seg.clusters;
@@ -208,7 +251,7 @@ fn candidates(input: &FuseInput, p: &FuseParams) -> Vec<RawDetection> {
 /// a person against a hedge); they give only their points inside the box. The candidate with
 /// most free points inside the box sets the depth; the others join within the class's depth
 /// tolerance behind it.
-fn claim(d: &RawDetection, seg: &Segmentation, claims: &mut Claims, p: &FuseParams) -> Claim {
+fn claim(d: &Candidate, seg: &Segmentation, claims: &mut Claims, p: &FuseParams) -> Claim {
     let clusters = &seg.clusters;
     let mut cands: Vec<(usize, bool)> = Vec::new();
     for (i, c) in clusters.iter().enumerate() {
@@ -244,7 +287,7 @@ fn claim(d: &RawDetection, seg: &Segmentation, claims: &mut Claims, p: &FusePara
     let base = free_inside(primary)
         .map(|&vi| seg.at(vi).range)
         .fold(f32::INFINITY, f32::min);
-    let tol = p.depth_tolerance(d.class());
+    let tol = p.depth_tolerance(d.class);
     let near = |r: f32| r >= base - p.depth_slack_m && r <= base + tol;
     for &(i, is_whole) in &cands {
         let c = &clusters[i];
@@ -266,28 +309,36 @@ fn claim(d: &RawDetection, seg: &Segmentation, claims: &mut Claims, p: &FusePara
 
 /// The class the LiDAR agrees with: a person long on the ground is a cyclist, unless another
 /// person detection touches this one (two people side by side are long too: 000142, two
-/// people 35 m away at IoU 0.18, were a "cyclist").
-fn classify(d: &RawDetection, dets: &[RawDetection], geom: &Geometry, p: &FuseParams) -> Class {
-    if d.class() != Class::Pedestrian {
-        return d.class();
+/// people 35 m away at IoU 0.18, were a "cyclist"); a bicycle alone is a cyclist only when
+/// its points stand as tall as a rider.
+fn classify(d: &Candidate, dets: &[Candidate], geom: &Geometry, p: &FuseParams) -> Class {
+    if d.lone_bicycle() {
+        return if geom.height() >= p.rider_min_height_m {
+            Class::Cyclist
+        } else {
+            d.class
+        };
+    }
+    if d.class != Class::Pedestrian {
+        return d.class;
     }
     let crowd = dets.iter().any(|o| {
-        o.class() == Class::Pedestrian && !std::ptr::eq(o, d) && o.bbox.intersection(&d.bbox) > 0.0
+        o.class == Class::Pedestrian && !std::ptr::eq(o, d) && o.bbox.intersection(&d.bbox) > 0.0
     });
     if !crowd && geom.looks_like_bicycle(&d.bbox, p) {
         Class::Cyclist
     } else {
-        d.class()
+        d.class
     }
 }
 
 /// A detection with nothing in the LiDAR behind it (it passed the gate, when on, by
 /// overlapping some cluster): no 3D geometry.
-fn camera_object(d: &RawDetection) -> Object {
+fn camera_object(d: &Candidate) -> Object {
     Object {
         id: 0,
-        class: d.coco.wire_name().to_string(),
-        class_id: d.class(),
+        class: d.name().to_string(),
+        class_id: d.class,
         score: Some(d.score),
         source: Source::Camera,
         box_2d: d.bbox,
@@ -355,13 +406,13 @@ fn weighted_ground<'a>(clusters: impl Iterator<Item = &'a Cluster>) -> f32 {
 /// A bicycle seen with a person on it is one cyclist: the union of both boxes, the better
 /// score. (This COCO model rarely sees the bicycle of a small cyclist; the LiDAR rule in
 /// `classify` covers that case.)
-fn join_bicycles_and_riders(dets: &mut Vec<RawDetection>, rider_ios: f32) {
+fn join_bicycles_and_riders(dets: &mut Vec<Candidate>, rider_ios: f32) {
     let mut i = 0;
     while i < dets.len() {
-        if dets[i].class() == Class::Cyclist {
+        if dets[i].lone_bicycle() {
             let bike = dets[i].bbox;
             let rider = (0..dets.len())
-                .filter(|&j| dets[j].class() == Class::Pedestrian)
+                .filter(|&j| dets[j].class == Class::Pedestrian)
                 .filter(|&j| dets[j].bbox.ios(&bike) >= rider_ios)
                 .max_by(|&a, &b| dets[a].bbox.ios(&bike).total_cmp(&dets[b].bbox.ios(&bike)));
             if let Some(j) = rider {
@@ -372,10 +423,52 @@ fn join_bicycles_and_riders(dets: &mut Vec<RawDetection>, rider_ios: f32) {
                 let d = &mut dets[i];
                 d.bbox = d.bbox.union(&r.bbox);
                 d.score = d.score.max(r.score);
+                d.class = Class::Cyclist;
             }
         }
         i += 1;
     }
+}
+
+/// Headings tried over a quarter turn by the L-shape search (3 degrees apart) ...
+const L_SHAPE_STEPS: usize = 30;
+/// ... then in steps this many times finer either side of the best (0.5 degrees).
+const L_SHAPE_REFINE: usize = 6;
+/// Points nearer an edge than this count as on it (beam noise), in the closeness criterion.
+const L_SHAPE_MIN_DIST_M: f32 = 0.01;
+
+/// Zhang et al.'s closeness of points (in a rectangle's axes) to the rectangle: on each axis
+/// the nearer of its two edges for the set as a whole, then per point the nearer of those
+/// two edges; the sum of inverse distances.
+fn closeness(pts: &[[f32; 2]]) -> f32 {
+    let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
+    for p in pts {
+        lo = [lo[0].min(p[0]), lo[1].min(p[1])];
+        hi = [hi[0].max(p[0]), hi[1].max(p[1])];
+    }
+    let (mut to_lo, mut to_hi) = ([0.0f32; 2], [0.0f32; 2]);
+    for p in pts {
+        for k in 0..2 {
+            to_lo[k] += (p[k] - lo[k]).powi(2);
+            to_hi[k] += (hi[k] - p[k]).powi(2);
+        }
+    }
+    // Per axis: the edge the points lie along (its coordinate and which way is inside).
+    let edge = |k: usize| {
+        if to_lo[k] <= to_hi[k] {
+            (lo[k], 1.0)
+        } else {
+            (hi[k], -1.0)
+        }
+    };
+    let (e0, e1) = (edge(0), edge(1));
+    pts.iter()
+        .map(|p| {
+            let d0 = (p[0] - e0.0) * e0.1;
+            let d1 = (p[1] - e1.0) * e1.1;
+            1.0 / d0.min(d1).max(L_SHAPE_MIN_DIST_M)
+        })
+        .sum()
 }
 
 /// The 3D extent of a set of clusters.
@@ -403,28 +496,58 @@ impl Geometry {
         g
     }
 
-    /// Minimum-area rectangle of the footprint: (centre, (a, b) side lengths, angle of a).
+    /// Height of the highest point above the ground.
+    fn height(&self) -> f32 {
+        self.z_max - self.ground_z
+    }
+
+    /// The footprint's rectangle: (centre, (a, b) side lengths, angle of a). The heading is
+    /// the L-shape search of Zhang et al. (2017), closeness criterion: a LiDAR sees the one
+    /// or two faces that look at it, so the right rectangle is the one whose nearer edges the
+    /// points hug, not the one of least area (partly seen cars come out a quarter turn off).
     fn rectangle(&self) -> ([f32; 2], [f32; 2], f32) {
         let step = (self.xy.len() / 256).max(1);
-        let mut best = (f32::INFINITY, [0.0f32; 2], [0.0f32; 2], 0.0f32);
-        for k in 0..30 {
-            let th = (k as f32 * 3.0).to_radians();
+        let pts: Vec<[f32; 2]> = self.xy.iter().step_by(step).copied().collect();
+        let mut along = vec![[0.0f32; 2]; pts.len()];
+        let mut score_at = |th: f32| {
             let (s, c) = th.sin_cos();
-            let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
-            for q in self.xy.iter().step_by(step) {
-                let a = c * q[0] + s * q[1];
-                let b = -s * q[0] + c * q[1];
-                lo = [lo[0].min(a), lo[1].min(b)];
-                hi = [hi[0].max(a), hi[1].max(b)];
+            for (a, q) in along.iter_mut().zip(&pts) {
+                *a = [c * q[0] + s * q[1], -s * q[0] + c * q[1]];
             }
-            let ext = [hi[0] - lo[0], hi[1] - lo[1]];
-            let a = ext[0] * ext[1] + 1e-3 * (ext[0] + ext[1]);
-            if a < best.0 {
-                let (ca, cb) = ((lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0);
-                best = (a, [c * ca - s * cb, s * ca + c * cb], ext, th);
+            closeness(&along)
+        };
+        // Coarse steps over the quarter turn, then fine ones around the best.
+        let coarse = std::f32::consts::FRAC_PI_2 / L_SHAPE_STEPS as f32;
+        let mut best = (f32::NEG_INFINITY, 0.0f32);
+        for k in 0..L_SHAPE_STEPS {
+            let th = k as f32 * coarse;
+            let score = score_at(th);
+            if score > best.0 {
+                best = (score, th);
             }
         }
-        (best.1, best.2, best.3)
+        let fine = coarse / L_SHAPE_REFINE as f32;
+        let around = best.1;
+        for k in 1..L_SHAPE_REFINE {
+            for th in [around - k as f32 * fine, around + k as f32 * fine] {
+                let score = score_at(th);
+                if score > best.0 {
+                    best = (score, th);
+                }
+            }
+        }
+        let th = best.1;
+        let (s, c) = th.sin_cos();
+        let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
+        for q in &self.xy {
+            let a = c * q[0] + s * q[1];
+            let b = -s * q[0] + c * q[1];
+            lo = [lo[0].min(a), lo[1].min(b)];
+            hi = [hi[0].max(a), hi[1].max(b)];
+        }
+        let (ca, cb) = ((lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0);
+        let ext = [hi[0] - lo[0], hi[1] - lo[1]];
+        ([c * ca - s * cb, s * ca + c * cb], ext, th)
     }
 
     /// A person's points long on the ground are a bicycle under them, if the long side runs
@@ -452,19 +575,25 @@ impl Geometry {
         let (s, c) = th.sin_cos();
         let axis_a = [c, s];
         let axis_b = [-s, c];
-        // Which side is the object's length? The longer one, except for a thin "I" (only one
-        // face seen): a face across the line of sight is the object's back or front.
+        // Which side is the object's length? The longer one when it is longer than the
+        // class's width can be. Else no seen side shows the length (a car seen from behind, its
+        // side foreshortened): the one nearer the line of sight is it, since the face across
+        // the line of sight is the back or front. Without a prior, the longer one unless it
+        // is a thin face across the line of sight.
         let (long, short) = if ext[0] >= ext[1] { (0, 1) } else { (1, 0) };
         let axes = [axis_a, axis_b];
-        let mut len_axis = long;
-        if ext[short] < p.thin_face_m {
-            let r = (center[0].hypot(center[1])).max(1e-3);
-            let ray = [center[0] / r, center[1] / r];
-            let face = axes[long];
-            if (face[0] * ray[0] + face[1] * ray[1]).abs() < p.across_ray_cos {
-                len_axis = short;
-            }
-        }
+        let r = (center[0].hypot(center[1])).max(1e-3);
+        let ray = [center[0] / r, center[1] / r];
+        let along_ray = |k: usize| (axes[k][0] * ray[0] + axes[k][1] * ray[1]).abs();
+        let nearer_ray = if along_ray(0) >= along_ray(1) { 0 } else { 1 };
+        let guessed =
+            matches!(p.prior(class), Some((_, width)) if ext[long] < width + p.length_margin_m);
+        let len_axis = match p.prior(class) {
+            _ if guessed => nearer_ray,
+            Some(_) => long,
+            None if ext[short] < p.thin_face_m && along_ray(long) < p.across_ray_cos => short,
+            None => long,
+        };
         let wid_axis = 1 - len_axis;
         let mut size = [ext[len_axis], ext[wid_axis]];
         if let (true, Some((pl, pw))) = (complete, p.prior(class)) {
@@ -505,6 +634,149 @@ impl Geometry {
             yaw,
             location_cam,
             rotation_y: ry,
+            heading_ambiguous: guessed,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::segment::synthetic::{camera, scan, SceneBox};
+    use crate::segment::{segment, Params};
+
+    fn flat(_: f32, _: f32) -> f32 {
+        -1.73
+    }
+
+    /// One box of the scene, ray-cast; the detections `dets` gives for its cluster's image
+    /// box; the fused objects.
+    fn fuse_one(b: SceneBox, dets: impl FnOnce(Box2) -> Vec<RawDetection>) -> Vec<Object> {
+        let calib = camera();
+        let pts = scan(flat, &[b], 2000);
+        let seg = segment(&pts, &calib, 1242, 375, &Params::default());
+        assert_eq!(seg.clusters.len(), 1, "one cluster for the box");
+        let detections = dets(seg.clusters[0].image_box);
+        let input = FuseInput {
+            detections: &detections,
+            seg: &seg,
+            calib: &calib,
+            n_points: pts.len(),
+            gate: false,
+            min_points: 5,
+        };
+        fuse(&input, &FuseParams::default()).objects
+    }
+
+    /// A box seen side-on 10 m ahead (1.7 m long across the line of sight, 0.5 m deep), `h`
+    /// tall; a bicycle detection on its cluster's image box, and a person box on the upper
+    /// half of it when `rider_box`.
+    fn fuse_bicycle(h: f32, rider_box: bool) -> Vec<Object> {
+        let b = SceneBox {
+            cx: 10.0,
+            cy: 1.0,
+            l: 0.5,
+            w: 1.7,
+            h,
+            bottom: -1.73,
+        };
+        fuse_one(b, |bbox| {
+            let mut detections = vec![RawDetection {
+                bbox,
+                score: 0.8,
+                coco: CocoClass::BICYCLE,
+            }];
+            if rider_box {
+                let mid = (bbox.y1 + bbox.y2) / 2.0;
+                detections.push(RawDetection {
+                    bbox: Box2::new(bbox.x1 + 10.0, bbox.y1, bbox.x2 - 10.0, mid),
+                    score: 0.7,
+                    coco: CocoClass::PERSON,
+                });
+            }
+            detections
+        })
+    }
+
+    #[test]
+    fn a_parked_bicycle_is_a_bicycle_not_a_cyclist() {
+        let objects = fuse_bicycle(1.05, false);
+        assert_eq!(objects.len(), 1, "{objects:?}");
+        let o = &objects[0];
+        assert_eq!(o.class_id, Class::Other);
+        assert_eq!(o.class, "bicycle");
+        assert_ne!(o.class_id.kitti_type(), Some("Cyclist"));
+        assert!(o.num_points > 20, "the bicycle's points are its own");
+    }
+
+    #[test]
+    fn a_bicycle_as_tall_as_a_rider_or_under_a_person_box_is_a_cyclist() {
+        for (h, rider_box) in [(1.75, false), (1.05, true), (1.75, true)] {
+            let objects = fuse_bicycle(h, rider_box);
+            assert_eq!(
+                objects.len(),
+                1,
+                "{h} m, rider box {rider_box}: {objects:?}"
+            );
+            assert_eq!(objects[0].class_id, Class::Cyclist, "{h} m, {rider_box}");
+            assert_eq!(objects[0].class, "cyclist");
+        }
+    }
+
+    /// A car (4.0 x 1.7 x 1.5 m, its length along x) at (cx, cy); a car detection on its
+    /// cluster's image box; the fused object's 3D box.
+    fn fuse_car(cx: f32, cy: f32) -> Box3d {
+        let b = SceneBox {
+            cx,
+            cy,
+            l: 4.0,
+            w: 1.7,
+            h: 1.5,
+            bottom: -1.73,
+        };
+        let objects = fuse_one(b, |bbox| {
+            vec![RawDetection {
+                bbox,
+                score: 0.9,
+                coco: CocoClass::CAR,
+            }]
+        });
+        assert_eq!(objects.len(), 1, "{objects:?}");
+        assert_eq!(objects[0].class_id, Class::Car);
+        objects[0].box_3d.clone().unwrap()
+    }
+
+    /// Degrees between a yaw and the x axis, front and back alike.
+    fn off_x_deg(yaw: f32) -> f32 {
+        let d = yaw.rem_euclid(std::f32::consts::PI);
+        d.min(std::f32::consts::PI - d).to_degrees()
+    }
+
+    #[test]
+    fn an_l_shaped_car_gets_its_heading() {
+        // Ahead and to the left: its back and its right side are seen, an L.
+        let b = fuse_car(12.0, 5.0);
+        assert!(off_x_deg(b.yaw) < 5.0, "yaw {:.1} deg", b.yaw.to_degrees());
+        assert!(!b.heading_ambiguous);
+        assert!((b.size[0] - 4.0).abs() < 0.5, "length {:?}", b.size);
+        // KITTI's rotation_y of a car along the Velodyne x axis (the camera's z) is -pi/2.
+        let ry = b.rotation_y.rem_euclid(std::f32::consts::PI);
+        assert!(
+            (ry - std::f32::consts::FRAC_PI_2).abs() < 5f32.to_radians(),
+            "ry {ry}"
+        );
+    }
+
+    #[test]
+    fn a_car_seen_from_behind_is_long_along_the_line_of_sight() {
+        // Straight ahead: only its back (1.7 m across the line of sight) is seen.
+        let b = fuse_car(15.0, 0.0);
+        assert!(off_x_deg(b.yaw) < 5.0, "yaw {:.1} deg", b.yaw.to_degrees());
+        assert!(b.heading_ambiguous, "the length was guessed");
+        assert!(
+            (b.size[0] - 3.9).abs() < 0.2,
+            "completed to the car's length: {:?}",
+            b.size
+        );
     }
 }

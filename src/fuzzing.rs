@@ -79,7 +79,7 @@ pub fn http_request(data: &[u8]) {
         )
         .body(axum::body::Body::from(body.to_vec()))
         .expect("request");
-    if let Ok(b) = RT.with(|rt| rt.block_on(http::bundle(req, 32 << 20))) {
+    if let Ok(b) = RT.with(|rt| rt.block_on(http::bundle(req, 32 << 20, 10_000))) {
         admit(&b.input, &b.opts);
     }
 }

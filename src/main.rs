@@ -351,6 +351,16 @@ struct ServeArgs {
     /// beyond it 503 with Retry-After.
     #[arg(long, env = "RYOLO_MAX_INFLIGHT_BODY_BYTES", default_value_t = 256 << 20)]
     max_inflight_body_bytes: usize,
+    /// Open connections across the HTTP and gRPC listeners; more are closed at once (HTTP: 503).
+    #[arg(long, env = "RYOLO_MAX_CONNECTIONS", default_value_t = ryolo::server::conn::ConnLimits::default().max_connections)]
+    max_connections: usize,
+    /// A request's header, or a new connection's first bytes, must arrive within this; also the
+    /// longest an idle kept-alive HTTP/1 connection is held.
+    #[arg(long, env = "RYOLO_HEADER_READ_TIMEOUT_MS", default_value_t = ryolo::server::conn::ConnLimits::default().header_read_timeout_ms)]
+    header_read_timeout_ms: u64,
+    /// The longest wait for the next piece of a request body (408 / DEADLINE_EXCEEDED).
+    #[arg(long, env = "RYOLO_BODY_READ_TIMEOUT_MS", default_value_t = ryolo::server::conn::ConnLimits::default().body_read_timeout_ms)]
+    body_read_timeout_ms: u64,
     /// Deadline for requests that bring none (x-request-timeout-ms / grpc-timeout); 0: none.
     #[arg(long, env = "RYOLO_DEFAULT_TIMEOUT_MS", default_value_t = 10_000)]
     default_timeout_ms: u64,
@@ -395,6 +405,11 @@ fn serve(a: ServeArgs) -> anyhow::Result<ExitCode> {
         max_body_bytes: a.max_body_bytes,
         max_inflight_body_bytes: a.max_inflight_body_bytes,
         default_timeout_ms: a.default_timeout_ms,
+        conn: ryolo::server::conn::ConnLimits {
+            max_connections: a.max_connections,
+            header_read_timeout_ms: a.header_read_timeout_ms,
+            body_read_timeout_ms: a.body_read_timeout_ms,
+        },
         model: a.model.yolox(),
         pipeline,
         detector: None,
@@ -567,16 +582,32 @@ struct EvalArgs {
     #[arg(long)]
     kitti: PathBuf,
     /// Comma-separated frame ids (default: every frame with a label file).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', conflicts_with = "fold")]
     frames: Vec<String>,
-    /// Comma-separated modes.
-    #[arg(long, value_delimiter = ',', default_value = "ryolo,full,full-native")]
-    mode: Vec<Mode>,
-    #[arg(long, default_value_t = Options::default().score_threshold)]
+    /// One of the two fixed folds of the shared frames (`a` or `b`, README).
+    #[arg(long)]
+    fold: Option<String>,
+    /// Comma-separated runs: a mode (with its own gate default: on for ryolo), MODE+gate or
+    /// MODE+nogate.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "ryolo,full,full-native,full-native+gate"
+    )]
+    mode: Vec<ryolo::eval::Run>,
+    /// The operating threshold: small objects, 3D, point labels and timings.
+    #[arg(long, default_value_t = ryolo::eval::Thresholds::default().operating)]
     score_threshold: f32,
+    /// The threshold of the AP runs (the whole precision-recall curve).
+    #[arg(long, default_value_t = ryolo::eval::Thresholds::default().ap)]
+    ap_threshold: f32,
     /// Print the report as JSON instead of markdown.
     #[arg(long)]
     json: bool,
+    /// Also say, for each labelled object, the stage where it was lost or found, and for each
+    /// false positive what it sat on.
+    #[arg(long)]
+    explain: bool,
     #[command(flatten)]
     model: ModelArgs,
 }
@@ -584,26 +615,30 @@ struct EvalArgs {
 fn eval(a: EvalArgs) -> anyhow::Result<()> {
     let config = a.model.config()?;
     let limits = config.limits;
-    let frames = if a.frames.is_empty() {
-        ryolo::frame::kitti_frame_ids(&a.kitti)?
-    } else {
-        a.frames.clone()
+    let frames = match (&a.fold, a.frames.is_empty()) {
+        (Some(f), _) => ryolo::eval::fold(f)
+            .ok_or_else(|| anyhow::anyhow!("--fold {f}: the folds are a and b"))?,
+        (None, true) => ryolo::frame::kitti_frame_ids(&a.kitti)?,
+        (None, false) => a.frames.clone(),
     };
     let mut pipeline = Pipeline::load(&a.model.yolox(), config)?;
-    let opts = Options {
-        score_threshold: a.score_threshold,
-        ..Options::default()
+    let thresholds = ryolo::eval::Thresholds {
+        ap: a.ap_threshold,
+        operating: a.score_threshold,
     };
     let report = ryolo::eval::evaluate(
         &mut pipeline,
         &a.kitti,
         &frames,
         &a.mode,
-        &opts,
+        &Options::default(),
+        thresholds,
+        a.explain,
         &limits,
-        |id, mode, out| {
+        |id, run, out| {
             eprintln!(
-                "{id} {mode}: {} objects, {:.1} ms",
+                "{id} {}: {} objects, {:.1} ms",
+                run.label(),
                 out.result.objects.len(),
                 out.result.timings_ms.total
             );
@@ -613,6 +648,9 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         println!("{}", ryolo::eval::markdown(&report));
+        if let Some(e) = &report.explain {
+            println!("{}", ryolo::eval::explain::markdown(e));
+        }
     }
     Ok(())
 }

@@ -10,7 +10,7 @@ use ryolo::detect::yolox::Yolox;
 use ryolo::detect::{Detector, RawDetection, TensorShape};
 use ryolo::server::DetectorFactory;
 use srv::form;
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -252,28 +252,6 @@ async fn not_ready_until_the_model_is_loaded() {
     task.await.unwrap().unwrap();
 }
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-fn serve_cmd(a: &common::Assets, model: &std::path::Path, http: u16, grpc: u16) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_ryolo"));
-    c.arg("serve")
-        .args(["--http-addr", &format!("127.0.0.1:{http}")])
-        .args(["--grpc-addr", &format!("127.0.0.1:{grpc}")])
-        .arg("--model")
-        .arg(model)
-        .env("ORT_DYLIB_PATH", &a.ort_lib)
-        .env("RYOLO_LOG", "warn")
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped());
-    c
-}
-
 #[test]
 fn a_missing_or_corrupt_model_stops_start_up_with_a_clear_error() {
     let Some(a) = common::assets() else { return };
@@ -291,7 +269,7 @@ fn a_missing_or_corrupt_model_stops_start_up_with_a_clear_error() {
         (garbage.clone(), "garbage.onnx"),
     ] {
         let t0 = Instant::now();
-        let out = serve_cmd(&a, &model, free_port(), free_port())
+        let out = srv::serve_cmd(&a, &model, srv::free_port(), srv::free_port())
             .output()
             .unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
@@ -316,18 +294,8 @@ fn a_missing_or_corrupt_model_stops_start_up_with_a_clear_error() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_drains_every_accepted_request() {
     let Some(a) = common::assets() else { return };
-    let (hp, gp) = (free_port(), free_port());
-    let mut child = serve_cmd(&a, &a.model, hp, gp)
-        .args(["--workers", "1", "--queue", "16"])
-        .spawn()
-        .unwrap();
-    let http = format!("http://127.0.0.1:{hp}");
+    let (mut child, http) = srv::spawn_serve(&a, &["--workers", "1", "--queue", "16"]).await;
     let c = reqwest::Client::new();
-    let t0 = Instant::now();
-    while !matches!(c.get(format!("{http}/readyz")).send().await, Ok(r) if r.status() == 200) {
-        assert!(t0.elapsed() < Duration::from_secs(60), "server never ready");
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
     // Eight frames accepted (one running, seven queued), then SIGTERM.
     let n = 8;
     let mut calls = Vec::new();
@@ -353,10 +321,14 @@ async fn sigterm_drains_every_accepted_request() {
         if held as usize == n {
             break;
         }
-        assert!(
-            t0.elapsed() < Duration::from_secs(30),
-            "{held} of {n} accepted"
-        );
+        if t0.elapsed() > Duration::from_secs(30) {
+            // Say what the finished calls got, to tell a slow machine from a refusal.
+            let mut done = Vec::new();
+            for call in calls.iter_mut().filter(|c| c.is_finished()) {
+                done.push(format!("{:?}", call.await.unwrap().map(|(s, _)| s)));
+            }
+            panic!("{held} of {n} accepted after 30 s; finished: {done:?}");
+        }
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
     let kill = Command::new("kill")

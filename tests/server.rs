@@ -357,6 +357,9 @@ async fn http_detects_and_refuses_bad_input() {
         ("max_clusters", 2000.into()),
         ("max_rois", 256.into()),
         ("max_points", 1_000_000.into()),
+        ("max_connections", 512.into()),
+        ("header_read_timeout_ms", 10_000.into()),
+        ("body_read_timeout_ms", 10_000.into()),
     ] {
         let got = &info["limits"][k];
         assert!(
@@ -364,6 +367,11 @@ async fn http_detects_and_refuses_bad_input() {
             "{k}: {got}"
         );
     }
+    // Published as written, not widened from f32.
+    assert_eq!(
+        info["limits"]["min_score_threshold"],
+        serde_json::json!(0.01)
+    );
     let oa: serde_json::Value = c
         .get(format!("{}/openapi.json", srv.http))
         .send()

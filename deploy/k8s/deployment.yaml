@@ -1,7 +1,9 @@
 # The ryolo service. Sizing (README, "Service capacity"): one request costs ~32 ms of CPU on the
 # reference 2-core machine, and 2 workers on 2 cores serve ~58 frames/s within p99 250 ms; so a
 # pod gets 2 full cores (requests = limits: no CFS throttling in the middle of an inference)
-# and runs 2 workers. Resident memory is ~150 MiB after warm-up plus ~3 MB per queued frame.
+# and runs 2 workers. Resident memory is 175-260 MiB under the soak; the worst case the limits allow
+# (tests/budget.rs: four 16 MP full-native requests at threshold 0.01 and 40 uploads of 32 MiB at
+# once) peaks at 644 MiB, so the 1 GiB limit leaves 1.6x.
 apiVersion: apps/v1
 kind: Deployment
 metadata:

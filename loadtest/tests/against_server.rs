@@ -43,6 +43,7 @@ async fn report_counts_match_the_servers_metrics() {
         queue: 2,
         max_body_bytes: 32 << 20,
         max_inflight_body_bytes: 256 << 20,
+        conn: Default::default(),
         default_timeout_ms: 10_000,
         model: ryolo::detect::yolox::YoloxConfig {
             model,

@@ -1,12 +1,19 @@
-//! `ryolo eval`: the pipeline on every labelled frame of a KITTI folder, per mode, with the
-//! official 2D AP, small-object recall and precision, 3D centre error, per-point label quality
-//! and stage timings.
+//! `ryolo eval`: the pipeline on every labelled frame of a KITTI folder, per run (a mode, with
+//! or without the LiDAR gate), with the official 2D AP, small-object recall and precision, 3D
+//! centre error, per-point label quality and stage timings.
+//!
+//! AP is computed from a low score threshold (`ap_threshold`, 0.05 as in KITTI practice, so
+//! the whole precision-recall curve is seen); the operating-point figures (small objects, 3D,
+//! point labels, timings) from a second run at the service's threshold. The AP of that second
+//! run is kept too: a lower threshold may only extend the curve, never lower the AP.
 //!
 //! The devkit samples 41 thresholds at recall steps of 1/40, so with fewer than 40 valid boxes
 //! even a perfect detector scores (n-1)/40; `ap_curve` is the same 40-point interpolated AP
 //! over the whole precision-recall curve, and `n_gt` tells how many boxes stand behind each
 //! figure.
 
+pub mod bev;
+pub mod explain;
 pub mod kitti_ap;
 
 use crate::api::{Class, DetectResult, Mode, Options};
@@ -24,10 +31,112 @@ pub const MATCH_IOU: f32 = 0.5;
 /// The road under an object is not the object: points in a labelled box count from this
 /// height above its bottom.
 pub const BOX_FLOOR_M: f32 = 0.1;
+/// Headings are judged on objects with at least this many points (fewer do not show a shape).
+pub const HEADING_MIN_POINTS: u32 = 50;
+/// A heading within this many degrees of the label's axis is right.
+pub const HEADING_OK_DEG: f32 = 30.0;
+/// Bird's-eye-view IoU of a good 3D box.
+pub const BEV_IOU: f32 = 0.5;
 /// Points within this distance of any labelled box are not "outside".
 pub const OUTSIDE_MARGIN_M: f32 = 0.3;
 
 pub type Table = BTreeMap<String, BTreeMap<String, f32>>;
+
+/// The shared frames as two fixed folds (alternate ids in order): rules are tuned on one and
+/// reported on the other, then the other way round.
+pub const FOLDS: [(&str, [&str; 11]); 2] = [
+    (
+        "a",
+        [
+            "000000", "000002", "000005", "000008", "000011", "000014", "000016", "000020",
+            "000022", "000026", "000029",
+        ],
+    ),
+    (
+        "b",
+        [
+            "000001", "000003", "000006", "000009", "000012", "000015", "000017", "000021",
+            "000024", "000027", "000142",
+        ],
+    ),
+];
+
+/// The frame ids of fold `name` (`a` or `b`).
+pub fn fold(name: &str) -> Option<Vec<String>> {
+    FOLDS
+        .iter()
+        .find(|(n, _)| n.eq_ignore_ascii_case(name))
+        .map(|(_, ids)| ids.iter().map(|s| s.to_string()).collect())
+}
+
+/// One evaluated configuration: a mode, with the LiDAR gate on or off. Written `MODE`
+/// (the mode's own default: on for ryolo, off for the baselines), `MODE+gate` or
+/// `MODE+nogate`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub struct Run {
+    pub mode: Mode,
+    pub gate: bool,
+}
+
+impl Run {
+    pub fn label(&self) -> String {
+        let default = Options {
+            mode: self.mode,
+            ..Options::default()
+        }
+        .gate_enabled();
+        match (self.gate, default) {
+            (g, d) if g == d => self.mode.as_str().to_string(),
+            (true, _) => format!("{}+gate", self.mode.as_str()),
+            (false, _) => format!("{}+nogate", self.mode.as_str()),
+        }
+    }
+}
+
+impl std::str::FromStr for Run {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Run, String> {
+        let (mode, gate) = match s.split_once('+') {
+            Some((m, "gate")) => (m, Some(true)),
+            Some((m, "nogate")) => (m, Some(false)),
+            Some((_, other)) => {
+                return Err(format!(
+                    "{s}: unknown suffix +{other} (use +gate or +nogate)"
+                ))
+            }
+            None => (s, None),
+        };
+        let mode: Mode = mode.parse()?;
+        let opts = Options {
+            mode,
+            gate,
+            ..Options::default()
+        };
+        Ok(Run {
+            mode,
+            gate: opts.gate_enabled(),
+        })
+    }
+}
+
+/// The two score thresholds of an evaluation.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Thresholds {
+    /// The pipeline's threshold for the AP runs (the whole curve).
+    pub ap: f32,
+    /// The operating threshold: small objects, 3D, point labels, timings.
+    pub operating: f32,
+}
+
+impl Default for Thresholds {
+    fn default() -> Self {
+        Thresholds {
+            ap: 0.05,
+            operating: Options::default().score_threshold,
+        }
+    }
+}
 
 #[derive(Debug, Clone, Serialize, Default)]
 pub struct SmallObjects {
@@ -35,6 +144,11 @@ pub struct SmallObjects {
     pub precision: f32,
     /// Small ground-truth objects.
     pub count: usize,
+    /// Of them, matched by a detection of their class.
+    pub found: usize,
+    /// Small detections that match a label of their class, and those that match nothing.
+    pub tp: usize,
+    pub fp: usize,
 }
 
 #[derive(Debug, Clone, Serialize, Default)]
@@ -42,6 +156,20 @@ pub struct Quantiles {
     pub median: f32,
     pub p90: f32,
     pub count: usize,
+}
+
+/// 3D boxes of one class against `label_2`, over the objects matched in 2D (IoU >= 0.5).
+#[derive(Debug, Clone, Serialize, Default)]
+pub struct Boxes3d {
+    /// Labelled objects matched by an object with a 3D box.
+    pub matched: usize,
+    /// Of them, with a bird's-eye-view IoU of at least 0.5.
+    pub bev_iou_50: usize,
+    /// Matched objects with at least `HEADING_MIN_POINTS` points: their heading's axis error.
+    pub heading_count: usize,
+    pub heading_median_deg: f32,
+    /// Share (percent) within `HEADING_OK_DEG`.
+    pub heading_within_30: f32,
 }
 
 #[derive(Debug, Clone, Serialize, Default)]
@@ -58,9 +186,13 @@ pub struct ModeReport {
     pub ap: Table,
     pub ap11: Table,
     pub ap_curve: Table,
+    /// `ap_curve` of the run at the operating threshold (never above `ap_curve`).
+    pub ap_curve_operating: Table,
     pub n_gt: BTreeMap<String, BTreeMap<String, usize>>,
     pub small_objects: SmallObjects,
     pub center_error_m: Quantiles,
+    /// By class (`car`, `pedestrian`, `cyclist`).
+    pub boxes_3d: BTreeMap<String, Boxes3d>,
     pub point_labels: PointLabels,
     pub timings_ms: BTreeMap<String, f64>,
 }
@@ -68,7 +200,13 @@ pub struct ModeReport {
 #[derive(Debug, Clone, Serialize, Default)]
 pub struct Report {
     pub frames: usize,
+    pub thresholds: Thresholds,
+    /// By run label (`ryolo`, `full-native`, `full-native+gate`, ...).
     pub modes: BTreeMap<String, ModeReport>,
+    /// `--explain`: per run, where each labelled object was lost and what each false positive
+    /// sat on (at the operating threshold).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub explain: Option<BTreeMap<String, explain::Explanation>>,
 }
 
 /// The KITTI type an object is scored as, if its class is an evaluated one.
@@ -103,6 +241,8 @@ struct Acc {
     small_tp: usize,
     small_fp: usize,
     center_err: Vec<f32>,
+    /// By class key: (matched, BEV matches, heading errors).
+    boxes: BTreeMap<&'static str, (usize, usize, Vec<f32>)>,
     inside: usize,
     inside_ok: usize,
     outside: usize,
@@ -149,8 +289,13 @@ fn small_objects(acc: &mut Acc, gt: &[LabelObject], dets: &[EvalDet]) {
     }
 }
 
-fn center_errors(acc: &mut Acc, gt: &[LabelObject], r: &DetectResult) {
-    for g in gt.iter().filter(|g| class_label(&g.kind).is_some()) {
+/// Centre error, bird's-eye-view IoU and heading of the 3D box of each labelled object's
+/// best 2D match.
+fn boxes_3d(acc: &mut Acc, gt: &[LabelObject], r: &DetectResult) {
+    for g in gt.iter() {
+        let Some(class) = Evaluated::of_kitti(&g.kind) else {
+            continue;
+        };
         let best = r
             .objects
             .iter()
@@ -158,22 +303,46 @@ fn center_errors(acc: &mut Acc, gt: &[LabelObject], r: &DetectResult) {
             .map(|o| (o.box_2d.iou(&g.bbox), o))
             .filter(|(v, _)| *v >= MATCH_IOU)
             .max_by(|a, b| a.0.total_cmp(&b.0));
-        if let Some((_, o)) = best {
-            let b = o.box_3d.as_ref().unwrap();
-            let c = [
-                b.location_cam[0],
-                b.location_cam[1] - b.size[2] / 2.0,
-                b.location_cam[2],
-            ];
-            let t = g.center_cam();
-            let e = ((c[0] - t[0]).powi(2) + (c[1] - t[1]).powi(2) + (c[2] - t[2]).powi(2)).sqrt();
-            acc.center_err.push(e);
+        let Some((_, o)) = best else { continue };
+        let b = o.box_3d.as_ref().unwrap();
+        let c = [
+            b.location_cam[0],
+            b.location_cam[1] - b.size[2] / 2.0,
+            b.location_cam[2],
+        ];
+        let t = g.center_cam();
+        let e = ((c[0] - t[0]).powi(2) + (c[1] - t[1]).powi(2) + (c[2] - t[2]).powi(2)).sqrt();
+        acc.center_err.push(e);
+        let [_, gw, gl] = g.dimensions;
+        let truth = bev::footprint(g.location[0], g.location[2], gl, gw, g.rotation_y);
+        let [x, _, z] = b.location_cam;
+        let seen = bev::footprint(x, z, b.size[0], b.size[1], b.rotation_y);
+        let entry = acc.boxes.entry(class.key()).or_default();
+        entry.0 += 1;
+        entry.1 += (bev::iou(&truth, &seen) >= BEV_IOU) as usize;
+        if o.num_points >= HEADING_MIN_POINTS {
+            entry
+                .2
+                .push(bev::axis_error_deg(b.rotation_y, g.rotation_y));
         }
     }
 }
 
+/// A labelled box without its bottom `BOX_FLOOR_M` (the road under the object).
+fn above_floor(g: &LabelObject) -> LabelObject {
+    let mut raised = g.clone();
+    raised.location[1] -= BOX_FLOOR_M;
+    raised.dimensions[0] -= BOX_FLOOR_M;
+    raised
+}
+
 fn point_labels(acc: &mut Acc, gt: &[LabelObject], frame: &Frame, labels: &[Class]) {
-    let boxes: Vec<&LabelObject> = gt.iter().filter(|g| g.kind != "DontCare").collect();
+    // Each box with its class (if evaluated) and its part above the floor, once per frame.
+    let boxes: Vec<(&LabelObject, Option<Class>, LabelObject)> = gt
+        .iter()
+        .filter(|g| g.kind != "DontCare")
+        .map(|g| (g, class_label(&g.kind), above_floor(g)))
+        .collect();
     for (i, p) in frame.points.points.iter().enumerate() {
         let l = labels[i];
         if l == Class::None {
@@ -182,15 +351,12 @@ fn point_labels(acc: &mut Acc, gt: &[LabelObject], frame: &Frame, labels: &[Clas
         let c = frame.calib.velo_to_cam([p[0], p[1], p[2]]);
         let mut near_any = false;
         let mut inside_class = None;
-        for g in &boxes {
+        for (g, class, raised) in &boxes {
             if g.contains_cam(c, OUTSIDE_MARGIN_M) {
                 near_any = true;
-                if let Some(cl) = class_label(&g.kind) {
-                    let mut raised = (*g).clone();
-                    raised.location[1] -= BOX_FLOOR_M;
-                    raised.dimensions[0] -= BOX_FLOOR_M;
+                if let Some(cl) = class {
                     if raised.contains_cam(c, 0.0) {
-                        inside_class = Some(cl);
+                        inside_class = Some(*cl);
                     }
                 }
             }
@@ -227,17 +393,31 @@ fn median_f64(v: &mut [f64]) -> f64 {
     }
 }
 
-/// Evaluates `modes` over the given frames of a KITTI folder (every frame with a label file).
+/// What one run gathers over the frames: the AP frames at both thresholds and the
+/// operating-point accumulators.
+#[derive(Default)]
+struct Gathered {
+    ap: Vec<EvalFrame>,
+    operating: Vec<EvalFrame>,
+    acc: Acc,
+    explained: explain::Explanation,
+}
+
+/// Evaluates `runs` over the given frames of a KITTI folder (every frame with a label file).
+#[allow(clippy::too_many_arguments)]
 pub fn evaluate(
     pipeline: &mut Pipeline,
     dir: &std::path::Path,
     frames: &[String],
-    modes: &[Mode],
+    runs: &[Run],
     base: &Options,
+    thresholds: Thresholds,
+    explain: bool,
     limits: &Limits,
-    mut progress: impl FnMut(&str, Mode, &Output),
+    mut progress: impl FnMut(&str, &Run, &Output),
 ) -> Result<Report> {
-    let mut evals: BTreeMap<Mode, (Vec<EvalFrame>, Acc)> = BTreeMap::new();
+    let seg_params = pipeline.config().segment.clone();
+    let mut evals: BTreeMap<Run, Gathered> = BTreeMap::new();
     let mut n = 0;
     for id in frames {
         let paths = KittiPaths::new(dir, id)?;
@@ -247,22 +427,37 @@ pub fn evaluate(
         let gt = paths.labels()?;
         let frame = paths.load(limits)?;
         n += 1;
-        for &mode in modes {
-            let opts = Options {
-                mode,
+        for run in runs {
+            let opts = |score_threshold| Options {
+                mode: run.mode,
+                gate: Some(run.gate),
+                score_threshold,
                 ..base.clone()
             };
-            let out = pipeline.run(&frame, &opts)?;
-            progress(id, mode, &out);
-            let (frames, acc) = evals.entry(mode).or_default();
+            let out = pipeline.run(&frame, &opts(thresholds.operating))?;
+            progress(id, run, &out);
+            let g = evals.entry(*run).or_default();
             let dets = eval_dets(&out.result);
-            small_objects(acc, &gt, &dets);
-            center_errors(acc, &gt, &out.result);
-            point_labels(acc, &gt, &frame, &out.labels);
-            for (k, v) in out.result.timings_ms.stages() {
-                acc.timings.entry(k.to_string()).or_default().push(v);
+            small_objects(&mut g.acc, &gt, &dets);
+            boxes_3d(&mut g.acc, &gt, &out.result);
+            point_labels(&mut g.acc, &gt, &frame, &out.labels);
+            if explain {
+                g.explained
+                    .add(id, &gt, &frame, &out, &seg_params, thresholds.operating);
             }
-            frames.push(EvalFrame {
+            for (k, v) in out.result.timings_ms.stages() {
+                g.acc.timings.entry(k.to_string()).or_default().push(v);
+            }
+            let low = if thresholds.ap == thresholds.operating {
+                dets.clone()
+            } else {
+                eval_dets(&pipeline.run(&frame, &opts(thresholds.ap))?.result)
+            };
+            g.ap.push(EvalFrame {
+                gt: gt.clone(),
+                dets: low,
+            });
+            g.operating.push(EvalFrame {
                 gt: gt.clone(),
                 dets,
             });
@@ -270,61 +465,100 @@ pub fn evaluate(
     }
     let mut report = Report {
         frames: n,
+        thresholds,
         modes: BTreeMap::new(),
+        explain: explain.then(BTreeMap::new),
     };
-    for (mode, (frames, mut acc)) in evals {
-        let mut m = ModeReport::default();
-        for class in Evaluated::ALL {
-            for diff in Difficulty::ALL {
-                let r = average_precision(&frames, class, diff);
-                let put = |t: &mut Table, v: f32| {
-                    t.entry(class.key().into())
-                        .or_default()
-                        .insert(diff.key().into(), v);
-                };
-                put(&mut m.ap, r.ap40);
-                put(&mut m.ap11, r.ap11);
-                put(&mut m.ap_curve, r.ap_curve);
-                m.n_gt
-                    .entry(class.key().into())
-                    .or_default()
-                    .insert(diff.key().into(), r.n_gt);
-            }
+    for (run, mut g) in evals {
+        if let Some(e) = report.explain.as_mut() {
+            e.insert(run.label(), std::mem::take(&mut g.explained));
         }
-        let ratio = |a: usize, b: usize| {
-            if b == 0 {
-                f32::NAN
-            } else {
-                a as f32 / b as f32
-            }
-        };
-        m.small_objects = SmallObjects {
-            recall: 100.0 * ratio(acc.small_found, acc.small_gt),
-            precision: 100.0 * ratio(acc.small_tp, acc.small_tp + acc.small_fp),
-            count: acc.small_gt,
-        };
-        m.center_error_m = Quantiles {
-            median: quantile(&mut acc.center_err, 0.5),
-            p90: quantile(&mut acc.center_err, 0.9),
-            count: acc.center_err.len(),
-        };
-        m.point_labels = PointLabels {
-            inside_correct: 100.0 * ratio(acc.inside_ok, acc.inside),
-            outside_as_object: 100.0 * ratio(acc.outside_obj, acc.outside),
-            inside_points: acc.inside,
-        };
-        for (k, mut v) in acc.timings {
-            m.timings_ms.insert(k, median_f64(&mut v));
-        }
-        report.modes.insert(mode.as_str().to_string(), m);
+        report.modes.insert(run.label(), mode_report(g));
     }
     Ok(report)
+}
+
+fn mode_report(g: Gathered) -> ModeReport {
+    let Gathered {
+        ap,
+        operating,
+        mut acc,
+        ..
+    } = g;
+    let mut m = ModeReport::default();
+    for class in Evaluated::ALL {
+        for diff in Difficulty::ALL {
+            let put = |t: &mut Table, v: f32| {
+                t.entry(class.key().into())
+                    .or_default()
+                    .insert(diff.key().into(), v);
+            };
+            let r = average_precision(&ap, class, diff);
+            put(&mut m.ap, r.ap40);
+            put(&mut m.ap11, r.ap11);
+            put(&mut m.ap_curve, r.ap_curve);
+            put(
+                &mut m.ap_curve_operating,
+                average_precision(&operating, class, diff).ap_curve,
+            );
+            m.n_gt
+                .entry(class.key().into())
+                .or_default()
+                .insert(diff.key().into(), r.n_gt);
+        }
+    }
+    let ratio = |a: usize, b: usize| {
+        if b == 0 {
+            f32::NAN
+        } else {
+            a as f32 / b as f32
+        }
+    };
+    m.small_objects = SmallObjects {
+        recall: 100.0 * ratio(acc.small_found, acc.small_gt),
+        precision: 100.0 * ratio(acc.small_tp, acc.small_tp + acc.small_fp),
+        count: acc.small_gt,
+        found: acc.small_found,
+        tp: acc.small_tp,
+        fp: acc.small_fp,
+    };
+    m.center_error_m = Quantiles {
+        median: quantile(&mut acc.center_err, 0.5),
+        p90: quantile(&mut acc.center_err, 0.9),
+        count: acc.center_err.len(),
+    };
+    for class in Evaluated::ALL {
+        let (matched, bev, mut heading) = acc.boxes.remove(class.key()).unwrap_or_default();
+        let within = heading.iter().filter(|&&e| e <= HEADING_OK_DEG).count();
+        m.boxes_3d.insert(
+            class.key().into(),
+            Boxes3d {
+                matched,
+                bev_iou_50: bev,
+                heading_count: heading.len(),
+                heading_median_deg: quantile(&mut heading, 0.5),
+                heading_within_30: 100.0 * ratio(within, heading.len()),
+            },
+        );
+    }
+    m.point_labels = PointLabels {
+        inside_correct: 100.0 * ratio(acc.inside_ok, acc.inside),
+        outside_as_object: 100.0 * ratio(acc.outside_obj, acc.outside),
+        inside_points: acc.inside,
+    };
+    for (k, mut v) in acc.timings {
+        m.timings_ms.insert(k, median_f64(&mut v));
+    }
+    m
 }
 
 /// The report as markdown tables, modes side by side.
 pub fn markdown(r: &Report) -> String {
     let modes: Vec<&String> = r.modes.keys().collect();
-    let mut s = format!("KITTI 2D AP on {} frames (percent; R40 = devkit 40-point, curve = 40-point over the whole PR curve)\n\n", r.frames);
+    let mut s = format!(
+        "KITTI 2D AP on {} frames (percent; R40 = devkit 40-point, curve = 40-point over the whole PR curve; AP from score threshold {}, the rest at {})\n\n",
+        r.frames, r.thresholds.ap, r.thresholds.operating
+    );
     s.push_str("| metric |");
     for m in &modes {
         s.push_str(&format!(" {m} |"));
@@ -336,7 +570,8 @@ pub fn markdown(r: &Report) -> String {
     s.push_str("---|\n");
     for class in Evaluated::ALL {
         for diff in Difficulty::ALL {
-            for (name, get) in [("R40", 0), ("curve", 1)] {
+            let at_op = format!("curve at {}", r.thresholds.operating);
+            for (name, get) in [("R40", 0), ("curve", 1), (at_op.as_str(), 2)] {
                 s.push_str(&format!(
                     "| {} {} AP {} |",
                     class.kitti_name(),
@@ -346,7 +581,11 @@ pub fn markdown(r: &Report) -> String {
                 let mut ngt = 0;
                 for m in &modes {
                     let mr = &r.modes[*m];
-                    let t = if get == 0 { &mr.ap } else { &mr.ap_curve };
+                    let t = match get {
+                        0 => &mr.ap,
+                        1 => &mr.ap_curve,
+                        _ => &mr.ap_curve_operating,
+                    };
                     s.push_str(&format!(" {:.1} |", t[class.key()][diff.key()]));
                     ngt = mr.n_gt[class.key()][diff.key()];
                 }
@@ -361,11 +600,13 @@ pub fn markdown(r: &Report) -> String {
         }
         s.push_str(" |\n");
     };
-    row(&mut s, "small objects recall %", &|m| {
-        format!("{:.1}", m.small_objects.recall)
+    row(&mut s, "small objects recall % (found / n)", &|m| {
+        let o = &m.small_objects;
+        format!("{:.1} ({}/{})", o.recall, o.found, o.count)
     });
-    row(&mut s, "small objects precision %", &|m| {
-        format!("{:.1}", m.small_objects.precision)
+    row(&mut s, "small objects precision % (TP / TP+FP)", &|m| {
+        let o = &m.small_objects;
+        format!("{:.1} ({}/{})", o.precision, o.tp, o.tp + o.fp)
     });
     row(&mut s, "small objects (count)", &|m| {
         m.small_objects.count.to_string()
@@ -379,6 +620,29 @@ pub fn markdown(r: &Report) -> String {
     row(&mut s, "3D matches (count)", &|m| {
         m.center_error_m.count.to_string()
     });
+    for class in Evaluated::ALL {
+        let k = class.key();
+        let name = class.kitti_name();
+        row(
+            &mut s,
+            &format!("{name} BEV IoU >= 0.5 (of 3D matches)"),
+            &|m| {
+                let b = &m.boxes_3d[k];
+                format!("{}/{}", b.bev_iou_50, b.matched)
+            },
+        );
+        row(
+            &mut s,
+            &format!("{name} heading within 30 deg % (n, >= 50 points)"),
+            &|m| {
+                let b = &m.boxes_3d[k];
+                format!("{:.0} ({})", b.heading_within_30, b.heading_count)
+            },
+        );
+        row(&mut s, &format!("{name} heading error median deg"), &|m| {
+            format!("{:.1}", m.boxes_3d[k].heading_median_deg)
+        });
+    }
     row(&mut s, "points in boxes with right class %", &|m| {
         format!("{:.1}", m.point_labels.inside_correct)
     });

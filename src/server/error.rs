@@ -20,6 +20,8 @@ pub enum ApiError {
     Busy { retry_after_s: u64 },
     /// Model not loaded yet, or shutting down (503).
     NotReady(String),
+    /// The request body stalled longer than the body read timeout (408).
+    BodyTimeout { after_ms: u64 },
     /// The request's deadline passed before it ran (504).
     DeadlineExceeded(String),
     /// A server-side fault (500).
@@ -42,6 +44,7 @@ impl ApiError {
             ApiError::UnsupportedMediaType(_) => StatusCode::UNSUPPORTED_MEDIA_TYPE,
             ApiError::Overloaded { .. } => StatusCode::TOO_MANY_REQUESTS,
             ApiError::NotReady(_) | ApiError::Busy { .. } => StatusCode::SERVICE_UNAVAILABLE,
+            ApiError::BodyTimeout { .. } => StatusCode::REQUEST_TIMEOUT,
             ApiError::DeadlineExceeded(_) => StatusCode::GATEWAY_TIMEOUT,
             ApiError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
@@ -56,7 +59,9 @@ impl ApiError {
                 tonic::Code::ResourceExhausted
             }
             ApiError::NotReady(_) | ApiError::Busy { .. } => tonic::Code::Unavailable,
-            ApiError::DeadlineExceeded(_) => tonic::Code::DeadlineExceeded,
+            ApiError::DeadlineExceeded(_) | ApiError::BodyTimeout { .. } => {
+                tonic::Code::DeadlineExceeded
+            }
             ApiError::Internal(_) => tonic::Code::Internal,
         }
     }
@@ -71,6 +76,7 @@ impl ApiError {
             ApiError::Overloaded { .. } => "overloaded",
             ApiError::NotReady(_) => "not_ready",
             ApiError::Busy { .. } => "busy",
+            ApiError::BodyTimeout { .. } => "body_timeout",
             ApiError::DeadlineExceeded(_) => "deadline_exceeded",
             ApiError::Internal(_) => "internal",
         }
@@ -81,6 +87,7 @@ impl ApiError {
             ApiError::BadRequest { field, .. }
             | ApiError::Unprocessable { field, .. }
             | ApiError::TooLarge { field, .. } => Some(field),
+            ApiError::BodyTimeout { .. } => Some("body"),
             _ => None,
         }
     }
@@ -102,6 +109,9 @@ impl ApiError {
             ApiError::Busy { retry_after_s } => {
                 format!("too many request bodies in flight: retry after {retry_after_s} s")
             }
+            ApiError::BodyTimeout { after_ms } => format!(
+                "body: no data for {after_ms} ms (the body read timeout, --body-read-timeout-ms)"
+            ),
         }
     }
 

@@ -1,5 +1,6 @@
 //! gRPC front end (tonic): `ryolo.v1.Ryolo` with Detect and DetectStream.
 
+use super::body::Ledger;
 use super::error::ApiError;
 use super::pool::{FrameInput, Want};
 use super::State;
@@ -59,6 +60,7 @@ fn to_proto(frame_id: String, r: &api::DetectResult) -> proto::DetectResponse {
                     yaw: b.yaw,
                     location_cam: b.location_cam.to_vec(),
                     rotation_y: b.rotation_y,
+                    heading_ambiguous: b.heading_ambiguous,
                 }),
                 distance_m: o.distance_m,
             })
@@ -144,6 +146,14 @@ fn record(state: &State, route: &str, t0: Instant, err: Option<&ApiError>) {
     }
 }
 
+struct ReleaseOnDrop(Ledger, usize);
+
+impl Drop for ReleaseOnDrop {
+    fn drop(&mut self) {
+        self.0.release(self.1);
+    }
+}
+
 type ResponseStream = Pin<Box<dyn Stream<Item = Result<proto::DetectResponse, Status>> + Send>>;
 
 #[tonic::async_trait]
@@ -154,6 +164,8 @@ impl Ryolo for Service {
     ) -> Result<Response<proto::DetectResponse>, Status> {
         let t0 = Instant::now();
         let deadline = grpc_deadline(request.metadata(), self.state.config.default_timeout_ms);
+        // The body's bytes stay counted until the answer.
+        let _held = request.extensions().get::<Ledger>().cloned();
         let r = one(&self.state, request.into_inner(), deadline).await;
         record(&self.state, "Detect", t0, r.as_ref().err());
         r.map(Response::new).map_err(|e| e.to_status())
@@ -169,12 +181,20 @@ impl Ryolo for Service {
         let default_ms = state.config.default_timeout_ms;
         // As many frames in flight as there are workers; responses keep the request order.
         let depth = state.pool.workers.max(1);
+        let ledger = request
+            .extensions()
+            .get::<Ledger>()
+            .cloned()
+            .unwrap_or_default();
         let out = request
             .into_inner()
             .map(move |item| {
                 let state = state.clone();
+                let ledger = ledger.clone();
                 async move {
                     let req = item?;
+                    // A message's bytes (and its 5-byte gRPC prefix) go back when it is answered.
+                    let _release = ReleaseOnDrop(ledger, prost::Message::encoded_len(&req) + 5);
                     let t0 = Instant::now();
                     let id = req.frame_id.clone();
                     let dl = (default_ms > 0)

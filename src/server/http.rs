@@ -134,7 +134,23 @@ async fn drain(req: Request, max_body: usize) {
     }
 }
 
-pub(crate) async fn bundle(req: Request, max_body: usize) -> Result<Bundle, ApiError> {
+/// The body read timeout's error, else `other`.
+fn body_error(e: &(dyn std::error::Error + 'static), timeout_ms: u64, other: ApiError) -> ApiError {
+    if super::conn::is_body_timeout(e) {
+        ApiError::BodyTimeout {
+            after_ms: timeout_ms,
+        }
+    } else {
+        other
+    }
+}
+
+/// Parses the body; `timeout_ms` is the body read timeout, named when it ends the upload.
+pub(crate) async fn bundle(
+    req: Request,
+    max_body: usize,
+    timeout_ms: u64,
+) -> Result<Bundle, ApiError> {
     // A declared length over the limit is refused before a byte of the body is kept.
     if let Some(n) = declared_length(req.headers()).filter(|&n| n > max_body as u64) {
         drain(req, max_body).await;
@@ -153,6 +169,7 @@ pub(crate) async fn bundle(req: Request, max_body: usize) -> Result<Bundle, ApiE
         let mut mp = Multipart::from_request(req, &())
             .await
             .map_err(|e| ApiError::bad("body", format!("bad multipart body: {e}")))?;
+        let multipart_error = |e| multipart_error(e, timeout_ms);
         let (mut points, mut image, mut calib, mut calib_velo, mut opts) =
             (None, None, None, None, None);
         while let Some(field) = mp.next_field().await.map_err(multipart_error)? {
@@ -198,9 +215,12 @@ pub(crate) async fn bundle(req: Request, max_body: usize) -> Result<Bundle, ApiE
         // Bounded: a chunked body with no length stops at the limit too.
         let body = axum::body::to_bytes(req.into_body(), max_body)
             .await
-            .map_err(|e| ApiError::TooLarge {
-                field: "body".into(),
-                message: format!("{e} (limit {max_body} bytes)"),
+            .map_err(|e| {
+                let too_large = ApiError::TooLarge {
+                    field: "body".into(),
+                    message: format!("{e} (limit {max_body} bytes)"),
+                };
+                body_error(&e, timeout_ms, too_large)
             })?;
         let j: JsonBody = from_json(&body, "body")?;
         let calib = match j.calib {
@@ -245,16 +265,17 @@ pub(crate) async fn bundle(req: Request, max_body: usize) -> Result<Bundle, ApiE
     }
 }
 
-fn multipart_error(e: axum::extract::multipart::MultipartError) -> ApiError {
+fn multipart_error(e: axum::extract::multipart::MultipartError, timeout_ms: u64) -> ApiError {
     let s = e.to_string();
-    if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+    let other = if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
         ApiError::TooLarge {
             field: "body".into(),
             message: s,
         }
     } else {
         ApiError::bad("body", format!("bad multipart body: {s}"))
-    }
+    };
+    body_error(&e, timeout_ms, other)
 }
 
 /// `x-request-timeout-ms` (1 ms or more; values beyond `MAX_TIMEOUT` are clamped to it), else
@@ -302,7 +323,7 @@ async fn run(
         drain(req, max_body).await;
         return Err(ApiError::Busy { retry_after_s: 1 });
     };
-    let b = bundle(req, max_body).await?;
+    let b = bundle(req, max_body, state.config.conn.body_read_timeout_ms).await?;
     let dl = dl?;
     state.pool.run(b.input, b.opts, want, dl).await
 }
@@ -424,12 +445,17 @@ async fn info(
         .chain(["<other COCO names>"])
         .collect();
     // The pipeline's limits (`limits.*` parameters) and the server's own.
-    let mut limits = serde_json::to_value(c.pipeline.limits).expect("limits serialise");
+    // Through text: `to_value` widens f32 to f64 (0.01 would read 0.009999999776).
+    let text = serde_json::to_string(&c.pipeline.limits).expect("limits serialise");
+    let mut limits: serde_json::Value = serde_json::from_str(&text).expect("limits parse");
     limits["max_body_bytes"] = c.max_body_bytes.into();
     limits["max_inflight_body_bytes"] = c.max_inflight_body_bytes.into();
     limits["queue"] = state.pool.queue.into();
     limits["workers"] = state.pool.workers.into();
     limits["default_timeout_ms"] = c.default_timeout_ms.into();
+    limits["max_connections"] = c.conn.max_connections.into();
+    limits["header_read_timeout_ms"] = c.conn.header_read_timeout_ms.into();
+    limits["body_read_timeout_ms"] = c.conn.body_read_timeout_ms.into();
     Json(serde_json::json!({
         "version": crate::api::VERSION,
         "model": *state.pool.model.lock().unwrap(),

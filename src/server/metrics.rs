@@ -20,6 +20,9 @@ pub struct Metrics {
     /// Resident memory, read from /proc at each scrape (Linux), so soak tests and dashboards
     /// see leaks; the standard name, as Prometheus' process collectors use it.
     pub resident: IntGauge,
+    /// Open connections by listener (`http`, `grpc`), and those closed at once over the cap.
+    pub connections: IntGaugeVec,
+    pub connections_refused: IntCounterVec,
 }
 
 /// VmRSS of this process in bytes (Linux; `None` elsewhere).
@@ -97,6 +100,23 @@ impl Metrics {
             "Resident memory size in bytes",
         )
         .unwrap();
+        let connections = IntGaugeVec::new(
+            Opts::new("ryolo_connections", "Open connections, by listener"),
+            &["front"],
+        )
+        .unwrap();
+        let connections_refused = IntCounterVec::new(
+            Opts::new(
+                "ryolo_connections_refused_total",
+                "Connections closed at once because max_connections were open",
+            ),
+            &["front"],
+        )
+        .unwrap();
+        for front in ["http", "grpc"] {
+            connections.with_label_values(&[front]).set(0);
+            connections_refused.with_label_values(&[front]).inc_by(0);
+        }
         for c in [
             Box::new(requests.clone()) as Box<dyn prometheus::core::Collector>,
             Box::new(latency.clone()),
@@ -109,6 +129,8 @@ impl Metrics {
             Box::new(frames.clone()),
             Box::new(build.clone()),
             Box::new(resident.clone()),
+            Box::new(connections.clone()),
+            Box::new(connections_refused.clone()),
         ] {
             registry.register(c).unwrap();
         }
@@ -126,6 +148,8 @@ impl Metrics {
             frames,
             build,
             resident,
+            connections,
+            connections_refused,
         }
     }
 

@@ -1,6 +1,8 @@
 //! The service: HTTP (axum) and gRPC (tonic) front ends over one bounded worker pool, sharing
 //! one error type and one set of Prometheus metrics. Graceful shutdown on SIGTERM/SIGINT.
 
+pub mod body;
+pub mod conn;
 pub mod error;
 pub mod grpc;
 pub mod http;
@@ -39,6 +41,8 @@ pub struct ServerConfig {
     pub max_inflight_body_bytes: usize,
     /// Applied when the client sends no deadline; 0: none.
     pub default_timeout_ms: u64,
+    /// Open connections and read timeouts.
+    pub conn: conn::ConnLimits,
     pub model: YoloxConfig,
     pub pipeline: PipelineConfig,
     /// `None`: each worker loads YOLOX from `model`.
@@ -57,6 +61,8 @@ pub struct State {
     pub config: ServerConfig,
     /// `max_inflight_body_bytes` in KiB permits.
     pub body_budget: Arc<tokio::sync::Semaphore>,
+    /// `conn.max_connections` slots, shared by both listeners.
+    pub connection_slots: Arc<tokio::sync::Semaphore>,
 }
 
 /// Bound listeners, so tests can ask for port 0 and learn the ports.
@@ -92,6 +98,7 @@ pub async fn serve(
         },
         metrics.clone(),
     );
+    let cfg_conn = cfg.conn;
     let budget_kib = cfg
         .max_inflight_body_bytes
         .max(cfg.max_body_bytes)
@@ -101,7 +108,15 @@ pub async fn serve(
         metrics,
         config: cfg,
         body_budget: Arc::new(tokio::sync::Semaphore::new(budget_kib)),
+        connection_slots: Arc::new(tokio::sync::Semaphore::new(cfg_conn.max_connections.max(1))),
     });
+    let acceptor = |listener, front| conn::Acceptor {
+        listener,
+        front,
+        slots: state.connection_slots.clone(),
+        limits: state.config.conn,
+        metrics: state.metrics.clone(),
+    };
     let (tx, rx) = tokio::sync::watch::channel(false);
     let mut rx_http = rx.clone();
     let mut rx_grpc = rx;
@@ -123,13 +138,10 @@ pub async fn serve(
             }),
         )
         .layer(SetRequestIdLayer::x_request_id(MakeRequestUuid));
-    let http_task = tokio::spawn(async move {
-        axum::serve(bound.http, app)
-            .with_graceful_shutdown(async move {
-                let _ = rx_http.wait_for(|v| *v).await;
-            })
-            .await
-    });
+    let http = acceptor(bound.http, conn::Front::Http);
+    let http_task = tokio::spawn(serve_http(http, app, async move {
+        let _ = rx_http.wait_for(|v| *v).await;
+    }));
 
     let (health_reporter, health_service) = tonic_health::server::health_reporter();
     // Both reflection versions: grpcurl and older tools still ask v1alpha.
@@ -161,9 +173,20 @@ pub async fn serve(
                 .await;
         });
     }
-    let incoming = tokio_stream::wrappers::TcpListenerStream::new(bound.grpc);
+    let incoming = futures::stream::unfold(acceptor(bound.grpc, conn::Front::Grpc), |a| async {
+        let c = a.accept().await;
+        Some((Ok::<_, std::io::Error>(c), a))
+    });
+    let guard = body::Guard {
+        budget: state.body_budget.clone(),
+        read_timeout: cfg_conn.body_read_timeout(),
+    };
     let grpc_task = tokio::spawn(async move {
         tonic::transport::Server::builder()
+            // Connections whose peer stops answering pings are closed.
+            .http2_keepalive_interval(Some(Duration::from_secs(30)))
+            .http2_keepalive_timeout(Some(cfg_conn.header_read_timeout()))
+            .layer(guard)
             .add_service(health_service)
             .add_service(reflection)
             .add_service(reflection_alpha)
@@ -186,6 +209,44 @@ pub async fn serve(
     g??;
     pool.close();
     tracing::info!("stopped");
+    Ok(())
+}
+
+/// The HTTP accept loop (HTTP/1 and h2c): hyper with the header read timeout, the body read
+/// timeout on every request body, and graceful shutdown (idle connections close at once,
+/// requests in flight are answered).
+async fn serve_http(
+    acceptor: conn::Acceptor,
+    app: axum::Router,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> std::io::Result<()> {
+    use hyper_util::rt::{TokioExecutor, TokioIo, TokioTimer};
+    let mut builder = hyper_util::server::conn::auto::Builder::new(TokioExecutor::new());
+    builder
+        .http1()
+        .timer(TokioTimer::new())
+        .header_read_timeout(acceptor.limits.header_read_timeout());
+    builder.http2().timer(TokioTimer::new());
+    let svc = tower::ServiceBuilder::new()
+        .layer(tower_http::timeout::RequestBodyTimeoutLayer::new(
+            acceptor.limits.body_read_timeout(),
+        ))
+        .service(app);
+    let graceful = hyper_util::server::graceful::GracefulShutdown::new();
+    tokio::pin!(shutdown);
+    loop {
+        let io = tokio::select! {
+            c = acceptor.accept() => c,
+            _ = &mut shutdown => break,
+        };
+        let hyper_svc = hyper_util::service::TowerToHyperService::new(svc.clone());
+        let conn = builder
+            .serve_connection_with_upgrades(TokioIo::new(io), hyper_svc)
+            .into_owned();
+        tokio::spawn(graceful.watch(conn));
+    }
+    drop(acceptor);
+    graceful.shutdown().await;
     Ok(())
 }
 

@@ -20,6 +20,7 @@ pub fn config(a: &Assets, workers: usize, queue: usize, max_body: usize) -> Serv
         queue,
         max_body_bytes: max_body,
         max_inflight_body_bytes: 256 << 20,
+        conn: Default::default(),
         default_timeout_ms: 30_000,
         model: a.yolox(),
         pipeline: Default::default(),
@@ -112,4 +113,116 @@ pub async fn metrics_text(http: &str) -> String {
         .text()
         .await
         .unwrap()
+}
+
+/// A free loopback port (for servers run as child processes).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// `ryolo serve` on loopback ports with the given model; stderr piped, logs at warn.
+pub fn serve_cmd(
+    a: &Assets,
+    model: &std::path::Path,
+    http: u16,
+    grpc: u16,
+) -> std::process::Command {
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_ryolo"));
+    c.arg("serve")
+        .args(["--http-addr", &format!("127.0.0.1:{http}")])
+        .args(["--grpc-addr", &format!("127.0.0.1:{grpc}")])
+        .arg("--model")
+        .arg(model)
+        .env("ORT_DYLIB_PATH", &a.ort_lib)
+        .env("RYOLO_LOG", "warn")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped());
+    c
+}
+
+/// Waits (up to 60 s) until the server at `http` says it is ready.
+pub async fn wait_ready(http: &str) {
+    let c = reqwest::Client::new();
+    let t0 = std::time::Instant::now();
+    while !matches!(c.get(format!("{http}/readyz")).send().await, Ok(r) if r.status() == 200) {
+        assert!(t0.elapsed() < Duration::from_secs(60), "server never ready");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// `ryolo serve` with `args` on ports the OS picks (no race with other tests for a free
+/// port), its HTTP URL read from its "listening" log line (stdout); returns once it is ready. Its log
+/// is drained in the background; the last lines are in the panic message if it exits early.
+pub async fn spawn_serve(a: &Assets, args: &[&str]) -> (std::process::Child, String) {
+    use std::io::BufRead;
+    let mut child = serve_cmd(a, &a.model, 0, 0)
+        .args(args)
+        .env("RYOLO_LOG", "info")
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The log goes to stdout.
+    let log = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel::<String>();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(log).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let t0 = std::time::Instant::now();
+    let mut seen = Vec::new();
+    let http = loop {
+        match rx.recv_timeout(Duration::from_millis(100)) {
+            Ok(line) => {
+                let line = strip_ansi(&line);
+                if let Some(addr) = line
+                    .split_whitespace()
+                    .find_map(|w| w.strip_prefix("http="))
+                    .filter(|_| line.contains("listening"))
+                {
+                    break format!("http://{addr}");
+                }
+                seen.push(line);
+            }
+            Err(_) => {
+                if let Some(status) = child.try_wait().unwrap() {
+                    panic!(
+                        "ryolo serve exited ({status}) before listening:\n{}",
+                        seen.join("\n")
+                    );
+                }
+            }
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "no listening line:\n{}",
+            seen.join("\n")
+        );
+    };
+    // The rest of the log is drained so that the child never blocks on a full pipe.
+    std::thread::spawn(move || while rx.recv().is_ok() {});
+    wait_ready(&http).await;
+    (child, http)
+}
+
+/// The text of a log line without its terminal colour codes.
+fn strip_ansi(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    let mut chars = s.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            for c in chars.by_ref() {
+                if c.is_ascii_alphabetic() {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
 }

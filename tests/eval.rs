@@ -1,0 +1,77 @@
+//! `ryolo eval`'s protocol on the shared frames: the two folds cover every labelled frame
+//! once, AP is monotone in the score threshold (adding lower-ranked detections may only
+//! extend the precision-recall curve), and car headings agree with `label_2`.
+
+mod common;
+
+use ryolo::api::Options;
+use ryolo::eval::{evaluate, fold, Run, Thresholds, FOLDS};
+use ryolo::frame::Limits;
+
+#[test]
+fn the_folds_split_the_shared_frames() {
+    let Some(a) = common::assets() else { return };
+    let mut all: Vec<String> = FOLDS
+        .iter()
+        .flat_map(|(name, _)| fold(name).unwrap())
+        .collect();
+    all.sort();
+    let mut labelled = ryolo::frame::kitti_frame_ids(&a.kitti).unwrap();
+    labelled.sort();
+    assert_eq!(all, labelled, "each labelled frame in exactly one fold");
+    assert_eq!(fold("A").unwrap().len(), 11);
+    assert!(fold("c").is_none());
+}
+
+#[test]
+fn ap_at_a_low_threshold_is_at_least_ap_at_the_operating_one() {
+    let Some(a) = common::assets() else { return };
+    let mut p = a.pipeline();
+    let frames = ryolo::frame::kitti_frame_ids(&a.kitti).unwrap();
+    let runs: Vec<Run> = ["ryolo", "full-native+gate"]
+        .iter()
+        .map(|s| s.parse().unwrap())
+        .collect();
+    let thresholds = Thresholds::default();
+    assert_eq!((thresholds.ap, thresholds.operating), (0.05, 0.3));
+    let report = evaluate(
+        &mut p,
+        &a.kitti,
+        &frames,
+        &runs,
+        &Options::default(),
+        thresholds,
+        false,
+        &Limits::default(),
+        |_, _, _| {},
+    )
+    .unwrap();
+    assert_eq!(report.frames, 22);
+    let mut checked = 0;
+    for (run, m) in &report.modes {
+        for (class, by_diff) in &m.ap_curve {
+            for (diff, &low) in by_diff {
+                let high = m.ap_curve_operating[class][diff];
+                assert!(
+                    low + 1e-3 >= high,
+                    "{run} {class} {diff}: AP {low:.1} at 0.05 < {high:.1} at 0.3"
+                );
+                checked += 1;
+            }
+        }
+    }
+    assert_eq!(checked, 2 * 3 * 3);
+    // 3D boxes against label_2: the headings of matched cars with 50 points or more, within
+    // 30 degrees of the label's axis for at least 80% of them; half of all 3D car matches
+    // with a bird's-eye-view IoU of 0.5.
+    let cars = &report.modes["ryolo"].boxes_3d["car"];
+    assert!(cars.heading_count >= 25, "{cars:?}");
+    assert!(cars.heading_within_30 >= 80.0, "{cars:?}");
+    assert!(2 * cars.bev_iou_50 >= cars.matched, "{cars:?}");
+    // The gated baseline is what its label says.
+    assert!(
+        report.modes.contains_key("full-native+gate"),
+        "{:?}",
+        report.modes.keys()
+    );
+}

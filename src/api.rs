@@ -167,8 +167,13 @@ pub struct Object {
     /// The class; on the wire its point-label value (see `Class`).
     #[serde(with = "crate::class::as_id")]
     pub class_id: Class,
-    /// Detector score; `None` for LiDAR-only obstacles.
+    /// The score AP ranks and the threshold applies to: the detector's, moved by the LiDAR's
+    /// agreement with the class in gated runs (see the README); `None` for LiDAR-only
+    /// obstacles.
     pub score: Option<f32>,
+    /// The detector's own score; `None` for LiDAR-only obstacles.
+    #[serde(default)]
+    pub camera_score: Option<f32>,
     pub source: Source,
     /// Image box: the detection's where there is one, else the cluster's projection.
     pub box_2d: Box2,

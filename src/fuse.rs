@@ -80,6 +80,37 @@ crate::params! {
         pub cyclist_length_m: f32 = 1.76,
         /// ... and width.
         pub cyclist_width_m: f32 = 0.6,
+        /// Weigh each detection by the LiDAR's agreement with its class (gated runs): the
+        /// object's score is the camera's moved in log-odds, up where its points and box agree
+        /// with the class, down where they contradict it.
+        pub verify: bool = false,
+        /// When verifying, the detector reports down to this score, so that a detection the
+        /// LiDAR supports can rise above the request's threshold.
+        pub verify_floor: f32 = 0.05,
+        /// Log-odds added to a detection the LiDAR supports ...
+        pub support_logit: f32 = 1.0,
+        /// ... and taken from one it contradicts.
+        pub contradict_logit: f32 = 3.0,
+        /// Typical car height (KITTI mean) ...
+        pub car_height_m: f32 = 1.53,
+        /// ... pedestrian height ...
+        pub pedestrian_height_m: f32 = 1.76,
+        /// ... and cyclist height, rider included.
+        pub cyclist_height_m: f32 = 1.74,
+        /// The image box's height at the points' depth (pixels x depth / focal length) below
+        /// this share of the class's typical height contradicts it (a 20 px "car" at 8 m) ...
+        pub min_box_height_ratio: f32 = 0.6,
+        /// ... and above this share too (a "car" box over a building's points).
+        pub max_box_height_ratio: f32 = 1.7,
+        /// Points whose top stands less than this above the ground contradict a pedestrian or
+        /// cyclist (a walking child's head is higher).
+        pub person_min_height_m: f32 = 1.0,
+        /// Points reaching higher than this above the ground contradict a car, pedestrian or
+        /// cyclist (vans, trucks, poles, trees).
+        pub road_user_max_height_m: f32 = 2.3,
+        /// The LiDAR supports a class when the box height at the points' depth and the points'
+        /// top are both within this factor of the class's typical height.
+        pub support_height_factor: f32 = 1.33,
     }
 }
 
@@ -91,6 +122,16 @@ impl FuseParams {
             Class::Car => Some((self.car_length_m, self.car_width_m)),
             Class::Pedestrian => Some((self.pedestrian_length_m, self.pedestrian_width_m)),
             Class::Cyclist => Some((self.cyclist_length_m, self.cyclist_width_m)),
+            _ => None,
+        }
+    }
+
+    /// Typical height of a class the LiDAR verifies; `None` for the others.
+    fn typical_height(&self, class: Class) -> Option<f32> {
+        match class {
+            Class::Car => Some(self.car_height_m),
+            Class::Pedestrian => Some(self.pedestrian_height_m),
+            Class::Cyclist => Some(self.cyclist_height_m),
             _ => None,
         }
     }
@@ -116,8 +157,15 @@ pub struct FuseInput<'a> {
     pub calib: &'a Calib,
     /// Points in the input cloud (the length of the per-point labels).
     pub n_points: usize,
-    /// Keep only detections that overlap a cluster.
+    /// Keep only detections that overlap a cluster, and (with `FuseParams::verify`) weigh
+    /// their scores by the LiDAR's agreement.
     pub gate: bool,
+    /// Objects from detections scoring below this after verification are dropped, their
+    /// points left to other detections or obstacles.
+    pub score_threshold: f32,
+    /// Image height, pixels: a box touching the top or bottom edge is cut, and its height
+    /// says nothing of the object's.
+    pub image_height: f32,
     /// What is left of a partly claimed cluster stays an obstacle when it has this many
     /// points (segmentation's `min_points`).
     pub min_points: usize,
@@ -175,6 +223,8 @@ impl Candidate {
 /// The clusters and points one detection takes.
 struct Claim {
     members: Vec<u32>,
+    /// The members taken whole.
+    whole: Vec<u32>,
     points: Vec<ViewIdx>,
 }
 
@@ -187,18 +237,32 @@ pub fn fuse(input: &FuseInput, p: &FuseParams) -> Fused {
     };
     let mut objects: Vec<Object> = Vec::new();
     let mut labels = seg.base_labels(input.n_points);
+    let verify = input.gate && p.verify;
     for d in &dets {
-        let claim = claim(d, seg, &mut claims, p);
+        let claim = claim(d, seg, &claims, p);
         if claim.points.is_empty() {
-            objects.push(camera_object(d));
+            if d.score >= input.score_threshold {
+                objects.push(camera_object(d));
+            }
+            continue;
+        }
+        let clusters = claim.members.iter().map(|&i| &seg.clusters[i as usize]);
+        let geom = Geometry::of(&claim.points, seg, weighted_ground(clusters));
+        let class = classify(d, &dets, &geom, p);
+        let score = if verify {
+            verified_score(d, class, &geom, input, p)
+        } else {
+            d.score
+        };
+        if score < input.score_threshold {
             continue;
         }
         for &vi in &claim.points {
             claims.used[vi.get()] = true;
         }
-        let clusters = claim.members.iter().map(|&i| &seg.clusters[i as usize]);
-        let geom = Geometry::of(&claim.points, seg, weighted_ground(clusters));
-        let class = classify(d, &dets, &geom, p);
+        for &i in &claim.whole {
+            claims.whole[i as usize] = true;
+        }
         for &vi in &claim.points {
             labels[seg.at(vi).idx.get()] = class;
         }
@@ -211,7 +275,8 @@ pub fn fuse(input: &FuseInput, p: &FuseParams) -> Fused {
             id: 0,
             class: name.to_string(),
             class_id: class,
-            score: Some(d.score),
+            score: Some(score),
+            camera_score: Some(d.score),
             source: Source::Fused,
             box_2d: d.bbox,
             clusters: claim.members,
@@ -251,7 +316,7 @@ fn candidates(input: &FuseInput, p: &FuseParams) -> Vec<Candidate> {
 /// a person against a hedge); they give only their points inside the box. The candidate with
 /// most free points inside the box sets the depth; the others join within the class's depth
 /// tolerance behind it.
-fn claim(d: &Candidate, seg: &Segmentation, claims: &mut Claims, p: &FuseParams) -> Claim {
+fn claim(d: &Candidate, seg: &Segmentation, claims: &Claims, p: &FuseParams) -> Claim {
     let clusters = &seg.clusters;
     let mut cands: Vec<(usize, bool)> = Vec::new();
     for (i, c) in clusters.iter().enumerate() {
@@ -274,6 +339,7 @@ fn claim(d: &Candidate, seg: &Segmentation, claims: &mut Claims, p: &FuseParams)
     let free_inside = |i: usize| clusters[i].view_points.iter().filter(free).filter(inside);
     let mut out = Claim {
         members: Vec::new(),
+        whole: Vec::new(),
         points: Vec::new(),
     };
     let Some((_, primary)) = cands
@@ -294,7 +360,7 @@ fn claim(d: &Candidate, seg: &Segmentation, claims: &mut Claims, p: &FuseParams)
         let before = out.points.len();
         if is_whole && near(c.distance) {
             out.points.extend(c.view_points.iter().filter(free));
-            claims.whole[i] = true;
+            out.whole.push(i as u32);
         } else if !is_whole || i == primary {
             out.points
                 .extend(free_inside(i).copied().filter(|&vi| near(seg.at(vi).range)));
@@ -332,6 +398,51 @@ fn classify(d: &Candidate, dets: &[Candidate], geom: &Geometry, p: &FuseParams) 
     }
 }
 
+/// The detection's score moved by the LiDAR's agreement with `class`: contradicted when the
+/// image box at the points' depth is far too short or tall for the class, or the points stand
+/// too low (a person) or too high (any road user); supported when box and points are both
+/// near the class's typical height. Classes without a typical height keep the camera's score.
+fn verified_score(
+    d: &Candidate,
+    class: Class,
+    geom: &Geometry,
+    input: &FuseInput,
+    p: &FuseParams,
+) -> f32 {
+    let Some(typical) = p.typical_height(class) else {
+        return d.score;
+    };
+    let cut = d.bbox.y1 <= 1.0 || d.bbox.y2 >= input.image_height - 1.0;
+    let depth = input.calib.velo_to_cam(geom.mean())[2];
+    let focal = input.calib.p2[(1, 1)] as f32;
+    let box_ratio = (!cut && depth > 0.0).then(|| d.bbox.height() * depth / focal / typical);
+    let top = geom.height();
+    let person = matches!(class, Class::Pedestrian | Class::Cyclist);
+    let contradicted = box_ratio
+        .is_some_and(|r| r < p.min_box_height_ratio || r > p.max_box_height_ratio)
+        || top > p.road_user_max_height_m
+        || (person && top < p.person_min_height_m);
+    let near = |r: f32| r * p.support_height_factor >= 1.0 && r <= p.support_height_factor;
+    let supported = box_ratio.is_some_and(near) && near(top / typical);
+    let shift = if contradicted {
+        -p.contradict_logit
+    } else if supported {
+        p.support_logit
+    } else {
+        0.0
+    };
+    shift_logit(d.score, shift)
+}
+
+/// `score` moved by `shift` in log-odds.
+fn shift_logit(score: f32, shift: f32) -> f32 {
+    if shift == 0.0 {
+        return score;
+    }
+    let s = score.clamp(1e-6, 1.0 - 1e-6);
+    1.0 / (1.0 + (-((s / (1.0 - s)).ln() + shift)).exp())
+}
+
 /// A detection with nothing in the LiDAR behind it (it passed the gate, when on, by
 /// overlapping some cluster): no 3D geometry.
 fn camera_object(d: &Candidate) -> Object {
@@ -340,6 +451,7 @@ fn camera_object(d: &Candidate) -> Object {
         class: d.name().to_string(),
         class_id: d.class,
         score: Some(d.score),
+        camera_score: Some(d.score),
         source: Source::Camera,
         box_2d: d.bbox,
         clusters: vec![],
@@ -384,6 +496,7 @@ fn leftover_obstacles<'a>(
             class: Class::Obstacle.name().to_string(),
             class_id: Class::Obstacle,
             score: None,
+            camera_score: None,
             source: Source::Lidar,
             box_2d,
             clusters: vec![i as u32],
@@ -475,6 +588,8 @@ fn closeness(pts: &[[f32; 2]]) -> f32 {
 struct Geometry {
     xy: Vec<[f32; 2]>,
     z_max: f32,
+    /// Sum of the points' heights (for their mean).
+    z_sum: f32,
     ground_z: f32,
     distance: f32,
 }
@@ -484,6 +599,7 @@ impl Geometry {
         let mut g = Geometry {
             xy: Vec::with_capacity(points.len()),
             z_max: f32::NEG_INFINITY,
+            z_sum: 0.0,
             ground_z,
             distance: f32::INFINITY,
         };
@@ -491,6 +607,7 @@ impl Geometry {
             let vp = seg.at(vi);
             g.xy.push([vp.x, vp.y]);
             g.z_max = g.z_max.max(vp.z);
+            g.z_sum += vp.z;
             g.distance = g.distance.min(vp.range);
         }
         g
@@ -499,6 +616,16 @@ impl Geometry {
     /// Height of the highest point above the ground.
     fn height(&self) -> f32 {
         self.z_max - self.ground_z
+    }
+
+    /// The points' mean (Velodyne frame).
+    fn mean(&self) -> [f32; 3] {
+        let n = self.xy.len().max(1) as f32;
+        let (sx, sy) = self
+            .xy
+            .iter()
+            .fold((0.0, 0.0), |a, q| (a.0 + q[0], a.1 + q[1]));
+        [sx / n, sy / n, self.z_sum / n]
     }
 
     /// The footprint's rectangle: (centre, (a, b) side lengths, angle of a). The heading is
@@ -652,6 +779,16 @@ mod tests {
     /// One box of the scene, ray-cast; the detections `dets` gives for its cluster's image
     /// box; the fused objects.
     fn fuse_one(b: SceneBox, dets: impl FnOnce(Box2) -> Vec<RawDetection>) -> Vec<Object> {
+        fuse_scene(b, false, 0.3, dets)
+    }
+
+    /// `fuse_one`, gated (and so verified) or not, at a score threshold.
+    fn fuse_scene(
+        b: SceneBox,
+        gate: bool,
+        score_threshold: f32,
+        dets: impl FnOnce(Box2) -> Vec<RawDetection>,
+    ) -> Vec<Object> {
         let calib = camera();
         let pts = scan(flat, &[b], 2000);
         let seg = segment(&pts, &calib, 1242, 375, &Params::default());
@@ -662,10 +799,16 @@ mod tests {
             seg: &seg,
             calib: &calib,
             n_points: pts.len(),
-            gate: false,
+            gate,
+            score_threshold,
+            image_height: 375.0,
             min_points: 5,
         };
-        fuse(&input, &FuseParams::default()).objects
+        let p = FuseParams {
+            verify: true,
+            ..FuseParams::default()
+        };
+        fuse(&input, &p).objects
     }
 
     /// A box seen side-on 10 m ahead (1.7 m long across the line of sight, 0.5 m deep), `h`
@@ -721,6 +864,100 @@ mod tests {
             assert_eq!(objects[0].class_id, Class::Cyclist, "{h} m, {rider_box}");
             assert_eq!(objects[0].class, "cyclist");
         }
+    }
+
+    /// The image box of a scene box's near face, by hand: `camera()` is a pinhole at the
+    /// LiDAR with fx = fy = 700 and centre (621, 187), u = 621 - 700 y / x, v = 187 - 700 z / x.
+    fn face_box(b: SceneBox) -> Box2 {
+        let x = b.cx - b.l / 2.0;
+        let u = |y: f32| 621.0 - 700.0 * y / x;
+        let v = |z: f32| 187.0 - 700.0 * z / x;
+        Box2::new(
+            u(b.cy + b.w / 2.0),
+            v(b.bottom + b.h),
+            u(b.cy - b.w / 2.0),
+            v(b.bottom),
+        )
+    }
+
+    fn person_at(cx: f32, h: f32) -> SceneBox {
+        SceneBox {
+            cx,
+            cy: 0.5,
+            l: 0.6,
+            w: 0.6,
+            h,
+            bottom: -1.73,
+        }
+    }
+
+    fn one(coco: CocoClass, bbox: Box2, score: f32) -> Vec<RawDetection> {
+        vec![RawDetection { bbox, score, coco }]
+    }
+
+    /// Log-odds by hand: logit(0.2) = ln 0.25.
+    fn sigmoid(x: f32) -> f32 {
+        1.0 / (1.0 + (-x).exp())
+    }
+
+    #[test]
+    fn the_lidar_lifts_a_low_scoring_person_it_supports() {
+        // 1.75 m tall at 11.7 m: its full box is 1.75 m at the points' depth, its top point
+        // within a beam gap (9 cm) of 1.75 m; both near the typical 1.76 m.
+        let b = person_at(12.0, 1.75);
+        let objects = fuse_scene(b, true, 0.3, |_| one(CocoClass::PERSON, face_box(b), 0.2));
+        assert_eq!(objects.len(), 1, "{objects:?}");
+        let o = &objects[0];
+        assert_eq!(o.class_id, Class::Pedestrian);
+        assert_eq!(o.camera_score, Some(0.2));
+        let want = sigmoid(0.25f32.ln() + 1.0);
+        assert!(
+            (o.score.unwrap() - want).abs() < 1e-4,
+            "{:?} vs {want}",
+            o.score
+        );
+        // Ungated, the camera's 0.2 stays under the threshold: the points are an obstacle.
+        let objects = fuse_scene(b, false, 0.3, |_| one(CocoClass::PERSON, face_box(b), 0.2));
+        assert_eq!(objects.len(), 1, "{objects:?}");
+        assert_eq!(objects[0].class_id, Class::Obstacle);
+    }
+
+    #[test]
+    fn a_person_on_points_too_low_for_one_is_demoted() {
+        // A 0.7 m bollard at 9.85 m taken for a person at 0.6.
+        let b = person_at(10.0, 0.7);
+        let det = |_| one(CocoClass::PERSON, face_box(b), 0.6);
+        let want = sigmoid((0.6f32 / 0.4).ln() - 3.0);
+        let objects = fuse_scene(b, true, 0.05, det);
+        assert_eq!(objects.len(), 1, "{objects:?}");
+        assert_eq!(objects[0].class_id, Class::Pedestrian);
+        assert!((objects[0].score.unwrap() - want).abs() < 1e-4);
+        // At 0.3 the demoted detection goes and its points stay an obstacle.
+        let objects = fuse_scene(b, true, 0.3, det);
+        assert_eq!(objects.len(), 1, "{objects:?}");
+        assert_eq!(objects[0].class_id, Class::Obstacle);
+        assert!(objects[0].num_points > 20);
+    }
+
+    #[test]
+    fn a_car_box_too_short_for_its_depth_is_demoted() {
+        // A 20 px "car" on a car's points 9.8 m away: 20 x 9.8 / 700 = 0.28 m, a fifth of the
+        // typical 1.53 m.
+        let b = SceneBox {
+            cx: 12.0,
+            cy: 0.0,
+            l: 4.0,
+            w: 1.7,
+            h: 1.5,
+            bottom: -1.73,
+        };
+        let full = face_box(b);
+        let small = Box2::new(full.x1 + 5.0, full.y2 - 25.0, full.x2 - 5.0, full.y2 - 5.0);
+        let objects = fuse_scene(b, true, 0.05, |_| one(CocoClass::CAR, small, 0.9));
+        let car = objects.iter().find(|o| o.class_id == Class::Car).unwrap();
+        let want = sigmoid(9f32.ln() - 3.0);
+        assert!((car.score.unwrap() - want).abs() < 1e-4, "{:?}", car.score);
+        assert_eq!(car.camera_score, Some(0.9));
     }
 
     /// A car (4.0 x 1.7 x 1.5 m, its length along x) at (cx, cy); a car detection on its

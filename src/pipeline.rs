@@ -160,6 +160,8 @@ impl Pipeline {
                 calib: &frame.calib,
                 n_points: frame.points.len(),
                 gate: opts.gate_enabled(),
+                score_threshold: opts.score_threshold,
+                image_height: h as f32,
                 min_points: self.config.segment.min_points,
             };
             fuse(&input, &self.config.fuse)
@@ -176,7 +178,11 @@ impl Pipeline {
             objects: fused.objects,
             rois,
             regions: regions.iter().map(region).collect(),
-            detections: detections.iter().map(RawDetection::to_api).collect(),
+            detections: detections
+                .iter()
+                .filter(|d| d.score >= opts.score_threshold)
+                .map(RawDetection::to_api)
+                .collect(),
             segmentation: seg.stats.clone(),
             timings_ms: t,
             point_labels: opts
@@ -237,6 +243,17 @@ impl Pipeline {
         }
     }
 
+    /// The lowest detector score fusion may see: the request's threshold, or below it the
+    /// verification floor when the LiDAR may lift a detection over it.
+    fn detector_floor(&self, opts: &Options) -> f32 {
+        let f = &self.config.fuse;
+        if opts.gate_enabled() && f.verify {
+            opts.score_threshold.min(f.verify_floor)
+        } else {
+            opts.score_threshold
+        }
+    }
+
     /// The detector on each region, detections mapped back to the image (a detection at a crop
     /// edge inside the image scored down), then class-aware NMS.
     fn detect(
@@ -250,13 +267,13 @@ impl Pipeline {
         let (w, h) = frame.image.dimensions();
         let rp = &self.config.regions;
         let limits = &self.config.limits;
+        let floor = self.detector_floor(opts);
         let mut raw: Vec<RawDetection> = Vec::new();
         for r in regions {
             deadline.check("detection")?;
             timed(&mut t.preprocess, || self.pre.fill(&frame.image, &r.crop()));
             let found = timed(&mut t.inference, || {
-                self.detector
-                    .infer(&self.pre.tensor, r.tensor, opts.score_threshold)
+                self.detector.infer(&self.pre.tensor, r.tensor, floor)
             })?;
             timed(&mut t.postprocess, || {
                 raw.extend(found.into_iter().filter_map(|d| {
@@ -265,7 +282,7 @@ impl Pipeline {
                     if r.cuts(&bbox, w, h, rp.cut_edge_px) {
                         score *= rp.cut_score_factor;
                     }
-                    (score >= opts.score_threshold).then_some(RawDetection { bbox, score, ..d })
+                    (score >= floor).then_some(RawDetection { bbox, score, ..d })
                 }))
             });
         }

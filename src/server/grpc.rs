@@ -63,6 +63,7 @@ fn to_proto(frame_id: String, r: &api::DetectResult) -> proto::DetectResponse {
                     heading_ambiguous: b.heading_ambiguous,
                 }),
                 distance_m: o.distance_m,
+                camera_score: o.camera_score,
             })
             .collect(),
         timings_ms: r

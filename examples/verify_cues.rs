@@ -1,0 +1,63 @@
+//! The LiDAR cues of every fused Car, Pedestrian and Cyclist detection on KITTI frames, beside
+//! whether it matches a label: the data the LiDAR-verification rules are chosen from (tune on one
+//! fold, check on the other). One tab-separated line per object.
+//!
+//! `cargo run --release --example verify_cues -- a` (fold a or b; the folder is `RYOLO_KITTI` or
+//! `../shared/data/kitti`; the model `RYOLO_MODEL`). `--set`-style overrides follow the fold.
+use ryolo::api::{Class, Mode, Options, Source};
+use ryolo::detect::yolox::YoloxConfig;
+use ryolo::frame::{KittiPaths, Limits};
+use ryolo::pipeline::{Config, Pipeline};
+use std::path::PathBuf;
+
+fn main() {
+    let kitti = std::env::var_os("RYOLO_KITTI")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("../shared/data/kitti/training"));
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let ids = ryolo::eval::fold(args.first().map_or("a", |s| s)).expect("fold a or b");
+    let mut config = Config::default();
+    config.apply(&args[1..]).expect("settings");
+    let mut pipeline = Pipeline::load(&YoloxConfig::default(), config).expect("model");
+    let opts = Options {
+        mode: Mode::Ryolo,
+        score_threshold: 0.05,
+        ..Options::default()
+    };
+    println!("frame\tclass\tscore\tiou\tlabel\tbox_h_px\tdist_m\tdepth_m\theight_m\tlen_m\twid_m\tpoints\timg_height_m");
+    for id in ids {
+        let paths = KittiPaths::new(&kitti, &id).expect("frame paths");
+        let frame = paths.load(&Limits::default()).expect("frame loads");
+        let labels = paths.labels().expect("labels");
+        let out = pipeline.run(&frame, &opts).expect("run");
+        let fy = frame.calib.p2[(1, 1)] as f32;
+        for o in &out.result.objects {
+            if o.source != Source::Fused
+                || !matches!(o.class_id, Class::Car | Class::Pedestrian | Class::Cyclist)
+            {
+                continue;
+            }
+            let (iou, kind) = labels
+                .iter()
+                .map(|l| (l.bbox.iou(&o.box_2d), l.kind.as_str()))
+                .max_by(|a, b| a.0.total_cmp(&b.0))
+                .unwrap_or((0.0, "-"));
+            let b = o.box_3d.as_ref().expect("fused objects have a 3D box");
+            let depth = b.location_cam[2];
+            println!(
+                "{id}\t{}\t{:.3}\t{:.2}\t{kind}\t{:.1}\t{:.1}\t{:.1}\t{:.2}\t{:.2}\t{:.2}\t{}\t{:.2}",
+                o.class_id.name(),
+                o.score.unwrap_or(0.0),
+                iou,
+                o.box_2d.height(),
+                o.distance_m.unwrap_or(0.0),
+                depth,
+                b.size[2],
+                b.size[0],
+                b.size[1],
+                o.num_points,
+                o.box_2d.height() * depth / fy,
+            );
+        }
+    }
+}

@@ -83,7 +83,7 @@ crate::params! {
         /// Weigh each detection by the LiDAR's agreement with its class (gated runs): the
         /// object's score is the camera's moved in log-odds, up where its points and box agree
         /// with the class, down where they contradict it.
-        pub verify: bool = false,
+        pub verify: bool = true,
         /// When verifying, the detector reports down to this score, so that a detection the
         /// LiDAR supports can rise above the request's threshold.
         pub verify_floor: f32 = 0.05,

@@ -1,7 +1,7 @@
 //! The stages in order, with timings. Plain synchronous code: no async, no server types.
 
 use crate::api::{
-    self, Class, DetectResult, ImageSize, Mode, ModelInfo, Options, Region, Roi, Timings,
+    self, Box2, Class, DetectResult, ImageSize, Mode, ModelInfo, Options, Region, Roi, Timings,
 };
 use crate::detect::preprocess::Preprocessor;
 use crate::detect::yolox::{Yolox, YoloxConfig};
@@ -254,6 +254,39 @@ impl Pipeline {
         }
     }
 
+    /// The detector again on the mirrored tensor of `crop`; each pass's detections after NMS
+    /// merged with `found` by weighted box fusion (tensor pixels).
+    fn flip_pass(
+        &mut self,
+        found: Vec<RawDetection>,
+        crop: &crate::detect::preprocess::Crop,
+        opts: &Options,
+        floor: f32,
+        deadline: Deadline,
+        t: &mut Timings,
+    ) -> Result<Vec<RawDetection>> {
+        deadline.check("detection")?;
+        timed(&mut t.preprocess, || self.pre.mirror(crop));
+        let mirrored = timed(&mut t.inference, || {
+            self.detector.infer(&self.pre.tensor, crop.tensor, floor)
+        })?;
+        Ok(timed(&mut t.postprocess, || {
+            let w = crop.picture_width() as f32;
+            let unmirrored = mirrored
+                .into_iter()
+                .map(|d| RawDetection {
+                    bbox: Box2::new(w - d.bbox.x2, d.bbox.y1, w - d.bbox.x1, d.bbox.y2),
+                    ..d
+                })
+                .collect();
+            let passes = [
+                nms(found, opts.nms_threshold),
+                nms(unmirrored, opts.nms_threshold),
+            ];
+            crate::detect::weighted_box_fusion(&passes, self.config.regions.wbf_iou)
+        }))
+    }
+
     /// The detector on each region, detections mapped back to the image (a detection at a crop
     /// edge inside the image scored down), then class-aware NMS.
     fn detect(
@@ -265,16 +298,20 @@ impl Pipeline {
         t: &mut Timings,
     ) -> Result<Vec<RawDetection>> {
         let (w, h) = frame.image.dimensions();
-        let rp = &self.config.regions;
-        let limits = &self.config.limits;
+        let rp = self.config.regions.clone();
+        let limits = self.config.limits;
         let floor = self.detector_floor(opts);
         let mut raw: Vec<RawDetection> = Vec::new();
         for r in regions {
             deadline.check("detection")?;
-            timed(&mut t.preprocess, || self.pre.fill(&frame.image, &r.crop()));
-            let found = timed(&mut t.inference, || {
+            let crop = r.crop();
+            timed(&mut t.preprocess, || self.pre.fill(&frame.image, &crop));
+            let mut found = timed(&mut t.inference, || {
                 self.detector.infer(&self.pre.tensor, r.tensor, floor)
             })?;
+            if rp.flip && r.scale >= rp.flip_min_scale {
+                found = self.flip_pass(found, &crop, opts, floor, deadline, t)?;
+            }
             timed(&mut t.postprocess, || {
                 raw.extend(found.into_iter().filter_map(|d| {
                     let bbox = r.to_image(&d.bbox).clip(w, h);

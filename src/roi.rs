@@ -39,6 +39,14 @@ crate::params! {
         /// ... and its score is multiplied by this (8 of 9 such detections on the 22 KITTI
         /// frames were false positives).
         pub cut_score_factor: f32 = 0.5,
+        /// A second detector pass on the mirror image of each region at `flip_min_scale` or
+        /// more, the two passes merged by weighted box fusion (off: it helped one fold and hurt
+        /// the other, at 1.7x the detector time; README).
+        pub flip: bool = false,
+        /// The smallest region scale the flip pass runs at (2: only the upscaled far regions).
+        pub flip_min_scale: f32 = 0.0,
+        /// Boxes of the two passes overlapping by more than this IoU are one.
+        pub wbf_iou: f32 = 0.55,
     }
 }
 

@@ -90,9 +90,89 @@ pub fn nms(mut dets: Vec<RawDetection>, iou_threshold: f32) -> Vec<RawDetection>
     keep
 }
 
+/// Weighted box fusion (Solovyev et al., 2021) of detector passes over the same picture, each
+/// after NMS: boxes of one COCO class overlapping a fused box by more than `iou` join it, best
+/// first. A fused box is its members' score-weighted mean; its score their mean score times the
+/// share of passes that found it (at most 1), so a box one of two passes saw alone is halved.
+pub fn weighted_box_fusion(passes: &[Vec<RawDetection>], iou: f32) -> Vec<RawDetection> {
+    struct Group {
+        sum: [f32; 4],
+        weight: f32,
+        count: usize,
+        fused: RawDetection,
+    }
+    let n = passes.len().max(1) as f32;
+    let mut all: Vec<&RawDetection> = passes.iter().flatten().collect();
+    all.sort_by(|a, b| b.score.total_cmp(&a.score));
+    let mut groups: Vec<Group> = Vec::new();
+    for d in all {
+        let b = &d.bbox;
+        let at = groups
+            .iter()
+            .position(|g| g.fused.coco == d.coco && g.fused.bbox.iou(b) > iou);
+        let g = match at {
+            Some(i) => &mut groups[i],
+            None => {
+                groups.push(Group {
+                    sum: [0.0; 4],
+                    weight: 0.0,
+                    count: 0,
+                    fused: *d,
+                });
+                groups.last_mut().expect("just pushed")
+            }
+        };
+        let s = d.score;
+        for (acc, v) in g.sum.iter_mut().zip([b.x1, b.y1, b.x2, b.y2]) {
+            *acc += s * v;
+        }
+        g.weight += s;
+        g.count += 1;
+        let w = g.weight.max(f32::MIN_POSITIVE);
+        g.fused.bbox = Box2::new(g.sum[0] / w, g.sum[1] / w, g.sum[2] / w, g.sum[3] / w);
+    }
+    groups
+        .into_iter()
+        .map(|g| {
+            let k = g.count as f32;
+            RawDetection {
+                score: g.weight / k * k.min(n) / n,
+                ..g.fused
+            }
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn weighted_box_fusion_averages_by_score_and_halves_lone_boxes() {
+        let d = |x1: f32, x2: f32, s: f32, c: u8| RawDetection {
+            bbox: Box2::new(x1, 0.0, x2, 10.0),
+            score: s,
+            coco: CocoClass(c),
+        };
+        let passes = vec![
+            vec![d(0.0, 10.0, 0.6, 2), d(50.0, 60.0, 0.8, 0)],
+            vec![d(2.0, 12.0, 0.2, 2), d(0.0, 10.0, 0.4, 0)],
+        ];
+        let mut out = weighted_box_fusion(&passes, 0.55);
+        out.sort_by(|a, b| a.bbox.x1.total_cmp(&b.bbox.x1));
+        assert_eq!(out.len(), 3, "{out:?}");
+        // The two cars (IoU 8/12) fuse: x1 = (0.6 * 0 + 0.2 * 2) / 0.8 = 0.5, score 0.4.
+        let car = out.iter().find(|o| o.coco == CocoClass(2)).unwrap();
+        assert!((car.bbox.x1 - 0.5).abs() < 1e-5 && (car.bbox.x2 - 10.5).abs() < 1e-5);
+        assert!((car.score - 0.4).abs() < 1e-6);
+        // The persons do not overlap: each was seen by one pass of two, its score halved.
+        let people: Vec<f32> = out
+            .iter()
+            .filter(|o| o.coco == CocoClass(0))
+            .map(|o| o.score)
+            .collect();
+        assert_eq!(people, vec![0.2, 0.4]);
+    }
 
     #[test]
     fn nms_is_class_aware() {

@@ -97,6 +97,29 @@ impl Preprocessor {
     }
 }
 
+impl Preprocessor {
+    /// Mirrors the picture `fill` put in `self.tensor` left to right (the padding stays right
+    /// and below): the input of a flip pass. A box `[x1, x2]` found in it is `[w - x2, w - x1]`
+    /// in the unmirrored tensor, `w` the picture's width (`Crop::picture_width`).
+    pub fn mirror(&mut self, crop: &Crop) {
+        let (tw, th) = (crop.tensor.width, crop.tensor.height);
+        let w = crop.picture_width();
+        let h = (crop.resized.1 as usize).min(th);
+        for plane in self.tensor.chunks_exact_mut(tw * th) {
+            for row in plane.chunks_exact_mut(tw).take(h) {
+                row[..w].reverse();
+            }
+        }
+    }
+}
+
+impl Crop {
+    /// Width of the resized picture inside the tensor (the rest is padding).
+    pub fn picture_width(&self) -> usize {
+        (self.resized.0 as usize).min(self.tensor.width)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -130,6 +153,22 @@ mod tests {
         assert_eq!(t[2 * plane + 3], 5.0); // x = 2 + 3
         assert_eq!(t[2 * plane + 4], PAD); // right of the crop
         assert_eq!(t[3 * 32], PAD); // below the crop
+
+        // Mirrored: tensor x = 0 is the crop's right column (image x = 5), padding unmoved.
+        pre.fill(&img, &crop(2, 1, 4, 3, (4, 3)));
+        pre.mirror(&crop(2, 1, 4, 3, (4, 3)));
+        assert_eq!(pre.tensor[2 * plane], 5.0);
+        assert_eq!(pre.tensor[2 * plane + 3], 2.0);
+        assert_eq!(pre.tensor[2 * plane + 4], PAD);
+        assert_eq!(pre.tensor[plane + 32], 2.0); // G of row 1 is image y = 2
+
+        // The mirror of a crop is the same crop of the mirrored image (8 - 2 - 4 = 2).
+        pre.fill(&img, &crop(2, 1, 4, 3, (8, 6)));
+        pre.mirror(&crop(2, 1, 4, 3, (8, 6)));
+        let mirrored = pre.tensor.clone();
+        let flipped = image::imageops::flip_horizontal(&img);
+        pre.fill(&flipped, &crop(2, 1, 4, 3, (8, 6)));
+        assert_eq!(mirrored, pre.tensor);
 
         // 2x upscale of a flat image stays flat.
         let flat = RgbImage::from_pixel(8, 6, image::Rgb([10, 20, 30]));

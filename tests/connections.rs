@@ -236,6 +236,40 @@ async fn grpc_bodies_count_against_the_inflight_budget() {
     server.stop().await;
 }
 
+/// A DetectStream whose next message does not come within the body read timeout is ended with
+/// DEADLINE_EXCEEDED naming the timeout, after the frame it did send was answered; the same
+/// client's next request is answered.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stalled_grpc_stream_is_ended_by_the_body_timeout() {
+    let Some(a) = common::assets() else { return };
+    let mut cfg = srv::config(&a, 1, 4, 8 << 20);
+    cfg.conn.body_read_timeout_ms = 400;
+    let server = srv::start_with(cfg).await;
+    let mut g = RyoloClient::connect(server.grpc.clone())
+        .await
+        .unwrap()
+        .max_decoding_message_size(64 << 20);
+    let (tx, rx) = tokio::sync::mpsc::channel(1);
+    let mut answers = g
+        .detect_stream(tokio_stream_of(rx))
+        .await
+        .unwrap()
+        .into_inner();
+    tx.send(grpc_request(&a, "000008")).await.unwrap();
+    let r = answers.message().await.unwrap().expect("an answer");
+    assert!(r.error.is_none(), "{:?}", r.error);
+    let e = tokio::time::timeout(Duration::from_secs(3), answers.message())
+        .await
+        .expect("the stalled stream ends within 3 s")
+        .expect_err("with an error");
+    assert_eq!(e.code(), tonic::Code::DeadlineExceeded, "{e:?}");
+    assert!(e.message().contains("400 ms"), "{e:?}");
+    drop(tx);
+    let r = g.detect(grpc_request(&a, "000008")).await.unwrap();
+    assert!(!r.get_ref().objects.is_empty());
+    server.stop().await;
+}
+
 fn tokio_stream_of(
     mut rx: tokio::sync::mpsc::Receiver<DetectRequest>,
 ) -> impl futures::Stream<Item = DetectRequest> {

@@ -1,9 +1,11 @@
 //! The LiDAR cues of every fused Car, Pedestrian and Cyclist detection on KITTI frames, beside
 //! whether it matches a label: the data the LiDAR-verification rules are chosen from (tune on one
-//! fold, check on the other). One tab-separated line per object.
+//! fold, check on the other). One tab-separated line per object, with the detection's image box,
+//! the best label's, and that of the fused 3D box projected (the loose-box study in the README).
 //!
 //! `cargo run --release --example verify_cues -- a` (fold a or b; the folder is `RYOLO_KITTI` or
-//! `../shared/data/kitti`; the model `RYOLO_MODEL`). `--set`-style overrides follow the fold.
+//! `../shared/data/kitti/training`; the model `RYOLO_MODEL`). `NAME=VALUE` overrides follow the
+//! fold.
 use ryolo::api::{Class, Mode, Options, Source};
 use ryolo::detect::yolox::YoloxConfig;
 use ryolo::frame::{KittiPaths, Limits};
@@ -24,7 +26,7 @@ fn main() {
         score_threshold: 0.05,
         ..Options::default()
     };
-    println!("frame\tclass\tscore\tiou\tlabel\tbox_h_px\tdist_m\tdepth_m\theight_m\tlen_m\twid_m\tpoints\timg_height_m");
+    println!("frame\tclass\tscore\tiou\tlabel\tbox_h_px\tdist_m\tdepth_m\theight_m\tlen_m\twid_m\tpoints\timg_height_m\tbox\tlabel_box\tbox3d_proj");
     for id in ids {
         let paths = KittiPaths::new(&kitti, &id).expect("frame paths");
         let frame = paths.load(&Limits::default()).expect("frame loads");
@@ -37,15 +39,17 @@ fn main() {
             {
                 continue;
             }
-            let (iou, kind) = labels
+            let (iou, kind, lb) = labels
                 .iter()
-                .map(|l| (l.bbox.iou(&o.box_2d), l.kind.as_str()))
+                .map(|l| (l.bbox.iou(&o.box_2d), l.kind.as_str(), l.bbox))
                 .max_by(|a, b| a.0.total_cmp(&b.0))
-                .unwrap_or((0.0, "-"));
+                .unwrap_or((0.0, "-", o.box_2d));
+            let corners =
+                |b: &ryolo::api::Box2| format!("{:.0},{:.0},{:.0},{:.0}", b.x1, b.y1, b.x2, b.y2);
             let b = o.box_3d.as_ref().expect("fused objects have a 3D box");
             let depth = b.location_cam[2];
             println!(
-                "{id}\t{}\t{:.3}\t{:.2}\t{kind}\t{:.1}\t{:.1}\t{:.1}\t{:.2}\t{:.2}\t{:.2}\t{}\t{:.2}",
+                "{id}\t{}\t{:.3}\t{:.2}\t{kind}\t{:.1}\t{:.1}\t{:.1}\t{:.2}\t{:.2}\t{:.2}\t{}\t{:.2}\t{}\t{}\t{}",
                 o.class_id.name(),
                 o.score.unwrap_or(0.0),
                 iou,
@@ -57,7 +61,29 @@ fn main() {
                 b.size[1],
                 o.num_points,
                 o.box_2d.height() * depth / fy,
+                corners(&o.box_2d),
+                corners(&lb),
+                corners(&project_box(b, &frame.calib)),
             );
         }
     }
+}
+
+/// The image box of a KITTI-style 3D box (camera frame, bottom centre, rotation_y).
+fn project_box(b: &ryolo::api::Box3d, calib: &ryolo::frame::Calib) -> ryolo::api::Box2 {
+    let [l, w, h] = b.size;
+    let [x, y, z] = b.location_cam;
+    let (s, c) = b.rotation_y.sin_cos();
+    let mut out = ryolo::api::Box2::empty();
+    for (dx, dz) in [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)] {
+        for dy in [0.0, -h] {
+            let (ox, oz) = (dx * l / 2.0, dz * w / 2.0);
+            let p = [x + c * ox + s * oz, y + dy, z - s * ox + c * oz];
+            let v = calib.p2 * nalgebra::Vector4::new(p[0] as f64, p[1] as f64, p[2] as f64, 1.0);
+            if v.z > 0.1 {
+                out = out.add_pixel((v.x / v.z) as f32, (v.y / v.z) as f32);
+            }
+        }
+    }
+    out
 }

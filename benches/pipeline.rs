@@ -110,6 +110,15 @@ fn bench(c: &mut Criterion) {
             b.iter(|| pipeline.run(black_box(&frame), &opts).unwrap())
         });
     }
+    // What LiDAR verification costs: the detector's floor at 0.05 brings more candidates to
+    // NMS and fusion.
+    let mut unverified = Config::default();
+    unverified.fuse.verify = false;
+    let mut plain = Pipeline::load(&model, unverified).unwrap();
+    let opts = Options::default();
+    g.bench_function("ryolo_unverified", |b| {
+        b.iter(|| plain.run(black_box(&frame), &opts).unwrap())
+    });
     g.finish();
 }
 

@@ -99,7 +99,7 @@ async fn silent_and_stalled_connections_are_closed() {
     timed_out("silent gRPC connection", took);
 
     detect_ok(&a, &server.http).await;
-    let mut g = RyoloClient::connect(server.grpc.clone()).await.unwrap();
+    let mut g = grpc_client(&server.grpc).await;
     g.detect(grpc_request(&a, "000008")).await.unwrap();
     let m = srv::metrics_text(&server.http).await;
     assert!(
@@ -166,7 +166,7 @@ async fn open_connections_are_capped_across_listeners() {
     idle.truncate(2);
     tokio::time::sleep(Duration::from_millis(200)).await;
     detect_ok(&a, &server.http).await;
-    let mut g = RyoloClient::connect(server.grpc.clone()).await.unwrap();
+    let mut g = grpc_client(&server.grpc).await;
     g.detect(grpc_request(&a, "000008")).await.unwrap();
     let m = srv::metrics_text(&server.http).await;
     for front in ["http", "grpc"] {
@@ -203,10 +203,7 @@ async fn grpc_bodies_count_against_the_inflight_budget() {
         stalled.push(s);
     }
     tokio::time::sleep(Duration::from_millis(300)).await;
-    let mut g = RyoloClient::connect(server.grpc.clone())
-        .await
-        .unwrap()
-        .max_decoding_message_size(64 << 20);
+    let mut g = grpc_client(&server.grpc).await;
     let e = g
         .detect(grpc_request(&a, "000008"))
         .await
@@ -245,10 +242,7 @@ async fn a_stalled_grpc_stream_is_ended_by_the_body_timeout() {
     let mut cfg = srv::config(&a, 1, 4, 8 << 20);
     cfg.conn.body_read_timeout_ms = 400;
     let server = srv::start_with(cfg).await;
-    let mut g = RyoloClient::connect(server.grpc.clone())
-        .await
-        .unwrap()
-        .max_decoding_message_size(64 << 20);
+    let mut g = grpc_client(&server.grpc).await;
     let (tx, rx) = tokio::sync::mpsc::channel(1);
     let mut answers = g
         .detect_stream(tokio_stream_of(rx))
@@ -268,6 +262,14 @@ async fn a_stalled_grpc_stream_is_ended_by_the_body_timeout() {
     let r = g.detect(grpc_request(&a, "000008")).await.unwrap();
     assert!(!r.get_ref().objects.is_empty());
     server.stop().await;
+}
+
+/// A gRPC client that takes whole results (with their point labels).
+async fn grpc_client(url: &str) -> RyoloClient<tonic::transport::Channel> {
+    RyoloClient::connect(url.to_string())
+        .await
+        .unwrap()
+        .max_decoding_message_size(64 << 20)
 }
 
 fn tokio_stream_of(

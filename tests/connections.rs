@@ -233,11 +233,12 @@ async fn grpc_bodies_count_against_the_inflight_budget() {
     server.stop().await;
 }
 
-/// A DetectStream whose next message does not come within the body read timeout is ended with
-/// DEADLINE_EXCEEDED naming the timeout, after the frame it did send was answered; the same
-/// client's next request is answered.
+/// With a 400 ms body read timeout, a DetectStream that rests 800 ms between frames (its
+/// client waiting, say) is still answered; one that stalls inside a message (a 5-byte gRPC
+/// prefix declaring 100 kB, then 10 bytes) is ended with DEADLINE_EXCEEDED naming the 400 ms,
+/// and the server answers the next request.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_stalled_grpc_stream_is_ended_by_the_body_timeout() {
+async fn grpc_streams_may_rest_between_messages_not_inside_one() {
     let Some(a) = common::assets() else { return };
     let mut cfg = srv::config(&a, 1, 4, 8 << 20);
     cfg.conn.body_read_timeout_ms = 400;
@@ -249,16 +250,46 @@ async fn a_stalled_grpc_stream_is_ended_by_the_body_timeout() {
         .await
         .unwrap()
         .into_inner();
-    tx.send(grpc_request(&a, "000008")).await.unwrap();
-    let r = answers.message().await.unwrap().expect("an answer");
-    assert!(r.error.is_none(), "{:?}", r.error);
-    let e = tokio::time::timeout(Duration::from_secs(3), answers.message())
-        .await
-        .expect("the stalled stream ends within 3 s")
-        .expect_err("with an error");
-    assert_eq!(e.code(), tonic::Code::DeadlineExceeded, "{e:?}");
-    assert!(e.message().contains("400 ms"), "{e:?}");
+    for i in 0..2 {
+        tx.send(grpc_request(&a, "000008")).await.unwrap();
+        let r = answers.message().await.unwrap().expect("an answer");
+        assert!(r.error.is_none(), "frame {i}: {:?}", r.error);
+        tokio::time::sleep(Duration::from_millis(800)).await;
+    }
     drop(tx);
+
+    let tcp = TcpStream::connect(addr(&server.grpc)).await.unwrap();
+    let (h2c, conn) = h2::client::handshake(tcp).await.unwrap();
+    tokio::spawn(conn);
+    let req = axum::http::Request::builder()
+        .method("POST")
+        .uri(format!("{}/ryolo.v1.Ryolo/DetectStream", server.grpc))
+        .header("content-type", "application/grpc")
+        .header("te", "trailers")
+        .body(())
+        .unwrap();
+    let (resp, mut send) = h2c.ready().await.unwrap().send_request(req, false).unwrap();
+    let mut part = vec![0u8];
+    part.extend_from_slice(&100_000u32.to_be_bytes());
+    part.extend_from_slice(&[0u8; 10]);
+    send.send_data(part.into(), false).unwrap();
+    let t0 = Instant::now();
+    let trailers = tokio::time::timeout(Duration::from_secs(3), async {
+        let mut body = resp.await.unwrap().into_body();
+        while body.data().await.is_some() {}
+        body.trailers().await.unwrap().expect("trailers")
+    })
+    .await
+    .expect("the stalled message is ended within 3 s");
+    assert!(
+        t0.elapsed() >= Duration::from_millis(300),
+        "{:?}",
+        t0.elapsed()
+    );
+    assert_eq!(trailers.get("grpc-status").unwrap(), "4", "{trailers:?}");
+    let message = trailers.get("grpc-message").unwrap().to_str().unwrap();
+    assert!(message.contains("400"), "{message}");
+
     let r = g.detect(grpc_request(&a, "000008")).await.unwrap();
     assert!(!r.get_ref().objects.is_empty());
     server.stop().await;

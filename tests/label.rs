@@ -27,6 +27,27 @@ fn run(c: &mut Command) -> (Output, serde_json::Value) {
     (out, summary)
 }
 
+/// `run`, killing the child if it has not ended within `limit` (a hang fails the test).
+fn run_within(c: &mut Command, limit: Duration) -> (Output, serde_json::Value) {
+    let mut child = c
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("ryolo starts");
+    let t0 = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if t0.elapsed() > limit {
+            child.kill().unwrap();
+            let out = child.wait_with_output().unwrap();
+            panic!("ryolo still running after {limit:?}: {}", stderr(&out));
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let out = child.wait_with_output().unwrap();
+    let summary = serde_json::from_slice(&out.stdout).unwrap_or_default();
+    (out, summary)
+}
+
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
@@ -330,4 +351,92 @@ fn labels_on_servers_over_grpc_streams() {
     for d in [remote, local, dead] {
         std::fs::remove_dir_all(d).unwrap();
     }
+}
+
+/// A gRPC peer that answers each stream's first frame (from a real server) and then ends the
+/// stream, as a proxy that closes streams does.
+struct OneFramePerStream {
+    upstream: String,
+}
+
+type Answers = std::pin::Pin<
+    Box<dyn futures::Stream<Item = Result<ryolo::proto::DetectResponse, tonic::Status>> + Send>,
+>;
+
+async fn forward(
+    upstream: String,
+    req: ryolo::proto::DetectRequest,
+) -> Result<ryolo::proto::DetectResponse, tonic::Status> {
+    let mut c = ryolo::proto::ryolo_client::RyoloClient::connect(upstream)
+        .await
+        .map_err(|e| tonic::Status::unavailable(e.to_string()))?
+        .max_decoding_message_size(64 << 20);
+    Ok(c.detect(req).await?.into_inner())
+}
+
+#[tonic::async_trait]
+impl ryolo::proto::ryolo_server::Ryolo for OneFramePerStream {
+    async fn detect(
+        &self,
+        r: tonic::Request<ryolo::proto::DetectRequest>,
+    ) -> Result<tonic::Response<ryolo::proto::DetectResponse>, tonic::Status> {
+        let answer = forward(self.upstream.clone(), r.into_inner()).await?;
+        Ok(tonic::Response::new(answer))
+    }
+
+    type DetectStreamStream = Answers;
+
+    async fn detect_stream(
+        &self,
+        r: tonic::Request<tonic::Streaming<ryolo::proto::DetectRequest>>,
+    ) -> Result<tonic::Response<Answers>, tonic::Status> {
+        let mut inbound = r.into_inner();
+        let upstream = self.upstream.clone();
+        let one = futures::stream::once(async move {
+            let first = inbound.message().await?;
+            let first = first.ok_or_else(|| tonic::Status::invalid_argument("no frame"))?;
+            forward(upstream, first).await
+        });
+        Ok(tonic::Response::new(Box::pin(one)))
+    }
+}
+
+/// Behind a proxy that ends every stream after one frame, the labeller reconnects each time
+/// and labels all four frames with `--retries 1`: the count of broken streams before a server
+/// is given up is of breaks in a row, and a stream that labelled frames starts it again.
+#[test]
+fn streams_that_end_after_each_frame_are_reconnected() {
+    let Some(a) = common::assets() else { return };
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let server = rt.block_on(srv::start(&a, 2, 4, 32 << 20));
+    let listener = rt
+        .block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))
+        .unwrap();
+    let proxy = format!("http://{}", listener.local_addr().unwrap());
+    let svc = ryolo::proto::ryolo_server::RyoloServer::new(OneFramePerStream {
+        upstream: server.grpc.clone(),
+    })
+    .max_decoding_message_size(64 << 20);
+    rt.spawn(
+        tonic::transport::Server::builder()
+            .add_service(svc)
+            .serve_with_incoming(tonic::transport::server::TcpIncoming::from(listener)),
+    );
+    let out = tmp("one-frame-streams");
+    let (o, s) = run_within(
+        bin(&a)
+            .args(["label", "--quiet", "--retries", "1", "--backoff-ms", "10"])
+            .args(["--depth", "1", "--frames", "000001,000008,000142,000002"])
+            .args(["--server", &proxy])
+            .arg("--kitti")
+            .arg(&a.kitti)
+            .arg("--out")
+            .arg(&out),
+        Duration::from_secs(60),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(s["labelled"], 4, "{s}");
+    assert_eq!(check_outputs(&a, &out).len(), 4);
+    rt.block_on(server.stop());
+    std::fs::remove_dir_all(out).unwrap();
 }

@@ -163,9 +163,16 @@ impl Lane {
             if self.queue.unfinished.load(Ordering::SeqCst) == 0 {
                 break;
             }
-            match self.stream_until_broken().await {
+            let mut answered = 0;
+            match self.stream_until_broken(&mut answered).await {
                 Ok(()) => break,
                 Err(e) => {
+                    // "In a row": a stream that labelled frames before it broke starts the
+                    // count again.
+                    if answered > 0 {
+                        broken = 0;
+                        backoff = self.cfg.backoff;
+                    }
                     broken += 1;
                     tracing::warn!(server = %self.url, error = %e, "stream failed");
                     if broken > self.cfg.retries {
@@ -180,22 +187,23 @@ impl Lane {
     }
 
     /// Streams frames until the work is done (Ok) or the connection fails (Err, with every
-    /// frame in flight put back in the queue).
-    async fn stream_until_broken(&self) -> std::result::Result<(), String> {
+    /// frame in flight put back in the queue), counting the frames answered.
+    async fn stream_until_broken(&self, answered: &mut usize) -> std::result::Result<(), String> {
         let client = GrpcClient::connect(self.url.clone())
             .await
             .map_err(|e| e.to_string())?;
         let depth = self.cfg.depth.max(1);
         let (tx, mut rx) = client.stream(depth).await.map_err(|e| e.to_string())?;
         let mut inflight: VecDeque<(Pending, Instant)> = VecDeque::new();
-        let result = loop {
+        let result = 'stream: loop {
             while inflight.len() < depth {
                 let Some(p) = self.queue.pop_due() else { break };
                 match read_request(&p.job, &self.run.options).await {
                     Ok(req) => {
                         if tx.send(req).await.is_err() {
+                            // The server ended the stream: reconnect, do not spin on it.
                             self.queue.push(p);
-                            break;
+                            break 'stream Err("the server closed the stream".into());
                         }
                         inflight.push_back((p, Instant::now()));
                     }
@@ -222,6 +230,7 @@ impl Lane {
             };
             match next {
                 Ok(Some(resp)) => {
+                    *answered += 1;
                     let (p, t0) = inflight.pop_front().expect("a frame in flight");
                     if resp.frame_id != p.job.key() {
                         break Err(format!(

@@ -360,14 +360,9 @@ async fn uploads_in_flight_are_bounded_across_connections() {
     let mut cfg = srv::config(&a, 1, 4, 4 << 20);
     cfg.max_inflight_body_bytes = 7 << 20;
     let server = srv::start_with(cfg).await;
-    let addr = server.http.trim_start_matches("http://").to_string();
     let mut stalled = Vec::new();
     for _ in 0..2 {
-        let mut s = tokio::net::TcpStream::connect(&addr).await.unwrap();
-        let head = "POST /v1/detect HTTP/1.1\r\nHost: x\r\nContent-Type: multipart/form-data; boundary=X\r\nContent-Length: 3000000\r\n\r\n";
-        s.write_all(head.as_bytes()).await.unwrap();
-        s.write_all(&[b'-'; 1000]).await.unwrap();
-        stalled.push(s);
+        stalled.push(srv::stalled_upload(&server.http, 3_000_000, &[b'-'; 1000]).await);
     }
     tokio::time::sleep(std::time::Duration::from_millis(300)).await;
     let c = reqwest::Client::new();

@@ -31,15 +31,7 @@ async fn worst_requests_and_an_upload_flood_stay_under_the_pod_limit() {
     }
     let (mut child, http) = srv::spawn_serve(&a, &["--workers", "2", "--queue", "16"]).await;
     let pid = child.id();
-    let c = reqwest::Client::new();
-    let info: serde_json::Value = c
-        .get(format!("{http}/v1/info"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let info = srv::info_json(&http).await;
     let limits = &info["limits"];
     let max_pixels = limits["max_image_pixels"].as_u64().unwrap();
     let max_body = limits["max_body_bytes"].as_u64().unwrap() as usize;
@@ -126,13 +118,7 @@ async fn worst_requests_and_an_upload_flood_stay_under_the_pod_limit() {
         peak >> 20
     );
     // Still serving.
-    let r = c
-        .post(&url)
-        .multipart(srv::form(&a, "000008"))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 200);
+    srv::detect_ok(&a, &http).await;
     let _ = child.kill();
     let _ = child.wait();
 }

@@ -31,16 +31,6 @@ async fn read_until_closed(s: &mut TcpStream) -> (String, Duration) {
     (String::from_utf8_lossy(&got).into_owned(), t0.elapsed())
 }
 
-async fn detect_ok(a: &common::Assets, http: &str) {
-    let r = reqwest::Client::new()
-        .post(format!("{http}/v1/detect"))
-        .multipart(srv::form(a, "000008"))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 200, "a good request after the hostile ones");
-}
-
 fn grpc_request(a: &common::Assets, id: &str) -> DetectRequest {
     let (points, image, calib) = a.bytes(id);
     DetectRequest {
@@ -80,10 +70,7 @@ async fn silent_and_stalled_connections_are_closed() {
     let (_, took) = read_until_closed(&mut half).await;
     timed_out("half a header", took);
 
-    let mut body = TcpStream::connect(addr(&server.http)).await.unwrap();
-    body.write_all(b"POST /v1/detect HTTP/1.1\r\nHost: x\r\nContent-Type: multipart/form-data; boundary=X\r\nContent-Length: 3000000\r\n\r\n--X\r\n")
-        .await
-        .unwrap();
+    let mut body = srv::stalled_upload(&server.http, 3_000_000, b"--X\r\n").await;
     let (text, took) = read_until_closed(&mut body).await;
     timed_out("stalled body", took);
     assert!(text.starts_with("HTTP/1.1 408"), "{text}");
@@ -98,7 +85,7 @@ async fn silent_and_stalled_connections_are_closed() {
     let (_, took) = read_until_closed(&mut grpc).await;
     timed_out("silent gRPC connection", took);
 
-    detect_ok(&a, &server.http).await;
+    srv::detect_ok(&a, &server.http).await;
     let mut g = grpc_client(&server.grpc).await;
     g.detect(grpc_request(&a, "000008")).await.unwrap();
     let m = srv::metrics_text(&server.http).await;
@@ -165,7 +152,7 @@ async fn open_connections_are_capped_across_listeners() {
 
     idle.truncate(2);
     tokio::time::sleep(Duration::from_millis(200)).await;
-    detect_ok(&a, &server.http).await;
+    srv::detect_ok(&a, &server.http).await;
     let mut g = grpc_client(&server.grpc).await;
     g.detect(grpc_request(&a, "000008")).await.unwrap();
     let m = srv::metrics_text(&server.http).await;
@@ -196,11 +183,7 @@ async fn grpc_bodies_count_against_the_inflight_budget() {
     let server = srv::start_with(cfg).await;
     let mut stalled = Vec::new();
     for _ in 0..2 {
-        let mut s = TcpStream::connect(addr(&server.http)).await.unwrap();
-        s.write_all(b"POST /v1/detect HTTP/1.1\r\nHost: x\r\nContent-Type: multipart/form-data; boundary=X\r\nContent-Length: 3000000\r\n\r\n--X\r\n")
-            .await
-            .unwrap();
-        stalled.push(s);
+        stalled.push(srv::stalled_upload(&server.http, 3_000_000, b"--X\r\n").await);
     }
     tokio::time::sleep(Duration::from_millis(300)).await;
     let mut g = grpc_client(&server.grpc).await;
@@ -217,12 +200,7 @@ async fn grpc_bodies_count_against_the_inflight_budget() {
         let r = g.detect(grpc_request(&a, "000008")).await.unwrap();
         assert!(!r.get_ref().objects.is_empty());
     }
-    let (tx, rx) = tokio::sync::mpsc::channel(1);
-    let mut answers = g
-        .detect_stream(tokio_stream_of(rx))
-        .await
-        .unwrap()
-        .into_inner();
+    let (tx, mut answers) = open_stream(&mut g).await;
     for i in 0..3 {
         // One frame at a time: the next is sent after the last was answered.
         tx.send(grpc_request(&a, "000008")).await.unwrap();
@@ -244,12 +222,7 @@ async fn grpc_streams_may_rest_between_messages_not_inside_one() {
     cfg.conn.body_read_timeout_ms = 400;
     let server = srv::start_with(cfg).await;
     let mut g = grpc_client(&server.grpc).await;
-    let (tx, rx) = tokio::sync::mpsc::channel(1);
-    let mut answers = g
-        .detect_stream(tokio_stream_of(rx))
-        .await
-        .unwrap()
-        .into_inner();
+    let (tx, mut answers) = open_stream(&mut g).await;
     for i in 0..2 {
         tx.send(grpc_request(&a, "000008")).await.unwrap();
         let r = answers.message().await.unwrap().expect("an answer");
@@ -301,6 +274,22 @@ async fn grpc_client(url: &str) -> RyoloClient<tonic::transport::Channel> {
         .await
         .unwrap()
         .max_decoding_message_size(64 << 20)
+}
+
+/// A DetectStream fed one frame at a time through the sender.
+async fn open_stream(
+    g: &mut RyoloClient<tonic::transport::Channel>,
+) -> (
+    tokio::sync::mpsc::Sender<DetectRequest>,
+    tonic::Streaming<ryolo::proto::DetectResponse>,
+) {
+    let (tx, rx) = tokio::sync::mpsc::channel(1);
+    let answers = g
+        .detect_stream(tokio_stream_of(rx))
+        .await
+        .unwrap()
+        .into_inner();
+    (tx, answers)
 }
 
 fn tokio_stream_of(

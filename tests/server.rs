@@ -339,14 +339,7 @@ async fn http_detects_and_refuses_bad_input() {
         }
     }
     // Info and OpenAPI.
-    let info: serde_json::Value = c
-        .get(format!("{}/v1/info", srv.http))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let info = srv::info_json(&srv.http).await;
     assert_eq!(info["limits"]["workers"], 1);
     // Every bound on a request's work is published.
     for (k, v) in [

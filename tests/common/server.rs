@@ -115,6 +115,42 @@ pub async fn metrics_text(http: &str) -> String {
         .unwrap()
 }
 
+/// `GET /v1/info` as JSON.
+pub async fn info_json(http: &str) -> serde_json::Value {
+    reqwest::get(format!("{http}/v1/info"))
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap()
+}
+
+/// A good frame (000008) posted to `/v1/detect` is answered 200.
+pub async fn detect_ok(a: &Assets, http: &str) {
+    let r = reqwest::Client::new()
+        .post(format!("{http}/v1/detect"))
+        .multipart(form(a, "000008"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200, "a good request");
+}
+
+/// A connection that posts a multipart header declaring `declared` body bytes, sends `first`
+/// of them and stalls (the caller holds it open).
+pub async fn stalled_upload(http: &str, declared: usize, first: &[u8]) -> tokio::net::TcpStream {
+    use tokio::io::AsyncWriteExt;
+    let mut s = tokio::net::TcpStream::connect(http.trim_start_matches("http://"))
+        .await
+        .unwrap();
+    let head = format!(
+        "POST /v1/detect HTTP/1.1\r\nHost: x\r\nContent-Type: multipart/form-data; boundary=X\r\nContent-Length: {declared}\r\n\r\n"
+    );
+    s.write_all(head.as_bytes()).await.unwrap();
+    s.write_all(first).await.unwrap();
+    s
+}
+
 /// A free loopback port (for servers run as child processes).
 pub fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")

@@ -3,6 +3,7 @@
 //! - Gating (R-YOLO default): a detection survives when its IoU with some cluster's box, or
 //!   its intersection over the smaller of the two boxes, is at least 0.5. The projected box of
 //!   a cluster is shorter than the object, so "inside the ROI" would throw true detections away.
+//!   A far road user too thinly seen to cluster passes on the LiDAR's ground instead (`far`).
 //! - Matching, best detection first: the clusters whose box lies mostly inside the detection
 //!   are candidates; the one overlapping it most sets the depth, and the other candidates within
 //!   the class's length of that depth join it. One detection over several over-segmented
@@ -17,6 +18,8 @@ use crate::class::CocoClass;
 use crate::detect::RawDetection;
 use crate::frame::Calib;
 use crate::segment::{Cluster, Segmentation, ViewIdx};
+
+pub mod far;
 
 crate::params! {
     /// Fusion parameters: the gate, matching, the LiDAR's class rules and the class priors
@@ -111,6 +114,21 @@ crate::params! {
         /// The LiDAR supports a class when the box height at the points' depth and the points'
         /// top are both within this factor of the class's typical height.
         pub support_height_factor: f32 = 1.33,
+        /// Keep a car, pedestrian or cyclist detection the gate refuses when it is a far road
+        /// user the camera alone sees (gated runs): far by its box height, standing on the
+        /// LiDAR's ground at that depth, not on a nearer return. It keeps the camera's score
+        /// (off: one more small object found on fold b, one more false one on fold a; README).
+        pub far_camera: bool = false,
+        /// Nearer than this (the depth the box height gives for the class's typical height),
+        /// a road user leaves a cluster: objects 25 px and taller have 13 returns or more.
+        pub far_min_depth_m: f32 = 40.0,
+        /// The depth by box height and the depth where the ray through the box's bottom meets
+        /// the ground agree within this factor (class heights vary ~10%, a far box's height
+        /// and bottom row ~10% each) ...
+        pub far_depth_ratio: f32 = 1.25,
+        /// ... and at most this share of the returns inside the box lie nearer than that depth
+        /// (divided by the factor): more, and the box is on a nearer thing.
+        pub far_occluded_share: f32 = 0.5,
     }
 }
 
@@ -302,7 +320,7 @@ fn candidates(input: &FuseInput, p: &FuseParams) -> Vec<Candidate> {
         dets.retain(|d| {
             clusters.iter().any(|c| {
                 d.bbox.iou(&c.image_box) >= p.gate_iou || d.bbox.ios(&c.image_box) >= p.gate_ios
-            })
+            }) || (p.far_camera && far::seen_by_camera_alone(d, input, p))
         });
     }
     dets.sort_by(|a, b| b.score.total_cmp(&a.score));
@@ -789,8 +807,27 @@ mod tests {
         score_threshold: f32,
         dets: impl FnOnce(Box2) -> Vec<RawDetection>,
     ) -> Vec<Object> {
+        let p = FuseParams {
+            verify: true,
+            ..FuseParams::default()
+        };
+        fuse_scene_with(b, &[], gate, score_threshold, &p, dets)
+    }
+
+    /// `fuse_scene` with parameters, and `background` boxes in the scan that segmentation
+    /// removes (too tall to be a cluster).
+    fn fuse_scene_with(
+        b: SceneBox,
+        background: &[SceneBox],
+        gate: bool,
+        score_threshold: f32,
+        p: &FuseParams,
+        dets: impl FnOnce(Box2) -> Vec<RawDetection>,
+    ) -> Vec<Object> {
         let calib = camera();
-        let pts = scan(flat, &[b], 2000);
+        let mut boxes = vec![b];
+        boxes.extend_from_slice(background);
+        let pts = scan(flat, &boxes, 2000);
         let seg = segment(&pts, &calib, 1242, 375, &Params::default());
         assert_eq!(seg.clusters.len(), 1, "one cluster for the box");
         let detections = dets(seg.clusters[0].image_box);
@@ -804,11 +841,7 @@ mod tests {
             image_height: 375.0,
             min_points: 5,
         };
-        let p = FuseParams {
-            verify: true,
-            ..FuseParams::default()
-        };
-        fuse(&input, &p).objects
+        fuse(&input, p).objects
     }
 
     /// A box seen side-on 10 m ahead (1.7 m long across the line of sight, 0.5 m deep), `h`
@@ -958,6 +991,73 @@ mod tests {
         let want = sigmoid(9f32.ln() - 3.0);
         assert!((car.score.unwrap() - want).abs() < 1e-4, "{:?}", car.score);
         assert_eq!(car.camera_score, Some(0.9));
+    }
+
+    /// A car box as the camera would see a 1.53 m car (the typical height) whose bottom is
+    /// `foot_m` ahead on the flat ground 1.73 m under `camera()`, were it `depth_m` away by its
+    /// height: top at 187 + 700 (1.73 - 1.53) / depth, bottom at 187 + 700 1.73 / foot.
+    fn far_car_box(depth_m: f32, foot_m: f32) -> Box2 {
+        let bottom = 187.0 + 700.0 * 1.73 / foot_m;
+        Box2::new(800.0, bottom - 700.0 * 1.53 / depth_m, 840.0, bottom)
+    }
+
+    /// Gated, a person at 12 m (its cluster), the `background` boxes, and a car detection at
+    /// 0.6 in `car_box`, clear of the cluster: the car objects that come out.
+    fn far_cars(car_box: Box2, background: &[SceneBox], far_camera: bool) -> Vec<Object> {
+        let p = FuseParams {
+            far_camera,
+            ..FuseParams::default()
+        };
+        let b = person_at(12.0, 1.75);
+        let objects = fuse_scene_with(b, background, true, 0.3, &p, |_| {
+            let mut d = one(CocoClass::PERSON, face_box(b), 0.9);
+            d.extend(one(CocoClass::CAR, car_box, 0.6));
+            d
+        });
+        assert!(objects.iter().any(|o| o.class_id == Class::Pedestrian));
+        objects
+            .into_iter()
+            .filter(|o| o.class_id == Class::Car)
+            .collect()
+    }
+
+    #[test]
+    fn a_far_car_on_the_ground_passes_without_a_cluster() {
+        // 60 m by its height and by its foot: the rays in its box reach the ground and the
+        // buildings at 75 m, nothing nearer.
+        let cars = far_cars(far_car_box(60.0, 60.0), &[], true);
+        assert_eq!(cars.len(), 1, "{cars:?}");
+        assert_eq!(cars[0].source, Source::Camera);
+        assert_eq!(cars[0].score, Some(0.6));
+        assert_eq!(cars[0].num_points, 0);
+        // Off, the gate refuses it.
+        assert!(far_cars(far_car_box(60.0, 60.0), &[], false).is_empty());
+    }
+
+    #[test]
+    fn a_far_car_box_off_the_ground_or_near_is_refused() {
+        // Its bottom row meets the ground at 30 m: half the depth its height says.
+        assert!(far_cars(far_car_box(60.0, 30.0), &[], true).is_empty());
+        // Its bottom is above the horizon: no ground under it.
+        let floating = Box2::new(800.0, 160.0, 840.0, 178.0);
+        assert!(far_cars(floating, &[], true).is_empty());
+        // 30 m by height and foot: a car that near leaves a cluster, and there is none.
+        assert!(far_cars(far_car_box(30.0, 30.0), &[], true).is_empty());
+        // Behind a sign 15 m away, 1.4-2.6 m above the road (background: it floats), over the
+        // box's columns u 800-840 (y -3.8 to -4.7 m) and its rows above v 202: most of the
+        // returns in the box are the sign's.
+        let sign = SceneBox {
+            cx: 15.0,
+            cy: -4.27,
+            l: 0.3,
+            w: 1.6,
+            h: 1.2,
+            bottom: -0.33,
+        };
+        assert!(far_cars(far_car_box(60.0, 60.0), &[sign], true).is_empty());
+        // The same sign beside the box's columns leaves the car.
+        let aside = SceneBox { cy: -2.0, ..sign };
+        assert_eq!(far_cars(far_car_box(60.0, 60.0), &[aside], true).len(), 1);
     }
 
     /// A car (4.0 x 1.7 x 1.5 m, its length along x) at (cx, cy); a car detection on its

@@ -1,0 +1,83 @@
+//! The cues `fuse.far_camera` weighs, for every Car, Pedestrian and Cyclist detection the LiDAR
+//! gate refuses (no cluster under it), beside the best label: the depth its box height gives
+//! for the class, the depth where the ray through its bottom meets the LiDAR's ground, and the
+//! returns inside the box (all, and those nearer than the depth / `far_depth_ratio`).
+//!
+//! `cargo run --release --example camera_cues -- a` (fold a or b).
+use ryolo::api::{Class, Mode, Options};
+use ryolo::detect::yolox::YoloxConfig;
+use ryolo::frame::{KittiPaths, Limits};
+use ryolo::fuse::far;
+use ryolo::pipeline::{Config, Pipeline};
+use std::path::PathBuf;
+
+fn main() {
+    let kitti = std::env::var_os("RYOLO_KITTI")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("../shared/data/kitti/training"));
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let ids = ryolo::eval::fold(args.first().map_or("a", |s| s)).expect("fold a or b");
+    let mut config = Config::default();
+    config.apply(&args[1..]).expect("settings");
+    let fp = config.fuse.clone();
+    let mut pipeline = Pipeline::load(&YoloxConfig::default(), config).expect("model");
+    let opts = Options {
+        mode: Mode::Ryolo,
+        gate: Some(false),
+        score_threshold: 0.05,
+        ..Options::default()
+    };
+    println!("frame\tclass\tscore\tlabel\tiou\tbox_h\tz_height\tz_foot\tinside\tnearer\tbox");
+    for id in ids {
+        let paths = KittiPaths::new(&kitti, &id).expect("frame paths");
+        let frame = paths.load(&Limits::default()).expect("frame loads");
+        let labels = paths.labels().expect("labels");
+        let out = pipeline.run(&frame, &opts).expect("run");
+        let seg = &out.segmentation;
+        let calib = &frame.calib;
+        let f = calib.p2[(1, 1)] as f32;
+        for o in &out.result.objects {
+            let typical = match o.class_id {
+                Class::Car => fp.car_height_m,
+                Class::Pedestrian => fp.pedestrian_height_m,
+                Class::Cyclist => fp.cyclist_height_m,
+                _ => continue,
+            };
+            let b = o.box_2d;
+            let gated = seg
+                .clusters
+                .iter()
+                .any(|c| b.iou(&c.image_box) >= fp.gate_iou || b.ios(&c.image_box) >= fp.gate_ios);
+            if gated {
+                continue;
+            }
+            let z_h = f * typical / b.height();
+            let z_foot = far::foot_depth(seg, calib, 0.5 * (b.x1 + b.x2), b.y2);
+            let (inside, nearer) = far::returns_nearer(&b, z_h / fp.far_depth_ratio, seg, calib);
+            let same = |k: &str| o.class_id.kitti_type() == Some(k);
+            let (iou, kind) = labels
+                .iter()
+                .map(|l| (l.bbox.iou(&b), l.kind.as_str()))
+                .filter(|(_, k)| same(k) || *k != "Car" && *k != "Pedestrian" && *k != "Cyclist")
+                .max_by(|a, c| a.0.total_cmp(&c.0))
+                .unwrap_or((0.0, "-"));
+            let dc = labels
+                .iter()
+                .any(|l| l.kind == "DontCare" && b.covered_by(&l.bbox) > 0.5);
+            println!(
+                "{id}\t{}\t{:.3}\t{}\t{:.2}\t{:.1}\t{:.1}\t{:.1}\t{inside}\t{nearer}\t{:.0},{:.0},{:.0},{:.0}",
+                o.class_id.name(),
+                o.score.unwrap_or(0.0),
+                if dc { "DontCare" } else { kind },
+                iou,
+                b.height(),
+                z_h,
+                z_foot.unwrap_or(f32::NAN),
+                b.x1,
+                b.y1,
+                b.x2,
+                b.y2
+            );
+        }
+    }
+}

@@ -56,6 +56,9 @@ crate::params! {
         pub rider_min_height_m: f32 = 1.35,
         /// A person whose footprint is at least this long (metres) rides a bicycle ...
         pub cyclist_min_length_m: f32 = 1.1,
+        /// ... and at most this long (a bicycle is 1.6-1.9 m; longer is two people, one
+        /// behind the other) ...
+        pub cyclist_max_length_m: f32 = 2.2,
         /// ... when the long side runs within acos(this) of the line of sight ...
         pub cyclist_radial_cos: f32 = 0.7,
         /// ... or the image box is at least this wide for its height (seen from the side).
@@ -706,7 +709,7 @@ impl Geometry {
         } else {
             (ext[1], th + std::f32::consts::FRAC_PI_2)
         };
-        if long < p.cyclist_min_length_m {
+        if long < p.cyclist_min_length_m || long > p.cyclist_max_length_m {
             return false;
         }
         let ray = center[1].atan2(center[0]);
@@ -897,6 +900,30 @@ mod tests {
             assert_eq!(objects[0].class_id, Class::Cyclist, "{h} m, {rider_box}");
             assert_eq!(objects[0].class, "cyclist");
         }
+    }
+
+    /// A person detection on a rider-tall box `l` long along the line of sight, 2 m to the
+    /// left at 12 m, so that the LiDAR sees its side: the class fusion gives it.
+    fn person_on_footprint(l: f32) -> Class {
+        let b = SceneBox {
+            cx: 12.0,
+            cy: 2.0,
+            l,
+            w: 0.6,
+            h: 1.75,
+            bottom: -1.73,
+        };
+        let objects = fuse_one(b, |bbox| one(CocoClass::PERSON, bbox, 0.8));
+        assert_eq!(objects.len(), 1, "{l} m: {objects:?}");
+        objects[0].class_id
+    }
+
+    #[test]
+    fn a_person_on_a_bicycle_long_footprint_is_a_cyclist_two_people_long_are_not() {
+        assert_eq!(person_on_footprint(1.7), Class::Cyclist);
+        // 2.5 m is longer than any bicycle: two people one behind the other (000011).
+        assert_eq!(person_on_footprint(2.5), Class::Pedestrian);
+        assert_eq!(person_on_footprint(0.6), Class::Pedestrian);
     }
 
     /// The image box of a scene box's near face, by hand: `camera()` is a pinhole at the

@@ -11,6 +11,9 @@
 //! - The LiDAR corrects the camera where the COCO model is weak: a bicycle detection joins the
 //!   person riding it (union box), and a "person" whose cluster is long on the ground is a
 //!   cyclist.
+//! - Verification (gated runs): each score moves in log-odds with the LiDAR's agreement with
+//!   the class; a detection left with no points of its own (all taken by better ones) is
+//!   contradicted.
 //! - Clusters no detection explains are reported as `obstacle`s: never dropped.
 
 use crate::api::{Box2, Box3d, Class, Object, Source};
@@ -214,6 +217,8 @@ struct Candidate {
     score: f32,
     coco: CocoClass,
     class: Class,
+    /// Passed on the LiDAR's ground, not a cluster (`far`): it has no points to claim.
+    far: bool,
 }
 
 impl Candidate {
@@ -223,6 +228,7 @@ impl Candidate {
             score: d.score,
             coco: d.coco,
             class: d.class(),
+            far: false,
         }
     }
 
@@ -262,8 +268,16 @@ pub fn fuse(input: &FuseInput, p: &FuseParams) -> Fused {
     for d in &dets {
         let claim = claim(d, seg, &claims, p);
         if claim.points.is_empty() {
-            if d.score >= input.score_threshold {
-                objects.push(camera_object(d));
+            // Gated, yet every point under it went to objects ranked above it: the LiDAR sees
+            // no object of its own there (a duplicate, or a part of a neighbour).
+            let unseen = verify && !d.far && p.typical_height(d.class).is_some();
+            let score = if unseen {
+                shift_logit(d.score, -p.contradict_logit)
+            } else {
+                d.score
+            };
+            if score >= input.score_threshold {
+                objects.push(camera_object(d, score));
             }
             continue;
         }
@@ -320,10 +334,12 @@ fn candidates(input: &FuseInput, p: &FuseParams) -> Vec<Candidate> {
     join_bicycles_and_riders(&mut dets, p.rider_ios);
     if input.gate {
         let clusters = &input.seg.clusters;
-        dets.retain(|d| {
-            clusters.iter().any(|c| {
+        dets.retain_mut(|d| {
+            let gated = clusters.iter().any(|c| {
                 d.bbox.iou(&c.image_box) >= p.gate_iou || d.bbox.ios(&c.image_box) >= p.gate_ios
-            }) || (p.far_camera && far::seen_by_camera_alone(d, input, p))
+            });
+            d.far = !gated && p.far_camera && far::seen_by_camera_alone(d, input, p);
+            gated || d.far
         });
     }
     dets.sort_by(|a, b| b.score.total_cmp(&a.score));
@@ -464,14 +480,14 @@ fn shift_logit(score: f32, shift: f32) -> f32 {
     1.0 / (1.0 + (-((s / (1.0 - s)).ln() + shift)).exp())
 }
 
-/// A detection with nothing in the LiDAR behind it (it passed the gate, when on, by
-/// overlapping some cluster): no 3D geometry.
-fn camera_object(d: &Candidate) -> Object {
+/// A detection with no points of its own (it passed the gate, when on, by overlapping some
+/// cluster, or as a far road user): no 3D geometry.
+fn camera_object(d: &Candidate, score: f32) -> Object {
     Object {
         id: 0,
         class: d.name().to_string(),
         class_id: d.class,
-        score: Some(d.score),
+        score: Some(score),
         camera_score: Some(d.score),
         source: Source::Camera,
         box_2d: d.bbox,
@@ -980,6 +996,35 @@ mod tests {
         let objects = fuse_scene(b, false, 0.3, |_| one(CocoClass::PERSON, face_box(b), 0.2));
         assert_eq!(objects.len(), 1, "{objects:?}");
         assert_eq!(objects[0].class_id, Class::Obstacle);
+    }
+
+    #[test]
+    fn a_second_detection_on_points_already_taken_is_demoted() {
+        // Two person boxes on one person: the better takes every point; the other, 4 px off,
+        // has none of its own and loses the contradiction's 3 in log-odds.
+        let b = person_at(12.0, 1.75);
+        let dets = |_| {
+            let f = face_box(b);
+            let mut d = one(CocoClass::PERSON, f, 0.9);
+            d.extend(one(
+                CocoClass::PERSON,
+                Box2::new(f.x1 + 4.0, f.y1, f.x2 + 4.0, f.y2),
+                0.6,
+            ));
+            d
+        };
+        let objects = fuse_scene(b, true, 0.05, dets);
+        assert_eq!(objects.len(), 2, "{objects:?}");
+        let second = &objects[1];
+        assert_eq!(second.source, Source::Camera);
+        assert_eq!(second.camera_score, Some(0.6));
+        let want = sigmoid(1.5f32.ln() - 3.0);
+        assert!((second.score.unwrap() - want).abs() < 1e-4, "{second:?}");
+        // At 0.3 it goes; ungated (no verification) it keeps the camera's 0.6.
+        assert_eq!(fuse_scene(b, true, 0.3, dets).len(), 1);
+        let ungated = fuse_scene(b, false, 0.3, dets);
+        assert_eq!(ungated.len(), 2);
+        assert_eq!(ungated[1].score, Some(0.6));
     }
 
     #[test]

@@ -601,6 +601,9 @@ struct EvalArgs {
     /// The threshold of the AP runs (the whole precision-recall curve).
     #[arg(long, default_value_t = ryolo::eval::Thresholds::default().ap)]
     ap_threshold: f32,
+    /// Most detector regions per frame in ryolo runs (the request option `max_regions`, 1-8).
+    #[arg(long, default_value_t = Options::default().max_regions)]
+    max_regions: usize,
     /// Print the report as JSON instead of markdown.
     #[arg(long)]
     json: bool,
@@ -621,6 +624,12 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
         (None, true) => ryolo::frame::kitti_frame_ids(&a.kitti)?,
         (None, false) => a.frames.clone(),
     };
+    let base = Options {
+        max_regions: a.max_regions,
+        ..Options::default()
+    };
+    base.validate()
+        .map_err(|e| anyhow::anyhow!("--max-regions: {e}"))?;
     let mut pipeline = Pipeline::load(&a.model.yolox(), config)?;
     let thresholds = ryolo::eval::Thresholds {
         ap: a.ap_threshold,
@@ -631,7 +640,7 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
         &a.kitti,
         &frames,
         &a.mode,
-        &Options::default(),
+        &base,
         thresholds,
         a.explain,
         &limits,

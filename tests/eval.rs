@@ -7,6 +7,7 @@ mod common;
 use ryolo::api::Options;
 use ryolo::eval::{evaluate, fold, Run, Thresholds, FOLDS};
 use ryolo::frame::Limits;
+use std::process::Command;
 
 #[test]
 fn the_folds_split_the_shared_frames() {
@@ -74,4 +75,34 @@ fn ap_at_a_low_threshold_is_at_least_ap_at_the_operating_one() {
         "{:?}",
         report.modes.keys()
     );
+}
+
+#[test]
+fn eval_takes_max_regions_and_names_it_when_out_of_range() {
+    let Some(a) = common::assets() else { return };
+    let run = |n: &str| {
+        Command::new(env!("CARGO_BIN_EXE_ryolo"))
+            .args(["eval", "--frames", "000008", "--mode", "ryolo", "--json"])
+            .args(["--max-regions", n, "--kitti"])
+            .arg(&a.kitti)
+            .env("RYOLO_MODEL", &a.model)
+            .env("ORT_DYLIB_PATH", &a.ort_lib)
+            .output()
+            .unwrap()
+    };
+    let bad = run("9");
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success(), "{err}");
+    assert!(
+        err.contains("--max-regions") && err.contains("got 9"),
+        "{err}"
+    );
+    let ok = run("1");
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&ok.stdout).unwrap();
+    assert!(report["modes"]["ryolo"].is_object(), "{report}");
 }

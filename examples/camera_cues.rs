@@ -3,24 +3,16 @@
 //! for the class, the depth where the ray through its bottom meets the LiDAR's ground, and the
 //! returns inside the box (all, and those nearer than the depth / `far_depth_ratio`).
 //!
-//! `cargo run --release --example camera_cues -- a` (fold a or b).
+//! `cargo run --release --example camera_cues -- a` (fold a or b, `NAME=VALUE` settings after it;
+//! examples/common says where the frames and the model come from).
+mod common;
+
 use ryolo::api::{Class, Mode, Options};
-use ryolo::detect::yolox::YoloxConfig;
-use ryolo::frame::{KittiPaths, Limits};
 use ryolo::fuse::far;
-use ryolo::pipeline::{Config, Pipeline};
-use std::path::PathBuf;
 
 fn main() {
-    let kitti = std::env::var_os("RYOLO_KITTI")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from("../shared/data/kitti/training"));
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let ids = ryolo::eval::fold(args.first().map_or("a", |s| s)).expect("fold a or b");
-    let mut config = Config::default();
-    config.apply(&args[1..]).expect("settings");
-    let fp = config.fuse.clone();
-    let mut pipeline = Pipeline::load(&YoloxConfig::default(), config).expect("model");
+    let mut study = common::study();
+    let fp = study.config.fuse.clone();
     let opts = Options {
         mode: Mode::Ryolo,
         gate: Some(false),
@@ -28,11 +20,9 @@ fn main() {
         ..Options::default()
     };
     println!("frame\tclass\tscore\tlabel\tiou\tbox_h\tz_height\tz_foot\tinside\tnearer\tbox");
-    for id in ids {
-        let paths = KittiPaths::new(&kitti, &id).expect("frame paths");
-        let frame = paths.load(&Limits::default()).expect("frame loads");
-        let labels = paths.labels().expect("labels");
-        let out = pipeline.run(&frame, &opts).expect("run");
+    for id in study.ids.clone() {
+        let (frame, labels) = study.frame(&id);
+        let out = study.pipeline.run(&frame, &opts).expect("run");
         let seg = &out.segmentation;
         let calib = &frame.calib;
         let f = calib.p2[(1, 1)] as f32;

@@ -6,32 +6,21 @@
 //! `cargo run --release --example verify_cues -- a` (fold a or b; the folder is `RYOLO_KITTI` or
 //! `../shared/data/kitti/training`; the model `RYOLO_MODEL`). `NAME=VALUE` overrides follow the
 //! fold.
+mod common;
+
 use ryolo::api::{Class, Mode, Options, Source};
-use ryolo::detect::yolox::YoloxConfig;
-use ryolo::frame::{KittiPaths, Limits};
-use ryolo::pipeline::{Config, Pipeline};
-use std::path::PathBuf;
 
 fn main() {
-    let kitti = std::env::var_os("RYOLO_KITTI")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from("../shared/data/kitti/training"));
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let ids = ryolo::eval::fold(args.first().map_or("a", |s| s)).expect("fold a or b");
-    let mut config = Config::default();
-    config.apply(&args[1..]).expect("settings");
-    let mut pipeline = Pipeline::load(&YoloxConfig::default(), config).expect("model");
+    let mut study = common::study();
     let opts = Options {
         mode: Mode::Ryolo,
         score_threshold: 0.05,
         ..Options::default()
     };
     println!("frame\tclass\tscore\tiou\tlabel\tbox_h_px\tdist_m\tdepth_m\theight_m\tlen_m\twid_m\tpoints\timg_height_m\tbox\tlabel_box\tbox3d_proj");
-    for id in ids {
-        let paths = KittiPaths::new(&kitti, &id).expect("frame paths");
-        let frame = paths.load(&Limits::default()).expect("frame loads");
-        let labels = paths.labels().expect("labels");
-        let out = pipeline.run(&frame, &opts).expect("run");
+    for id in study.ids.clone() {
+        let (frame, labels) = study.frame(&id);
+        let out = study.pipeline.run(&frame, &opts).expect("run");
         let fy = frame.calib.p2[(1, 1)] as f32;
         for o in &out.result.objects {
             if o.source != Source::Fused

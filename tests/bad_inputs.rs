@@ -357,14 +357,7 @@ async fn a_huge_flat_image_at_the_lowest_threshold_costs_bounded_work() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn uploads_in_flight_are_bounded_across_connections() {
     let Some(a) = common::assets() else { return };
-    let mut cfg = srv::config(&a, 1, 4, 4 << 20);
-    cfg.max_inflight_body_bytes = 7 << 20;
-    let server = srv::start_with(cfg).await;
-    let mut stalled = Vec::new();
-    for _ in 0..2 {
-        stalled.push(srv::stalled_upload(&server.http, 3_000_000, &[b'-'; 1000]).await);
-    }
-    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    let (server, stalled) = srv::start_with_budget_held(&a, &[b'-'; 1000]).await;
     let c = reqwest::Client::new();
     let url = format!("{}/v1/detect", server.http);
     let t0 = std::time::Instant::now();

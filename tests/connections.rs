@@ -178,14 +178,7 @@ async fn open_connections_are_capped_across_listeners() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn grpc_bodies_count_against_the_inflight_budget() {
     let Some(a) = common::assets() else { return };
-    let mut cfg = srv::config(&a, 1, 4, 4 << 20);
-    cfg.max_inflight_body_bytes = 7 << 20;
-    let server = srv::start_with(cfg).await;
-    let mut stalled = Vec::new();
-    for _ in 0..2 {
-        stalled.push(srv::stalled_upload(&server.http, 3_000_000, b"--X\r\n").await);
-    }
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    let (server, stalled) = srv::start_with_budget_held(&a, b"--X\r\n").await;
     let mut g = grpc_client(&server.grpc).await;
     let e = g
         .detect(grpc_request(&a, "000008"))

@@ -151,6 +151,24 @@ pub async fn stalled_upload(http: &str, declared: usize, first: &[u8]) -> tokio:
     s
 }
 
+/// A server (1 worker, queue 4, 4 MiB bodies) whose 7 MiB in-flight body budget is 6 MB held
+/// by two uploads that declared 3 MB each, sent `first`, and stalled; after 300 ms, so that the
+/// server has read their heads. Drop the streams to give the bytes back.
+pub async fn start_with_budget_held(
+    a: &Assets,
+    first: &[u8],
+) -> (Running, Vec<tokio::net::TcpStream>) {
+    let mut cfg = config(a, 1, 4, 4 << 20);
+    cfg.max_inflight_body_bytes = 7 << 20;
+    let server = start_with(cfg).await;
+    let mut stalled = Vec::new();
+    for _ in 0..2 {
+        stalled.push(stalled_upload(&server.http, 3_000_000, first).await);
+    }
+    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    (server, stalled)
+}
+
 /// A free loopback port (for servers run as child processes).
 pub fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")

@@ -7,7 +7,7 @@
 //! examples/common says where the frames and the model come from).
 mod common;
 
-use ryolo::api::{Class, Mode, Options};
+use ryolo::api::{Mode, Options};
 use ryolo::fuse::far;
 
 fn main() {
@@ -27,18 +27,11 @@ fn main() {
         let calib = &frame.calib;
         let f = calib.p2[(1, 1)] as f32;
         for o in &out.result.objects {
-            let typical = match o.class_id {
-                Class::Car => fp.car_height_m,
-                Class::Pedestrian => fp.pedestrian_height_m,
-                Class::Cyclist => fp.cyclist_height_m,
-                _ => continue,
+            let Some(typical) = fp.typical_height(o.class_id) else {
+                continue;
             };
             let b = o.box_2d;
-            let gated = seg
-                .clusters
-                .iter()
-                .any(|c| b.iou(&c.image_box) >= fp.gate_iou || b.ios(&c.image_box) >= fp.gate_ios);
-            if gated {
+            if fp.gates(&b, &seg.clusters) {
                 continue;
             }
             let z_h = f * typical / b.height();

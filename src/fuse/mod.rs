@@ -139,6 +139,14 @@ crate::params! {
 }
 
 impl FuseParams {
+    /// Whether a detection's box passes the LiDAR gate: its IoU with some cluster's box, or
+    /// its intersection over the smaller of the two, reaches the gate's.
+    pub fn gates(&self, b: &Box2, clusters: &[Cluster]) -> bool {
+        clusters
+            .iter()
+            .any(|c| b.iou(&c.image_box) >= self.gate_iou || b.ios(&c.image_box) >= self.gate_ios)
+    }
+
     /// Typical (length, width) of a class, for box completion; `None` where sizes vary too
     /// much to complete.
     fn prior(&self, class: Class) -> Option<(f32, f32)> {
@@ -151,7 +159,7 @@ impl FuseParams {
     }
 
     /// Typical height of a class the LiDAR verifies; `None` for the others.
-    fn typical_height(&self, class: Class) -> Option<f32> {
+    pub fn typical_height(&self, class: Class) -> Option<f32> {
         match class {
             Class::Car => Some(self.car_height_m),
             Class::Pedestrian => Some(self.pedestrian_height_m),
@@ -333,11 +341,8 @@ fn candidates(input: &FuseInput, p: &FuseParams) -> Vec<Candidate> {
     let mut dets: Vec<Candidate> = input.detections.iter().map(Candidate::of).collect();
     join_bicycles_and_riders(&mut dets, p.rider_ios);
     if input.gate {
-        let clusters = &input.seg.clusters;
         dets.retain_mut(|d| {
-            let gated = clusters.iter().any(|c| {
-                d.bbox.iou(&c.image_box) >= p.gate_iou || d.bbox.ios(&c.image_box) >= p.gate_ios
-            });
+            let gated = p.gates(&d.bbox, &input.seg.clusters);
             d.far = !gated && p.far_camera && far::seen_by_camera_alone(d, input, p);
             gated || d.far
         });

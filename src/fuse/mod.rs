@@ -23,6 +23,7 @@ use crate::frame::Calib;
 use crate::segment::{Cluster, Segmentation, ViewIdx};
 
 pub mod far;
+mod hidden;
 
 crate::params! {
     /// Fusion parameters: the gate, matching, the LiDAR's class rules and the class priors
@@ -135,6 +136,16 @@ crate::params! {
         /// ... and at most this share of the returns inside the box lie nearer than that depth
         /// (divided by the factor): more, and the box is on a nearer thing.
         pub far_occluded_share: f32 = 0.5,
+        /// Move a side of a car's image box that a nearer cluster covers out to where its
+        /// completed 3D box's projection ends, within the occluder: the detector boxes what it
+        /// sees, a labeller the whole car.
+        pub hidden_sides: bool = true,
+        /// A cluster occludes an object when its nearest point is at least this much nearer
+        /// than the object's ...
+        pub occluder_margin_m: f32 = 1.0,
+        /// ... and its image box reaches within this many pixels of the side (a LiDAR cluster's
+        /// box is tight on its returns, 1-3 px apart across the image).
+        pub occluder_tolerance_px: f32 = 4.0,
     }
 }
 
@@ -327,6 +338,9 @@ pub fn fuse(input: &FuseInput, p: &FuseParams) -> Fused {
             box_3d: Some(geom.box3d(class, input.calib, p, p.complete_boxes)),
             distance_m: Some(geom.distance),
         });
+    }
+    if p.hidden_sides && p.complete_boxes {
+        hidden::extend_hidden_sides(&mut objects, seg, input.calib, p);
     }
     objects.extend(leftover_obstacles(input, &claims, p));
     for (k, o) in objects.iter_mut().enumerate() {

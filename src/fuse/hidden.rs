@@ -1,0 +1,240 @@
+//! Image boxes of partly hidden cars. A detector boxes what it sees, so the side of a parked
+//! car that a nearer car hides ends where the nearer car begins; KITTI labels (and a labeller)
+//! box the whole car. Where a nearer cluster covers a side of an object's box, that side is an
+//! occlusion edge, and the object's completed 3D box, projected, says how far the object goes
+//! on behind the occluder.
+
+use super::FuseParams;
+use crate::api::{Box3d, Object};
+use crate::class::Class;
+use crate::frame::Calib;
+use crate::geom::Box2;
+use crate::project::project;
+use crate::segment::Segmentation;
+
+/// Moves each side of a fused object's image box that a nearer cluster hides out to where the
+/// projection of its 3D box ends, no further than the occluder reaches.
+pub(super) fn extend_hidden_sides(
+    objects: &mut [Object],
+    seg: &Segmentation,
+    calib: &Calib,
+    p: &FuseParams,
+) {
+    let rows = calib.image_rows();
+    for o in objects.iter_mut() {
+        let (Some(b3), Some(distance)) = (&o.box_3d, o.distance_m) else {
+            continue;
+        };
+        // A car's body fills its box; a person's limbs, not the footprint, set the image box.
+        // A guessed heading puts the completed length on a guessed side.
+        if o.class_id != Class::Car || b3.heading_ambiguous {
+            continue;
+        }
+        let Some(whole) = projected(b3, &rows) else {
+            continue;
+        };
+        let b = o.box_2d;
+        let nearer = seg.clusters.iter().enumerate().filter(|(i, c)| {
+            !o.clusters.contains(&(*i as u32))
+                && c.distance + p.occluder_margin_m <= distance
+                && c.image_box.y1 < b.y2
+                && c.image_box.y2 > b.y1
+        });
+        let tol = p.occluder_tolerance_px;
+        let (mut x1, mut x2) = (b.x1, b.x2);
+        for (_, c) in nearer {
+            let ob = &c.image_box;
+            if ob.x1 - tol <= b.x1 && b.x1 <= ob.x2 + tol {
+                x1 = x1.min(whole.x1.max(ob.x1));
+            }
+            if ob.x1 - tol <= b.x2 && b.x2 <= ob.x2 + tol {
+                x2 = x2.max(whole.x2.min(ob.x2));
+            }
+        }
+        o.box_2d = Box2::new(x1, b.y1, x2, b.y2);
+    }
+}
+
+/// The image box of a 3D box's eight corners; `None` when a corner is behind the camera.
+fn projected(b: &Box3d, rows: &[[f32; 4]; 3]) -> Option<Box2> {
+    let (s, c) = b.yaw.sin_cos();
+    let [l, w, h] = b.size;
+    let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
+    for (dl, dw) in [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)] {
+        let (a, bw) = (dl * l / 2.0, dw * w / 2.0);
+        let x = b.center[0] + c * a - s * bw;
+        let y = b.center[1] + s * a + c * bw;
+        for z in [b.center[2] - h / 2.0, b.center[2] + h / 2.0] {
+            let (u, v, _) = project(rows, [x, y, z])?;
+            lo = [lo[0].min(u), lo[1].min(v)];
+            hi = [hi[0].max(u), hi[1].max(v)];
+        }
+    }
+    Some(Box2::new(lo[0], lo[1], hi[0], hi[1]))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::class::CocoClass;
+    use crate::detect::RawDetection;
+    use crate::fuse::{fuse, FuseInput};
+    use crate::segment::synthetic::{camera, scan, SceneBox};
+    use crate::segment::{segment, Params};
+
+    fn flat(_: f32, _: f32) -> f32 {
+        -1.73
+    }
+
+    /// A car 4 m long along x and as wide as the prior (1.6 m), 13-17 m ahead and 3.2-4.8 m
+    /// to the right: its back and its left side are seen.
+    const CAR: SceneBox = SceneBox {
+        cx: 15.0,
+        cy: -4.0,
+        l: 4.0,
+        w: 1.6,
+        h: 1.5,
+        bottom: -1.73,
+    };
+
+    /// The image box of a scene box's corners, worked from the pinhole: u = 621 - 700 y / x,
+    /// v = 187 - 700 z / x.
+    fn whole(b: &SceneBox) -> Box2 {
+        let (mut u, mut v) = ([f32::MAX, f32::MIN], [f32::MAX, f32::MIN]);
+        for x in [b.cx - b.l / 2.0, b.cx + b.l / 2.0] {
+            for y in [b.cy - b.w / 2.0, b.cy + b.w / 2.0] {
+                for z in [b.bottom, b.bottom + b.h] {
+                    let (pu, pv) = (621.0 - 700.0 * y / x, 187.0 - 700.0 * z / x);
+                    u = [u[0].min(pu), u[1].max(pu)];
+                    v = [v[0].min(pv), v[1].max(pv)];
+                }
+            }
+        }
+        Box2::new(u[0], v[0], u[1], v[1])
+    }
+
+    /// `car` and `others`, ray-cast; a car detection on the image box of the car's visible
+    /// returns (what a detector boxes); that box and the fused car's.
+    fn fused_car(car: SceneBox, others: &[SceneBox]) -> (Box2, Box2) {
+        let calib = camera();
+        let mut boxes = vec![car];
+        boxes.extend_from_slice(others);
+        let pts = scan(flat, &boxes, 2000);
+        let seg = segment(&pts, &calib, 1242, 375, &Params::default());
+        assert_eq!(seg.clusters.len(), boxes.len(), "a cluster per box");
+        let far = seg
+            .clusters
+            .iter()
+            .max_by(|a, b| a.distance.total_cmp(&b.distance))
+            .unwrap();
+        let seen = far.image_box;
+        let detections = [RawDetection {
+            bbox: seen,
+            score: 0.9,
+            coco: CocoClass::CAR,
+        }];
+        let input = FuseInput {
+            detections: &detections,
+            seg: &seg,
+            calib: &calib,
+            n_points: pts.len(),
+            gate: true,
+            score_threshold: 0.3,
+            image_height: 375.0,
+            min_points: 5,
+        };
+        let objects = fuse(&input, &FuseParams::default()).objects;
+        let car: Vec<_> = objects
+            .iter()
+            .filter(|o| o.class_id == Class::Car)
+            .collect();
+        assert_eq!(car.len(), 1, "{objects:?}");
+        (seen, car[0].box_2d)
+    }
+
+    #[test]
+    fn a_car_half_hidden_by_a_nearer_post_gets_its_whole_width() {
+        let truth = whole(&CAR);
+        // Unhidden, the detector's box is the car's own: nothing moves.
+        let (seen, fused) = fused_car(CAR, &[]);
+        assert!(seen.iou(&truth) > 0.8, "{seen:?} vs {truth:?}");
+        assert_eq!(fused, seen);
+        // A 0.5 m post at 7 m covers bearings 17-22 deg right: the right part of the car's
+        // back (13.8-20.3 deg) is hidden, and the detector's box ends at the post.
+        let post = SceneBox {
+            cx: 7.0,
+            cy: -2.5,
+            l: 0.5,
+            w: 0.5,
+            h: 1.8,
+            bottom: -1.73,
+        };
+        let (seen, fused) = fused_car(CAR, &[post]);
+        let hidden = truth.x2 - seen.x2;
+        assert!(hidden > 30.0, "the post hides {hidden} px: {seen:?}");
+        // The right side goes out to the car's end behind the post, within a tenth of what
+        // was hidden; the seen left side, top and bottom stay.
+        assert!(
+            (fused.x2 - truth.x2).abs() < 0.1 * hidden,
+            "{fused:?} vs {truth:?}"
+        );
+        assert_eq!((fused.x1, fused.y1, fused.y2), (seen.x1, seen.y1, seen.y2));
+        assert!(fused.iou(&truth) > 0.85, "{fused:?} vs {truth:?}");
+    }
+
+    #[test]
+    fn a_side_moves_only_for_a_car_whose_heading_was_seen() {
+        // The post of the test above, alone: its cluster; a car's box cut where it begins.
+        let post = SceneBox {
+            cx: 7.0,
+            cy: -2.5,
+            l: 0.5,
+            w: 0.5,
+            h: 1.8,
+            bottom: -1.73,
+        };
+        let calib = camera();
+        let seg = segment(
+            &scan(flat, &[post], 2000),
+            &calib,
+            1242,
+            375,
+            &Params::default(),
+        );
+        assert_eq!(seg.clusters.len(), 1);
+        let truth = whole(&CAR);
+        let cut = Box2 {
+            x2: seg.clusters[0].image_box.x1,
+            ..truth
+        };
+        let moved = |class: Class, heading_ambiguous: bool| {
+            let mut o = [Object {
+                id: 0,
+                class: class.name().to_string(),
+                class_id: class,
+                score: Some(0.9),
+                camera_score: Some(0.9),
+                source: crate::api::Source::Fused,
+                box_2d: cut,
+                clusters: vec![],
+                num_points: 100,
+                box_3d: Some(Box3d {
+                    center: [CAR.cx, CAR.cy, CAR.bottom + CAR.h / 2.0],
+                    size: [CAR.l, CAR.w, CAR.h],
+                    yaw: 0.0,
+                    location_cam: [0.0; 3],
+                    rotation_y: 0.0,
+                    heading_ambiguous,
+                }),
+                distance_m: Some(CAR.cx - CAR.l / 2.0),
+            }];
+            extend_hidden_sides(&mut o, &seg, &calib, &FuseParams::default());
+            o[0].box_2d
+        };
+        let seen = moved(Class::Car, false);
+        assert!((seen.x2 - truth.x2).abs() < 0.5, "{seen:?} vs {truth:?}");
+        assert_eq!((seen.x1, seen.y1, seen.y2), (cut.x1, cut.y1, cut.y2));
+        assert_eq!(moved(Class::Car, true), cut, "a guessed heading");
+        assert_eq!(moved(Class::Pedestrian, false), cut, "not a car");
+    }
+}

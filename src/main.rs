@@ -604,6 +604,9 @@ struct EvalArgs {
     /// Most detector regions per frame in ryolo runs (the request option `max_regions`, 1-8).
     #[arg(long, default_value_t = Options::default().max_regions)]
     max_regions: usize,
+    /// The detector's NMS IoU threshold in every run (the request option `nms_threshold`, 0-1).
+    #[arg(long, default_value_t = Options::default().nms_threshold)]
+    nms_threshold: f32,
     /// Print the report as JSON instead of markdown.
     #[arg(long)]
     json: bool,
@@ -624,12 +627,19 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
         (None, true) => ryolo::frame::kitti_frame_ids(&a.kitti)?,
         (None, false) => a.frames.clone(),
     };
-    let base = Options {
+    let with_regions = Options {
         max_regions: a.max_regions,
         ..Options::default()
     };
-    base.validate()
+    with_regions
+        .validate()
         .map_err(|e| anyhow::anyhow!("--max-regions: {e}"))?;
+    let base = Options {
+        nms_threshold: a.nms_threshold,
+        ..with_regions
+    };
+    base.validate()
+        .map_err(|e| anyhow::anyhow!("--nms-threshold: {e}"))?;
     let mut pipeline = Pipeline::load(&a.model.yolox(), config)?;
     let thresholds = ryolo::eval::Thresholds {
         ap: a.ap_threshold,

@@ -78,26 +78,28 @@ fn ap_at_a_low_threshold_is_at_least_ap_at_the_operating_one() {
 }
 
 #[test]
-fn eval_takes_max_regions_and_names_it_when_out_of_range() {
+fn eval_takes_max_regions_and_nms_and_names_them_when_out_of_range() {
     let Some(a) = common::assets() else { return };
-    let run = |n: &str| {
+    let run = |flag: &str, n: &str| {
         Command::new(env!("CARGO_BIN_EXE_ryolo"))
             .args(["eval", "--frames", "000008", "--mode", "ryolo", "--json"])
-            .args(["--max-regions", n, "--kitti"])
+            .args([flag, n, "--kitti"])
             .arg(&a.kitti)
             .env("RYOLO_MODEL", &a.model)
             .env("ORT_DYLIB_PATH", &a.ort_lib)
             .output()
             .unwrap()
     };
-    let bad = run("9");
-    let err = String::from_utf8_lossy(&bad.stderr);
-    assert!(!bad.status.success(), "{err}");
-    assert!(
-        err.contains("--max-regions") && err.contains("got 9"),
-        "{err}"
-    );
-    let ok = run("1");
+    for (flag, bad) in [("--max-regions", "9"), ("--nms-threshold", "1.5")] {
+        let out = run(flag, bad);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{err}");
+        assert!(
+            err.contains(flag) && err.contains(&format!("got {bad}")),
+            "{err}"
+        );
+    }
+    let ok = run("--max-regions", "1");
     assert!(
         ok.status.success(),
         "{}",

@@ -121,6 +121,10 @@ crate::params! {
         /// The LiDAR supports a class when the box height at the points' depth and the points'
         /// top are both within this factor of the class's typical height.
         pub support_height_factor: f32 = 1.33,
+        /// ... and, for a car, when the box is at least this share of the car's typical width
+        /// at the points' depth (1.28 m: a car is narrowest from behind, 1.4 m or more, less a
+        /// small box's ~10%); a narrower box is a part of a car, or not one, and is not lifted.
+        pub support_min_car_width_ratio: f32 = 0.8,
         /// Keep a car, pedestrian or cyclist detection the gate refuses when it is a far road
         /// user the camera alone sees (gated runs): far by its box height, standing on the
         /// LiDAR's ground at that depth, not on a nearer return. It keeps the camera's score
@@ -479,7 +483,10 @@ fn verified_score(
         || top > p.road_user_max_height_m
         || (person && top < p.person_min_height_m);
     let near = |r: f32| r * p.support_height_factor >= 1.0 && r <= p.support_height_factor;
-    let supported = box_ratio.is_some_and(near) && near(top / typical);
+    let wide_enough = class != Class::Car
+        || d.bbox.width() * depth / input.calib.p2[(0, 0)] as f32
+            >= p.support_min_car_width_ratio * p.car_width_m;
+    let supported = box_ratio.is_some_and(near) && near(top / typical) && wide_enough;
     let shift = if contradicted {
         -p.contradict_logit
     } else if supported {
@@ -1082,6 +1089,32 @@ mod tests {
         let want = sigmoid(9f32.ln() - 3.0);
         assert!((car.score.unwrap() - want).abs() < 1e-4, "{:?}", car.score);
         assert_eq!(car.camera_score, Some(0.9));
+    }
+
+    #[test]
+    fn only_a_box_as_wide_as_a_car_is_lifted_as_one() {
+        // A typical car (1.53 m tall, 1.6 m wide) straight ahead, its back 10 m away: a car
+        // box on its whole back is supported; one on its middle metre (0.6 of a car's width at
+        // that depth) is a part of a car, and keeps the camera's score.
+        let b = SceneBox {
+            cx: 12.0,
+            cy: 0.0,
+            l: 4.0,
+            w: 1.6,
+            h: 1.53,
+            bottom: -1.73,
+        };
+        let back = face_box(b);
+        let middle = Box2::new(621.0 - 35.0, back.y1, 621.0 + 35.0, back.y2);
+        let score = |bbox: Box2| {
+            let objects = fuse_scene(b, true, 0.05, |_| one(CocoClass::CAR, bbox, 0.2));
+            let car = objects.iter().find(|o| o.class_id == Class::Car).unwrap();
+            assert_eq!(car.camera_score, Some(0.2));
+            car.score.unwrap()
+        };
+        let lifted = sigmoid(0.25f32.ln() + 1.0);
+        assert!((score(back) - lifted).abs() < 1e-4, "{}", score(back));
+        assert_eq!(score(middle), 0.2);
     }
 
     /// A car box as the camera would see a 1.53 m car (the typical height) whose bottom is

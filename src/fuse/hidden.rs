@@ -97,6 +97,17 @@ mod tests {
         bottom: -1.73,
     };
 
+    /// A 0.5 m post at 7 m, covering bearings 17-22 deg right: in front of the right part of
+    /// the car's back (13.8-20.3 deg).
+    const POST: SceneBox = SceneBox {
+        cx: 7.0,
+        cy: -2.5,
+        l: 0.5,
+        w: 0.5,
+        h: 1.8,
+        bottom: -1.73,
+    };
+
     /// The image box of a scene box's corners, worked from the pinhole: u = 621 - 700 y / x,
     /// v = 187 - 700 z / x.
     fn whole(b: &SceneBox) -> Box2 {
@@ -159,17 +170,8 @@ mod tests {
         let (seen, fused) = fused_car(CAR, &[]);
         assert!(seen.iou(&truth) > 0.8, "{seen:?} vs {truth:?}");
         assert_eq!(fused, seen);
-        // A 0.5 m post at 7 m covers bearings 17-22 deg right: the right part of the car's
-        // back (13.8-20.3 deg) is hidden, and the detector's box ends at the post.
-        let post = SceneBox {
-            cx: 7.0,
-            cy: -2.5,
-            l: 0.5,
-            w: 0.5,
-            h: 1.8,
-            bottom: -1.73,
-        };
-        let (seen, fused) = fused_car(CAR, &[post]);
+        // The post hides the right part of the car's back, and the detector's box ends at it.
+        let (seen, fused) = fused_car(CAR, &[POST]);
         let hidden = truth.x2 - seen.x2;
         assert!(hidden > 30.0, "the post hides {hidden} px: {seen:?}");
         // The right side goes out to the car's end behind the post, within a tenth of what
@@ -184,18 +186,10 @@ mod tests {
 
     #[test]
     fn a_side_moves_only_for_a_car_whose_heading_was_seen() {
-        // The post of the test above, alone: its cluster; a car's box cut where it begins.
-        let post = SceneBox {
-            cx: 7.0,
-            cy: -2.5,
-            l: 0.5,
-            w: 0.5,
-            h: 1.8,
-            bottom: -1.73,
-        };
+        // The post alone: its cluster; a car's box cut where the post begins.
         let calib = camera();
         let seg = segment(
-            &scan(flat, &[post], 2000),
+            &scan(flat, &[POST], 2000),
             &calib,
             1242,
             375,

@@ -12,7 +12,7 @@ use crate::geom::Box2;
 use crate::project::project;
 use crate::segment::Segmentation;
 
-/// Moves each side of a fused object's image box that a nearer cluster hides out to where the
+/// Moves each side of a fused car's image box that a nearer cluster hides out to where the
 /// projection of its 3D box ends, no further than the occluder reaches.
 pub(super) fn extend_hidden_sides(
     objects: &mut [Object],

@@ -84,6 +84,36 @@ fn frame_000008_finds_most_of_its_cars() {
 }
 
 #[test]
+fn parked_cars_partly_hidden_by_nearer_ones_are_boxed_whole() {
+    // 000142: two rows of parked cars, five of them partly hidden by the car in front
+    // (label_2 occluded 1), which a labeller boxes whole and the detector does not.
+    let Some(a) = common::assets() else { return };
+    let paths = a.paths("000142");
+    let frame = paths.load(&Limits::default()).unwrap();
+    let hidden: Vec<_> = paths
+        .labels()
+        .unwrap()
+        .into_iter()
+        .filter(|g| g.kind == "Car" && g.occluded == 1)
+        .collect();
+    assert_eq!(hidden.len(), 5);
+    let matched = |hidden_sides: bool| {
+        let mut config = ryolo::pipeline::Config::default();
+        config.fuse.hidden_sides = hidden_sides;
+        let mut p = ryolo::pipeline::Pipeline::load(&a.yolox(), config).unwrap();
+        let r = p.run(&frame, &Options::default()).unwrap().result;
+        // KITTI's match for a car: IoU 0.7.
+        hidden
+            .iter()
+            .filter(|g| found(&r.objects, Class::Car, &g.bbox, 0.7))
+            .count()
+    };
+    let (with, without) = (matched(true), matched(false));
+    assert_eq!(with, 5, "hidden sides moved out: {with} of 5 matched");
+    assert!(without <= 3, "the detector's own boxes: {without} of 5");
+}
+
+#[test]
 fn frame_000142_finds_pedestrians_and_labels_points() {
     let Some(a) = common::assets() else { return };
     let mut p = a.pipeline();

@@ -9,6 +9,7 @@
 mod common;
 
 use ryolo::api::{Class, Mode, Options, Source};
+use ryolo::project::image_box_of;
 
 fn main() {
     let mut study = common::study();
@@ -52,27 +53,8 @@ fn main() {
                 o.box_2d.height() * depth / fy,
                 corners(&o.box_2d),
                 corners(&lb),
-                corners(&project_box(b, &frame.calib)),
+                corners(&image_box_of(&frame.calib.image_rows(), b).unwrap_or_default()),
             );
         }
     }
-}
-
-/// The image box of a KITTI-style 3D box (camera frame, bottom centre, rotation_y).
-fn project_box(b: &ryolo::api::Box3d, calib: &ryolo::frame::Calib) -> ryolo::api::Box2 {
-    let [l, w, h] = b.size;
-    let [x, y, z] = b.location_cam;
-    let (s, c) = b.rotation_y.sin_cos();
-    let mut out = ryolo::api::Box2::empty();
-    for (dx, dz) in [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)] {
-        for dy in [0.0, -h] {
-            let (ox, oz) = (dx * l / 2.0, dz * w / 2.0);
-            let p = [x + c * ox + s * oz, y + dy, z - s * ox + c * oz];
-            let v = calib.p2 * nalgebra::Vector4::new(p[0] as f64, p[1] as f64, p[2] as f64, 1.0);
-            if v.z > 0.1 {
-                out = out.add_pixel((v.x / v.z) as f32, (v.y / v.z) as f32);
-            }
-        }
-    }
-    out
 }

@@ -204,6 +204,20 @@ pub struct Region {
     pub input: [u32; 2],
 }
 
+impl Box3d {
+    /// The footprint's corners (Velodyne x, y), in order around it.
+    pub fn footprint(&self) -> [[f32; 2]; 4] {
+        let (s, c) = self.yaw.sin_cos();
+        let (hl, hw) = (self.size[0] / 2.0, self.size[1] / 2.0);
+        [(hl, hw), (hl, -hw), (-hl, -hw), (-hl, hw)].map(|(a, d)| {
+            [
+                self.center[0] + c * a - s * d,
+                self.center[1] + s * a + c * d,
+            ]
+        })
+    }
+}
+
 impl DetectResult {
     /// Detector input pixels of all regions together (what the detector cost scales with).
     pub fn detector_pixels(&self) -> u64 {

@@ -2,7 +2,7 @@
 //! projects every point with it, and each cluster keeps the image box of its points), and the
 //! context margin an ROI gets around a cluster's box.
 
-use crate::api::Box2;
+use crate::api::{Box2, Box3d};
 
 crate::params! {
     /// How much context a region gets around a cluster's box. The projected box is shorter
@@ -23,6 +23,20 @@ pub fn project(rows: &[[f32; 4]; 3], p: [f32; 3]) -> Option<(f32, f32, f32)> {
     let h = |r: &[f32; 4]| r[0] * p[0] + r[1] * p[1] + r[2] * p[2] + r[3];
     let d = h(&rows[2]);
     (d > 1e-3).then(|| (h(&rows[0]) / d, h(&rows[1]) / d, d))
+}
+
+/// The image box of a 3D box's eight corners; `None` when one lies behind the camera.
+pub fn image_box_of(rows: &[[f32; 4]; 3], b: &Box3d) -> Option<Box2> {
+    let h = b.size[2];
+    let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
+    for [x, y] in b.footprint() {
+        for z in [b.center[2] - h / 2.0, b.center[2] + h / 2.0] {
+            let (u, v, _) = project(rows, [x, y, z])?;
+            lo = [lo[0].min(u), lo[1].min(v)];
+            hi = [hi[0].max(u), hi[1].max(v)];
+        }
+    }
+    Some(Box2::new(lo[0], lo[1], hi[0], hi[1]))
 }
 
 /// The box with its context margin, clipped to the image.

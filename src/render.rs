@@ -98,19 +98,12 @@ pub fn render(frame: &Frame, result: &DetectResult, labels: &[Class]) -> RgbImag
             rect(&mut out, o.box_2d, c, 2);
         }
         if let Some(b) = &o.box_3d {
-            let (s, co) = b.yaw.sin_cos();
-            let (hl, hw) = (b.size[0] / 2.0, b.size[1] / 2.0);
-            let corners: Vec<(f32, f32)> = [(hl, hw), (hl, -hw), (-hl, -hw), (-hl, hw)]
-                .iter()
-                .map(|&(a, d)| {
-                    let x = b.center[0] + co * a - s * d;
-                    let y = b.center[1] + s * a + co * d;
-                    (
-                        cx - y * BEV_PX_PER_M,
-                        h as f32 + bev_h as f32 - x * BEV_PX_PER_M,
-                    )
-                })
-                .collect();
+            let corners = b.footprint().map(|[x, y]| {
+                (
+                    cx - y * BEV_PX_PER_M,
+                    h as f32 + bev_h as f32 - x * BEV_PX_PER_M,
+                )
+            });
             for k in 0..4 {
                 line(&mut out, corners[k], corners[(k + 1) % 4], c);
             }

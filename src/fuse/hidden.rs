@@ -5,11 +5,11 @@
 //! on behind the occluder.
 
 use super::FuseParams;
-use crate::api::{Box3d, Object};
+use crate::api::Object;
 use crate::class::Class;
 use crate::frame::Calib;
 use crate::geom::Box2;
-use crate::project::project;
+use crate::project::image_box_of;
 use crate::segment::Segmentation;
 
 /// Moves each side of a fused car's image box that a nearer cluster hides out to where the
@@ -30,7 +30,7 @@ pub(super) fn extend_hidden_sides(
         if o.class_id != Class::Car || b3.heading_ambiguous {
             continue;
         }
-        let Some(whole) = projected(b3, &rows) else {
+        let Some(whole) = image_box_of(&rows, b3) else {
             continue;
         };
         let b = o.box_2d;
@@ -55,27 +55,10 @@ pub(super) fn extend_hidden_sides(
     }
 }
 
-/// The image box of a 3D box's eight corners; `None` when a corner is behind the camera.
-fn projected(b: &Box3d, rows: &[[f32; 4]; 3]) -> Option<Box2> {
-    let (s, c) = b.yaw.sin_cos();
-    let [l, w, h] = b.size;
-    let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
-    for (dl, dw) in [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)] {
-        let (a, bw) = (dl * l / 2.0, dw * w / 2.0);
-        let x = b.center[0] + c * a - s * bw;
-        let y = b.center[1] + s * a + c * bw;
-        for z in [b.center[2] - h / 2.0, b.center[2] + h / 2.0] {
-            let (u, v, _) = project(rows, [x, y, z])?;
-            lo = [lo[0].min(u), lo[1].min(v)];
-            hi = [hi[0].max(u), hi[1].max(v)];
-        }
-    }
-    Some(Box2::new(lo[0], lo[1], hi[0], hi[1]))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::api::Box3d;
     use crate::class::CocoClass;
     use crate::detect::RawDetection;
     use crate::fuse::{fuse, FuseInput};

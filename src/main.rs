@@ -627,19 +627,19 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
         (None, true) => ryolo::frame::kitti_frame_ids(&a.kitti)?,
         (None, false) => a.frames.clone(),
     };
-    let with_regions = Options {
+    let base = Options {
         max_regions: a.max_regions,
+        nms_threshold: a.nms_threshold,
         ..Options::default()
     };
-    with_regions
-        .validate()
-        .map_err(|e| anyhow::anyhow!("--max-regions: {e}"))?;
-    let base = Options {
-        nms_threshold: a.nms_threshold,
-        ..with_regions
-    };
-    base.validate()
-        .map_err(|e| anyhow::anyhow!("--nms-threshold: {e}"))?;
+    // The request option's field names the flag that set it: options.max_regions, --max-regions.
+    base.validate().map_err(|e| match &e {
+        ryolo::error::Error::Invalid { field, .. } => {
+            let flag = field.trim_start_matches("options.").replace('_', "-");
+            anyhow::anyhow!("--{flag}: {e}")
+        }
+        _ => anyhow::anyhow!("{e}"),
+    })?;
     let mut pipeline = Pipeline::load(&a.model.yolox(), config)?;
     let thresholds = ryolo::eval::Thresholds {
         ap: a.ap_threshold,

@@ -184,6 +184,35 @@ pub struct Object {
     pub box_3d: Option<Box3d>,
     /// Horizontal distance from the sensor to the closest point of the object, metres.
     pub distance_m: Option<f32>,
+    /// The share of the 3D box's image projection outside the image (KITTI `truncated`, 0-1);
+    /// `None` without a 3D box, or when the box reaches behind the camera.
+    #[serde(default)]
+    pub truncation: Option<f32>,
+    /// How much of the object nearer things hide, from the LiDAR returns in its image box
+    /// (KITTI `occluded` 0-2); `None` for camera-only objects.
+    #[serde(default)]
+    pub occlusion: Option<Occlusion>,
+}
+
+/// KITTI's occlusion levels, as the LiDAR sees them: of the non-ground returns inside an
+/// object's image box, the share that lies on something nearer (see `FuseParams`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum Occlusion {
+    Visible,
+    Partly,
+    Largely,
+}
+
+impl Occlusion {
+    /// KITTI's `occluded` value (3, "unknown", is an object without an estimate).
+    pub fn kitti(self) -> u8 {
+        match self {
+            Occlusion::Visible => 0,
+            Occlusion::Partly => 1,
+            Occlusion::Largely => 2,
+        }
+    }
 }
 
 /// A cluster's projection into the image (one per cluster kept after background removal).

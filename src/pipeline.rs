@@ -161,7 +161,10 @@ impl Pipeline {
                 n_points: frame.points.len(),
                 gate: opts.gate_enabled(),
                 score_threshold: opts.score_threshold,
-                image_height: h as f32,
+                image: ImageSize {
+                    width: w,
+                    height: h,
+                },
                 min_points: self.config.segment.min_points,
             };
             fuse(&input, &self.config.fuse)

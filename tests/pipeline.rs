@@ -114,6 +114,65 @@ fn parked_cars_partly_hidden_by_nearer_ones_are_boxed_whole() {
 }
 
 #[test]
+fn parked_cars_are_flagged_occluded_and_truncated_as_labelled() {
+    // 000142 (fold b, where the thresholds were not chosen): a car cut by the image's left
+    // edge, two rows of parked cars hiding one another, one car in full view.
+    let Some(a) = common::assets() else { return };
+    let mut p = a.pipeline();
+    let paths = a.paths("000142");
+    let frame = paths.load(&Limits::default()).unwrap();
+    let r = p.run(&frame, &Options::default()).unwrap().result;
+    let (mut matched, mut occluded) = (0, 0);
+    for g in paths.labels().unwrap().iter().filter(|g| g.kind == "Car") {
+        let Some(o) = r
+            .objects
+            .iter()
+            .filter(|o| o.class_id == Class::Car && o.source == Source::Fused)
+            .find(|o| common::iou(&o.box_2d, &g.bbox) >= 0.5)
+        else {
+            continue;
+        };
+        matched += 1;
+        let est = o.occlusion.expect("a fused car has an occlusion estimate");
+        // KITTI: 0 fully visible, 1 partly, 2 largely occluded.
+        assert_eq!(
+            est == ryolo::api::Occlusion::Visible,
+            g.occluded == 0,
+            "{:?}: label occluded {}, estimated {est:?}",
+            g.bbox,
+            g.occluded
+        );
+        occluded += (g.occluded > 0) as usize;
+        let t = o
+            .truncation
+            .expect("a fused car's box is in front of the camera");
+        assert_eq!(
+            t > 0.05,
+            g.truncated > 0.0,
+            "{:?}: label {} vs {t}",
+            g.bbox,
+            g.truncated
+        );
+    }
+    assert!(
+        matched >= 8 && occluded >= 5,
+        "{matched} cars matched, {occluded} occluded"
+    );
+    // The label writer carries the estimates.
+    let written = ryolo::frame::parse_labels(&ryolo::label::kitti_lines(&r)).unwrap();
+    let flagged: Vec<_> = r
+        .objects
+        .iter()
+        .filter(|o| o.class_id.kitti_type().is_some())
+        .collect();
+    assert_eq!(written.len(), flagged.len());
+    for (w, o) in written.iter().zip(&flagged) {
+        assert_eq!(w.occluded, o.occlusion.map_or(3, |v| v.kitti() as i32));
+        assert!((w.truncated - o.truncation.unwrap_or(0.0)).abs() < 0.006);
+    }
+}
+
+#[test]
 fn frame_000142_finds_pedestrians_and_labels_points() {
     let Some(a) = common::assets() else { return };
     let mut p = a.pipeline();

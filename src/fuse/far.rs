@@ -21,7 +21,7 @@ pub(super) fn seen_by_camera_alone(d: &Candidate, input: &FuseInput, p: &FusePar
         return false;
     };
     let b = &d.bbox;
-    let cut = b.y1 <= 1.0 || b.y2 >= input.image_height - 1.0;
+    let cut = b.y1 <= 1.0 || b.y2 >= input.image.height as f32 - 1.0;
     if cut || b.height() < 1.0 {
         return false;
     }

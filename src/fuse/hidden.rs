@@ -58,7 +58,7 @@ pub(super) fn extend_hidden_sides(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::api::Box3d;
+    use crate::api::{Box3d, ImageSize};
     use crate::class::CocoClass;
     use crate::detect::RawDetection;
     use crate::fuse::{fuse, FuseInput};
@@ -134,7 +134,10 @@ mod tests {
             n_points: pts.len(),
             gate: true,
             score_threshold: 0.3,
-            image_height: 375.0,
+            image: ImageSize {
+                width: 1242,
+                height: 375,
+            },
             min_points: 5,
         };
         let objects = fuse(&input, &FuseParams::default()).objects;
@@ -204,6 +207,8 @@ mod tests {
                     heading_ambiguous,
                 }),
                 distance_m: Some(CAR.cx - CAR.l / 2.0),
+                truncation: None,
+                occlusion: None,
             }];
             extend_hidden_sides(&mut o, &seg, &calib, &FuseParams::default());
             o[0].box_2d

@@ -16,7 +16,7 @@
 //!   contradicted.
 //! - Clusters no detection explains are reported as `obstacle`s: never dropped.
 
-use crate::api::{Box2, Box3d, Class, Object, Source};
+use crate::api::{Box2, Box3d, Class, ImageSize, Object, Source};
 use crate::class::CocoClass;
 use crate::detect::RawDetection;
 use crate::frame::Calib;
@@ -24,6 +24,7 @@ use crate::segment::{Cluster, Segmentation, ViewIdx};
 
 pub mod far;
 mod hidden;
+mod visibility;
 
 crate::params! {
     /// Fusion parameters: the gate, matching, the LiDAR's class rules and the class priors
@@ -150,6 +151,13 @@ crate::params! {
         /// ... and its image box reaches within this many pixels of the side (a LiDAR cluster's
         /// box is tight on its returns, 1-3 px apart across the image).
         pub occluder_tolerance_px: f32 = 4.0,
+        /// An object is partly occluded (KITTI 1) when at least this share of the non-ground
+        /// returns inside its image box lie `occluder_margin_m` or more nearer than its
+        /// nearest point (below it, a few returns at a neighbour's edge: visible, 0) ...
+        pub partly_occluded_share: f32 = 0.03,
+        /// ... and largely occluded (KITTI 2) when at least this share does: most of what
+        /// the box holds is in front of the object.
+        pub largely_occluded_share: f32 = 0.5,
     }
 }
 
@@ -210,9 +218,9 @@ pub struct FuseInput<'a> {
     /// Objects from detections scoring below this after verification are dropped, their
     /// points left to other detections or obstacles.
     pub score_threshold: f32,
-    /// Image height, pixels: a box touching the top or bottom edge is cut, and its height
-    /// says nothing of the object's.
-    pub image_height: f32,
+    /// Image size, pixels: a box touching the top or bottom edge is cut, and its height says
+    /// nothing of the object's; a 3D box reaching past the sides is truncated.
+    pub image: ImageSize,
     /// What is left of a partly claimed cluster stays an obstacle when it has this many
     /// points (segmentation's `min_points`).
     pub min_points: usize,
@@ -341,12 +349,15 @@ pub fn fuse(input: &FuseInput, p: &FuseParams) -> Fused {
             num_points: claim.points.len() as u32,
             box_3d: Some(geom.box3d(class, input.calib, p, p.complete_boxes)),
             distance_m: Some(geom.distance),
+            truncation: None,
+            occlusion: None,
         });
     }
     if p.hidden_sides && p.complete_boxes {
         hidden::extend_hidden_sides(&mut objects, seg, input.calib, p);
     }
     objects.extend(leftover_obstacles(input, &claims, p));
+    visibility::estimate(&mut objects, seg, input.calib, &input.image, p);
     for (k, o) in objects.iter_mut().enumerate() {
         o.id = k as u32;
     }
@@ -472,7 +483,7 @@ fn verified_score(
     let Some(typical) = p.typical_height(class) else {
         return d.score;
     };
-    let cut = d.bbox.y1 <= 1.0 || d.bbox.y2 >= input.image_height - 1.0;
+    let cut = d.bbox.y1 <= 1.0 || d.bbox.y2 >= input.image.height as f32 - 1.0;
     let depth = input.calib.velo_to_cam(geom.mean())[2];
     let focal = input.calib.p2[(1, 1)] as f32;
     let box_ratio = (!cut && depth > 0.0).then(|| d.bbox.height() * depth / focal / typical);
@@ -521,6 +532,8 @@ fn camera_object(d: &Candidate, score: f32) -> Object {
         num_points: 0,
         box_3d: None,
         distance_m: None,
+        truncation: None,
+        occlusion: None,
     }
 }
 
@@ -566,6 +579,8 @@ fn leftover_obstacles<'a>(
             num_points: rest.len() as u32,
             box_3d: Some(geom.box3d(Class::Obstacle, input.calib, p, false)),
             distance_m: Some(geom.distance),
+            truncation: None,
+            occlusion: None,
         })
     })
 }
@@ -883,7 +898,10 @@ mod tests {
             n_points: pts.len(),
             gate,
             score_threshold,
-            image_height: 375.0,
+            image: ImageSize {
+                width: 1242,
+                height: 375,
+            },
             min_points: 5,
         };
         fuse(&input, p).objects

@@ -4,7 +4,8 @@ use crate::api::DetectResult;
 
 /// The result's detected objects as KITTI `label_2` lines, score as the 16th field:
 /// `type truncated occluded alpha x1 y1 x2 y2 h w l x y z rotation_y score`.
-/// Truncation is not estimated (0), occlusion is "unknown" (3). Objects without 3D geometry
+/// Truncation and occlusion are the LiDAR's estimates (`Object::truncation`, `occlusion`);
+/// without one, truncation is 0 and occlusion "unknown" (3). Objects without 3D geometry
 /// (camera-only, when gating is off) get KITTI's "unknown" 3D values (-1 sizes, -1000
 /// location, -10 angles), as its DontCare lines do.
 pub fn kitti_lines(r: &DetectResult) -> String {
@@ -29,8 +30,10 @@ pub fn kitti_lines(r: &DetectResult) -> String {
             }
             None => (-10.0, [-1.0; 3], [-1000.0; 3], -10.0),
         };
+        let truncated = o.truncation.unwrap_or(0.0);
+        let occluded = o.occlusion.map_or(3, |v| v.kitti());
         s.push_str(&format!(
-            "{kind} 0.00 3 {alpha:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {ry:.2} {score:.4}\n",
+            "{kind} {truncated:.2} {occluded} {alpha:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {ry:.2} {score:.4}\n",
             b.x1, b.y1, b.x2, b.y2, hwl[0], hwl[1], hwl[2], loc[0], loc[1], loc[2]
         ));
     }

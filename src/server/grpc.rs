@@ -64,6 +64,12 @@ fn to_proto(frame_id: String, r: &api::DetectResult) -> proto::DetectResponse {
                 }),
                 distance_m: o.distance_m,
                 camera_score: o.camera_score,
+                truncation: o.truncation,
+                occlusion: o
+                    .occlusion
+                    .and_then(|v| serde_json::to_value(v).ok())
+                    .and_then(|v| v.as_str().map(str::to_string))
+                    .unwrap_or_default(),
             })
             .collect(),
         timings_ms: r

@@ -1,0 +1,224 @@
+//! How much of each object the image shows: KITTI's `truncated` (the share of the object
+//! outside the image) from its 3D box, and `occluded` from the LiDAR, which sees what stands
+//! in front of it.
+
+use super::FuseParams;
+use crate::api::{ImageSize, Object, Occlusion};
+use crate::frame::Calib;
+use crate::geom::Box2;
+use crate::project::image_box_of;
+use crate::segment::Segmentation;
+
+/// Fills in `truncation` and `occlusion` of every object with LiDAR geometry.
+pub(super) fn estimate(
+    objects: &mut [Object],
+    seg: &Segmentation,
+    calib: &Calib,
+    image: &ImageSize,
+    p: &FuseParams,
+) {
+    let rows = calib.image_rows();
+    let frame = Box2::new(0.0, 0.0, image.width as f32, image.height as f32);
+    let returns = Returns::of(seg, image.width);
+    for o in objects.iter_mut() {
+        let (Some(b3), Some(distance)) = (&o.box_3d, o.distance_m) else {
+            continue;
+        };
+        o.truncation = image_box_of(&rows, b3)
+            .filter(|whole| whole.area() > 0.0)
+            .map(|whole| (1.0 - whole.covered_by(&frame)).clamp(0.0, 1.0));
+        o.occlusion = returns
+            .nearer_share(&o.box_2d, distance - p.occluder_margin_m)
+            .map(|share| p.occlusion(share));
+    }
+}
+
+impl FuseParams {
+    fn occlusion(&self, nearer_share: f32) -> Occlusion {
+        if nearer_share >= self.largely_occluded_share {
+            Occlusion::Largely
+        } else if nearer_share >= self.partly_occluded_share {
+            Occlusion::Partly
+        } else {
+            Occlusion::Visible
+        }
+    }
+}
+
+/// The non-ground returns in the image, bucketed by pixel column (a counting sort: the
+/// view holds tens of thousands): `(u, v, range)`.
+struct Returns {
+    /// Where each column's returns begin in `points`; one more entry than columns.
+    start: Vec<usize>,
+    points: Vec<(f32, f32, f32)>,
+}
+
+impl Returns {
+    fn of(seg: &Segmentation, width: u32) -> Returns {
+        let columns = width as usize;
+        let column = |u: f32| (u.max(0.0) as usize).min(columns.saturating_sub(1));
+        let seen = || seg.view.iter().filter(|q| !q.ground);
+        let mut start = vec![0usize; columns + 1];
+        for q in seen() {
+            start[column(q.u) + 1] += 1;
+        }
+        for c in 0..columns {
+            start[c + 1] += start[c];
+        }
+        let mut next = start.clone();
+        let mut points = vec![(0.0, 0.0, 0.0); start[columns]];
+        for q in seen() {
+            let c = column(q.u);
+            points[next[c]] = (q.u, q.v, q.range);
+            next[c] += 1;
+        }
+        Returns { start, points }
+    }
+
+    /// Of the returns inside `b`, the share with a range under `range`; `None` when the box
+    /// holds none.
+    fn nearer_share(&self, b: &Box2, range: f32) -> Option<f32> {
+        let columns = self.start.len() - 1;
+        let from = (b.x1.max(0.0) as usize).min(columns);
+        let to = ((b.x2.max(0.0) as usize) + 1).min(columns);
+        let (mut inside, mut nearer) = (0usize, 0usize);
+        for &(u, v, r) in &self.points[self.start[from]..self.start[to.max(from)]] {
+            if u >= b.x1 && u <= b.x2 && v >= b.y1 && v <= b.y2 {
+                inside += 1;
+                nearer += (r < range) as usize;
+            }
+        }
+        (inside > 0).then(|| nearer as f32 / inside as f32)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::api::{Box3d, Source};
+    use crate::class::Class;
+    use crate::segment::synthetic::{camera, scan, SceneBox};
+    use crate::segment::{segment, Params};
+
+    fn flat(_: f32, _: f32) -> f32 {
+        -1.73
+    }
+
+    const IMAGE: ImageSize = ImageSize {
+        width: 1242,
+        height: 375,
+    };
+
+    /// A car 4 m long along x, 13-17 m ahead, 3.2-4.8 m to the right (bearings 10.7-20.3 deg).
+    const CAR: SceneBox = SceneBox {
+        cx: 15.0,
+        cy: -4.0,
+        l: 4.0,
+        w: 1.6,
+        h: 1.5,
+        bottom: -1.73,
+    };
+
+    /// The image box of a scene box's corners, worked from the pinhole: u = 621 - 700 y / x,
+    /// v = 187 - 700 z / x.
+    fn whole(b: &SceneBox) -> Box2 {
+        let (mut u, mut v) = ([f32::MAX, f32::MIN], [f32::MAX, f32::MIN]);
+        for x in [b.cx - b.l / 2.0, b.cx + b.l / 2.0] {
+            for y in [b.cy - b.w / 2.0, b.cy + b.w / 2.0] {
+                for z in [b.bottom, b.bottom + b.h] {
+                    let (pu, pv) = (621.0 - 700.0 * y / x, 187.0 - 700.0 * z / x);
+                    u = [u[0].min(pu), u[1].max(pu)];
+                    v = [v[0].min(pv), v[1].max(pv)];
+                }
+            }
+        }
+        Box2::new(u[0], v[0], u[1], v[1])
+    }
+
+    /// A fused car on `car`'s own 3D box and image box, estimated against a scan of `scene`.
+    fn estimated(car: SceneBox, scene: &[SceneBox]) -> Object {
+        let calib = camera();
+        let seg = segment(
+            &scan(flat, scene, 2000),
+            &calib,
+            1242,
+            375,
+            &Params::default(),
+        );
+        let mut o = [Object {
+            id: 0,
+            class: "car".into(),
+            class_id: Class::Car,
+            score: Some(0.9),
+            camera_score: Some(0.9),
+            source: Source::Fused,
+            box_2d: whole(&car).clip(1242, 375),
+            clusters: vec![],
+            num_points: 100,
+            box_3d: Some(Box3d {
+                center: [car.cx, car.cy, car.bottom + car.h / 2.0],
+                size: [car.l, car.w, car.h],
+                yaw: 0.0,
+                location_cam: [0.0; 3],
+                rotation_y: 0.0,
+                heading_ambiguous: false,
+            }),
+            distance_m: Some(car.cx - car.l / 2.0),
+            truncation: None,
+            occlusion: None,
+        }];
+        estimate(&mut o, &seg, &calib, &IMAGE, &FuseParams::default());
+        let [o] = o;
+        o
+    }
+
+    #[test]
+    fn what_stands_in_front_of_a_car_sets_its_occlusion() {
+        assert_eq!(estimated(CAR, &[CAR]).occlusion, Some(Occlusion::Visible));
+        // A 0.5 m post at 7 m covering bearings 17-22 deg: the right part of the car's back.
+        let post = SceneBox {
+            cx: 7.0,
+            cy: -2.5,
+            l: 0.5,
+            w: 0.5,
+            h: 1.8,
+            ..CAR
+        };
+        assert_eq!(
+            estimated(CAR, &[CAR, post]).occlusion,
+            Some(Occlusion::Partly)
+        );
+        // A 1.4 m wide, 1.8 m tall box at 7 m spans bearings 10.4-20.3 deg and stands over the
+        // car's roof line: nearly all of the car is behind it.
+        let van = SceneBox {
+            cx: 7.0,
+            cy: -1.95,
+            l: 0.5,
+            w: 1.4,
+            h: 1.8,
+            ..CAR
+        };
+        assert_eq!(
+            estimated(CAR, &[CAR, van]).occlusion,
+            Some(Occlusion::Largely)
+        );
+    }
+
+    #[test]
+    fn a_car_across_the_image_edge_is_truncated_by_its_share_outside() {
+        assert_eq!(estimated(CAR, &[CAR]).truncation, Some(0.0));
+        // Corners at x 8-12 m, y 6.2-7.8 m: u from 621 - 700 * 7.8 / 8 = -61.5 to
+        // 621 - 700 * 6.2 / 12 = 259.3, v from 200.4 to 338.4 (inside): 61.5 of 320.8 px
+        // wide lie left of the image, a share of 0.192.
+        let left = SceneBox {
+            cx: 10.0,
+            cy: 7.0,
+            ..CAR
+        };
+        let t = estimated(left, &[left]).truncation.unwrap();
+        assert!((t - 0.192).abs() < 0.002, "{t}");
+        // Reaching behind the camera: no estimate.
+        let beside = SceneBox { cx: 1.0, ..left };
+        assert_eq!(estimated(beside, &[]).truncation, None);
+    }
+}

@@ -58,7 +58,7 @@ pub(super) fn extend_hidden_sides(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::api::{Box3d, ImageSize};
+    use crate::api::ImageSize;
     use crate::class::CocoClass;
     use crate::detect::RawDetection;
     use crate::fuse::{fuse, FuseInput};
@@ -90,22 +90,6 @@ mod tests {
         h: 1.8,
         bottom: -1.73,
     };
-
-    /// The image box of a scene box's corners, worked from the pinhole: u = 621 - 700 y / x,
-    /// v = 187 - 700 z / x.
-    fn whole(b: &SceneBox) -> Box2 {
-        let (mut u, mut v) = ([f32::MAX, f32::MIN], [f32::MAX, f32::MIN]);
-        for x in [b.cx - b.l / 2.0, b.cx + b.l / 2.0] {
-            for y in [b.cy - b.w / 2.0, b.cy + b.w / 2.0] {
-                for z in [b.bottom, b.bottom + b.h] {
-                    let (pu, pv) = (621.0 - 700.0 * y / x, 187.0 - 700.0 * z / x);
-                    u = [u[0].min(pu), u[1].max(pu)];
-                    v = [v[0].min(pv), v[1].max(pv)];
-                }
-            }
-        }
-        Box2::new(u[0], v[0], u[1], v[1])
-    }
 
     /// `car` and `others`, ray-cast; a car detection on the image box of the car's visible
     /// returns (what a detector boxes); that box and the fused car's.
@@ -151,7 +135,7 @@ mod tests {
 
     #[test]
     fn a_car_half_hidden_by_a_nearer_post_gets_its_whole_width() {
-        let truth = whole(&CAR);
+        let truth = CAR.image_box();
         // Unhidden, the detector's box is the car's own: nothing moves.
         let (seen, fused) = fused_car(CAR, &[]);
         assert!(seen.iou(&truth) > 0.8, "{seen:?} vs {truth:?}");
@@ -182,34 +166,14 @@ mod tests {
             &Params::default(),
         );
         assert_eq!(seg.clusters.len(), 1);
-        let truth = whole(&CAR);
+        let truth = CAR.image_box();
         let cut = Box2 {
             x2: seg.clusters[0].image_box.x1,
             ..truth
         };
         let moved = |class: Class, heading_ambiguous: bool| {
-            let mut o = [Object {
-                id: 0,
-                class: class.name().to_string(),
-                class_id: class,
-                score: Some(0.9),
-                camera_score: Some(0.9),
-                source: crate::api::Source::Fused,
-                box_2d: cut,
-                clusters: vec![],
-                num_points: 100,
-                box_3d: Some(Box3d {
-                    center: [CAR.cx, CAR.cy, CAR.bottom + CAR.h / 2.0],
-                    size: [CAR.l, CAR.w, CAR.h],
-                    yaw: 0.0,
-                    location_cam: [0.0; 3],
-                    rotation_y: 0.0,
-                    heading_ambiguous,
-                }),
-                distance_m: Some(CAR.cx - CAR.l / 2.0),
-                truncation: None,
-                occlusion: None,
-            }];
+            let mut o = [CAR.fused(class, cut)];
+            o[0].box_3d.as_mut().unwrap().heading_ambiguous = heading_ambiguous;
             extend_hidden_sides(&mut o, &seg, &calib, &FuseParams::default());
             o[0].box_2d
         };

@@ -95,7 +95,6 @@ impl Returns {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::api::{Box3d, Source};
     use crate::class::Class;
     use crate::segment::synthetic::{camera, scan, SceneBox};
     use crate::segment::{segment, Params};
@@ -119,22 +118,6 @@ mod tests {
         bottom: -1.73,
     };
 
-    /// The image box of a scene box's corners, worked from the pinhole: u = 621 - 700 y / x,
-    /// v = 187 - 700 z / x.
-    fn whole(b: &SceneBox) -> Box2 {
-        let (mut u, mut v) = ([f32::MAX, f32::MIN], [f32::MAX, f32::MIN]);
-        for x in [b.cx - b.l / 2.0, b.cx + b.l / 2.0] {
-            for y in [b.cy - b.w / 2.0, b.cy + b.w / 2.0] {
-                for z in [b.bottom, b.bottom + b.h] {
-                    let (pu, pv) = (621.0 - 700.0 * y / x, 187.0 - 700.0 * z / x);
-                    u = [u[0].min(pu), u[1].max(pu)];
-                    v = [v[0].min(pv), v[1].max(pv)];
-                }
-            }
-        }
-        Box2::new(u[0], v[0], u[1], v[1])
-    }
-
     /// A fused car on `car`'s own 3D box and image box, estimated against a scan of `scene`.
     fn estimated(car: SceneBox, scene: &[SceneBox]) -> Object {
         let calib = camera();
@@ -145,28 +128,7 @@ mod tests {
             375,
             &Params::default(),
         );
-        let mut o = [Object {
-            id: 0,
-            class: "car".into(),
-            class_id: Class::Car,
-            score: Some(0.9),
-            camera_score: Some(0.9),
-            source: Source::Fused,
-            box_2d: whole(&car).clip(1242, 375),
-            clusters: vec![],
-            num_points: 100,
-            box_3d: Some(Box3d {
-                center: [car.cx, car.cy, car.bottom + car.h / 2.0],
-                size: [car.l, car.w, car.h],
-                yaw: 0.0,
-                location_cam: [0.0; 3],
-                rotation_y: 0.0,
-                heading_ambiguous: false,
-            }),
-            distance_m: Some(car.cx - car.l / 2.0),
-            truncation: None,
-            occlusion: None,
-        }];
+        let mut o = [car.fused(Class::Car, car.image_box().clip(1242, 375))];
         estimate(&mut o, &seg, &calib, &IMAGE, &FuseParams::default());
         let [o] = o;
         o

@@ -1,7 +1,10 @@
 //! Synthetic HDL-64E scans of known scenes, ray-cast exactly: sloped and curbed ground, boxes
 //! at known places. The segmentation tests assert on them.
 
+use crate::api::{Box3d, Object, Source};
+use crate::class::Class;
 use crate::frame::Calib;
+use crate::geom::Box2;
 
 /// An axis-aligned box on the ground: centre (x, y), size (l along x, w along y, h), and
 /// the z of its bottom.
@@ -13,6 +16,56 @@ pub struct SceneBox {
     pub w: f32,
     pub h: f32,
     pub bottom: f32,
+}
+
+impl SceneBox {
+    /// The box as fusion would fit it: heading along x.
+    pub fn box3d(&self) -> Box3d {
+        Box3d {
+            center: [self.cx, self.cy, self.bottom + self.h / 2.0],
+            size: [self.l, self.w, self.h],
+            yaw: 0.0,
+            location_cam: [0.0; 3],
+            rotation_y: 0.0,
+            heading_ambiguous: false,
+        }
+    }
+
+    /// The image box of its corners in `camera()`, worked from the pinhole:
+    /// u = 621 - 700 y / x, v = 187 - 700 z / x.
+    pub fn image_box(&self) -> Box2 {
+        let (mut u, mut v) = ([f32::MAX, f32::MIN], [f32::MAX, f32::MIN]);
+        for x in [self.cx - self.l / 2.0, self.cx + self.l / 2.0] {
+            for y in [self.cy - self.w / 2.0, self.cy + self.w / 2.0] {
+                for z in [self.bottom, self.bottom + self.h] {
+                    let (pu, pv) = (621.0 - 700.0 * y / x, 187.0 - 700.0 * z / x);
+                    u = [u[0].min(pu), u[1].max(pu)];
+                    v = [v[0].min(pv), v[1].max(pv)];
+                }
+            }
+        }
+        Box2::new(u[0], v[0], u[1], v[1])
+    }
+
+    /// A fused object of `class` on this box's 3D box, with the image box `box_2d`: what the
+    /// fusion stages after matching work on.
+    pub fn fused(&self, class: Class, box_2d: Box2) -> Object {
+        Object {
+            id: 0,
+            class: class.name().to_string(),
+            class_id: class,
+            score: Some(0.9),
+            camera_score: Some(0.9),
+            source: Source::Fused,
+            box_2d,
+            clusters: vec![],
+            num_points: 100,
+            box_3d: Some(self.box3d()),
+            distance_m: Some(self.cx - self.l / 2.0),
+            truncation: None,
+            occlusion: None,
+        }
+    }
 }
 
 /// Ground height as a function of (x, y).

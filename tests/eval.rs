@@ -69,6 +69,22 @@ fn ap_at_a_low_threshold_is_at_least_ap_at_the_operating_one() {
     assert!(cars.heading_count >= 25, "{cars:?}");
     assert!(cars.heading_within_30 >= 80.0, "{cars:?}");
     assert!(2 * cars.bev_iou_50 >= cars.matched, "{cars:?}");
+    // KITTI's truncated and occluded fields, estimated: most labelled-visible objects are
+    // estimated visible and most labelled-occluded ones occluded; no whole object is truncated.
+    let v = &report.modes["ryolo"].visibility;
+    assert!(
+        v.visible.1 >= 30 && 10 * v.visible.0 >= 9 * v.visible.1,
+        "{v:?}"
+    );
+    assert!(
+        v.occluded.1 >= 10 && 10 * v.occluded.0 >= 8 * v.occluded.1,
+        "{v:?}"
+    );
+    assert_eq!(v.whole.0, v.whole.1, "{v:?}");
+    assert!(
+        v.truncated.1 >= 5 && v.truncated.0 + 1 >= v.truncated.1,
+        "{v:?}"
+    );
     // The gated baseline is what its label says.
     assert!(
         report.modes.contains_key("full-native+gate"),

@@ -172,6 +172,22 @@ pub struct Boxes3d {
     pub heading_within_30: f32,
 }
 
+/// The truncation and occlusion estimates against `label_2`'s fields, over the same matches
+/// as `Boxes3d` (every class; labels with occlusion 3, unknown, left out of `occlusion`).
+#[derive(Debug, Clone, Serialize, Default)]
+pub struct Visibility {
+    /// Labelled fully visible (0): (estimated visible, all).
+    pub visible: (usize, usize),
+    /// Labelled partly or largely occluded (1, 2): (estimated partly or largely, all).
+    pub occluded: (usize, usize),
+    /// Labelled not truncated (0): (estimated under `TRUNCATED_ABOVE`, all).
+    pub whole: (usize, usize),
+    /// Labelled truncated (over 0): (estimated over `TRUNCATED_ABOVE`, all).
+    pub truncated: (usize, usize),
+    /// Median |estimate - label| of the labelled-truncated ones.
+    pub truncation_error_median: f32,
+}
+
 #[derive(Debug, Clone, Serialize, Default)]
 pub struct PointLabels {
     /// Share of the points inside labelled Car/Pedestrian/Cyclist boxes that carry the class.
@@ -193,6 +209,7 @@ pub struct ModeReport {
     pub center_error_m: Quantiles,
     /// By class (`car`, `pedestrian`, `cyclist`).
     pub boxes_3d: BTreeMap<String, Boxes3d>,
+    pub visibility: Visibility,
     pub point_labels: PointLabels,
     pub timings_ms: BTreeMap<String, f64>,
 }
@@ -243,6 +260,8 @@ struct Acc {
     center_err: Vec<f32>,
     /// By class key: (matched, BEV matches, heading errors).
     boxes: BTreeMap<&'static str, (usize, usize, Vec<f32>)>,
+    visibility: Visibility,
+    truncation_errors: Vec<f32>,
     inside: usize,
     inside_ok: usize,
     outside: usize,
@@ -304,6 +323,7 @@ fn boxes_3d(acc: &mut Acc, gt: &[LabelObject], r: &DetectResult) {
             .filter(|(v, _)| *v >= MATCH_IOU)
             .max_by(|a, b| a.0.total_cmp(&b.0));
         let Some((_, o)) = best else { continue };
+        visibility(acc, g, o);
         let b = o.box_3d.as_ref().unwrap();
         let c = [
             b.location_cam[0],
@@ -324,6 +344,33 @@ fn boxes_3d(acc: &mut Acc, gt: &[LabelObject], r: &DetectResult) {
             entry
                 .2
                 .push(bev::axis_error_deg(b.rotation_y, g.rotation_y));
+        }
+    }
+}
+
+/// An estimated truncation over this counts as truncated.
+const TRUNCATED_ABOVE: f32 = 0.05;
+
+/// The matched object's truncation and occlusion against the label's.
+fn visibility(acc: &mut Acc, g: &LabelObject, o: &crate::api::Object) {
+    let v = &mut acc.visibility;
+    if let Some(est) = o.occlusion {
+        let visible = est == crate::api::Occlusion::Visible;
+        match g.occluded {
+            0 => v.visible = (v.visible.0 + visible as usize, v.visible.1 + 1),
+            1 | 2 => v.occluded = (v.occluded.0 + !visible as usize, v.occluded.1 + 1),
+            _ => {}
+        }
+    }
+    if let Some(t) = o.truncation {
+        if g.truncated > 0.0 {
+            v.truncated = (
+                v.truncated.0 + (t > TRUNCATED_ABOVE) as usize,
+                v.truncated.1 + 1,
+            );
+            acc.truncation_errors.push((t - g.truncated).abs());
+        } else {
+            v.whole = (v.whole.0 + (t <= TRUNCATED_ABOVE) as usize, v.whole.1 + 1);
         }
     }
 }
@@ -541,6 +588,10 @@ fn mode_report(g: Gathered) -> ModeReport {
             },
         );
     }
+    m.visibility = Visibility {
+        truncation_error_median: quantile(&mut acc.truncation_errors, 0.5),
+        ..acc.visibility.clone()
+    };
     m.point_labels = PointLabels {
         inside_correct: 100.0 * ratio(acc.inside_ok, acc.inside),
         outside_as_object: 100.0 * ratio(acc.outside_obj, acc.outside),
@@ -643,6 +694,27 @@ pub fn markdown(r: &Report) -> String {
             format!("{:.1}", m.boxes_3d[k].heading_median_deg)
         });
     }
+    let pair = |(a, b): (usize, usize)| format!("{a}/{b}");
+    row(&mut s, "occlusion: labelled 0 estimated visible", &|m| {
+        pair(m.visibility.visible)
+    });
+    row(&mut s, "occlusion: labelled 1-2 estimated occluded", &|m| {
+        pair(m.visibility.occluded)
+    });
+    row(
+        &mut s,
+        "truncation: labelled 0 / over 0 estimated so",
+        &|m| {
+            format!(
+                "{} / {}",
+                pair(m.visibility.whole),
+                pair(m.visibility.truncated)
+            )
+        },
+    );
+    row(&mut s, "truncation error median (labelled over 0)", &|m| {
+        format!("{:.2}", m.visibility.truncation_error_median)
+    });
     row(&mut s, "points in boxes with right class %", &|m| {
         format!("{:.1}", m.point_labels.inside_correct)
     });

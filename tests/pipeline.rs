@@ -173,6 +173,31 @@ fn parked_cars_are_flagged_occluded_and_truncated_as_labelled() {
 }
 
 #[test]
+fn roadside_posts_with_reflectors_are_not_people() {
+    // 000012 and 000027 (fold b) label no pedestrian or cyclist; the detector takes roadside
+    // posts for people there (person-sized, person-tall points), but their reflectors return
+    // near full scale, as no skin or cloth does.
+    let Some(a) = common::assets() else { return };
+    let mut p = a.pipeline();
+    for id in ["000012", "000027"] {
+        let paths = a.paths(id);
+        let labels = paths.labels().unwrap();
+        assert!(!labels
+            .iter()
+            .any(|g| g.kind == "Pedestrian" || g.kind == "Cyclist"));
+        let frame = paths.load(&Limits::default()).unwrap();
+        let r = p.run(&frame, &Options::default()).unwrap().result;
+        let people: Vec<_> = r
+            .objects
+            .iter()
+            .filter(|o| matches!(o.class_id, Class::Pedestrian | Class::Cyclist))
+            .map(|o| (o.box_2d, o.score))
+            .collect();
+        assert!(people.is_empty(), "{id}: {people:?}");
+    }
+}
+
+#[test]
 fn frame_000142_finds_pedestrians_and_labels_points() {
     let Some(a) = common::assets() else { return };
     let mut p = a.pipeline();

@@ -116,6 +116,10 @@ crate::params! {
         /// Points whose top stands less than this above the ground contradict a pedestrian or
         /// cyclist (a walking child's head is higher).
         pub person_min_height_m: f32 = 1.0,
+        /// Points whose median reflectance is above this contradict a pedestrian or cyclist:
+        /// skin and clothes reflect diffusely, while the retroreflectors of road posts, signs
+        /// and plates return near full scale (KITTI reflectance runs 0-1; off: above 1).
+        pub person_max_reflectance: f32 = 0.5,
         /// Points reaching higher than this above the ground contradict a car, pedestrian or
         /// cyclist (vans, trucks, poles, trees).
         pub road_user_max_height_m: f32 = 2.3,
@@ -492,7 +496,8 @@ fn verified_score(
     let contradicted = box_ratio
         .is_some_and(|r| r < p.min_box_height_ratio || r > p.max_box_height_ratio)
         || top > p.road_user_max_height_m
-        || (person && top < p.person_min_height_m);
+        || (person && top < p.person_min_height_m)
+        || (person && geom.median_reflectance() > p.person_max_reflectance);
     let near = |r: f32| r * p.support_height_factor >= 1.0 && r <= p.support_height_factor;
     let wide_enough = class != Class::Car
         || d.bbox.width() * depth / input.calib.p2[(0, 0)] as f32
@@ -670,6 +675,7 @@ struct Geometry {
     z_sum: f32,
     ground_z: f32,
     distance: f32,
+    reflectance: Vec<f32>,
 }
 
 impl Geometry {
@@ -680,15 +686,27 @@ impl Geometry {
             z_sum: 0.0,
             ground_z,
             distance: f32::INFINITY,
+            reflectance: Vec::with_capacity(points.len()),
         };
         for &vi in points {
             let vp = seg.at(vi);
+            g.reflectance.push(vp.reflectance);
             g.xy.push([vp.x, vp.y]);
             g.z_max = g.z_max.max(vp.z);
             g.z_sum += vp.z;
             g.distance = g.distance.min(vp.range);
         }
         g
+    }
+
+    /// The points' median reflectance.
+    fn median_reflectance(&self) -> f32 {
+        let mut r = self.reflectance.clone();
+        if r.is_empty() {
+            return 0.0;
+        }
+        let mid = r.len() / 2;
+        *r.select_nth_unstable_by(mid, f32::total_cmp).1
     }
 
     /// Height of the highest point above the ground.
@@ -874,6 +892,21 @@ mod tests {
         fuse_scene_with(b, &[], gate, score_threshold, &p, dets)
     }
 
+    /// `fuse_scene` on a scan whose every return has this reflectance.
+    fn fuse_scene_reflecting(
+        b: SceneBox,
+        reflectance: f32,
+        dets: impl FnOnce(Box2) -> Vec<RawDetection>,
+    ) -> Vec<Object> {
+        let p = FuseParams {
+            verify: true,
+            ..FuseParams::default()
+        };
+        let mut pts = scan(flat, &[b], 2000);
+        pts.iter_mut().for_each(|q| q[3] = reflectance);
+        fuse_points(&pts, true, 0.05, &p, dets)
+    }
+
     /// `fuse_scene` with parameters, and `background` boxes in the scan that segmentation
     /// removes (too tall to be a cluster).
     fn fuse_scene_with(
@@ -884,11 +917,21 @@ mod tests {
         p: &FuseParams,
         dets: impl FnOnce(Box2) -> Vec<RawDetection>,
     ) -> Vec<Object> {
-        let calib = camera();
         let mut boxes = vec![b];
         boxes.extend_from_slice(background);
-        let pts = scan(flat, &boxes, 2000);
-        let seg = segment(&pts, &calib, 1242, 375, &Params::default());
+        fuse_points(&scan(flat, &boxes, 2000), gate, score_threshold, p, dets)
+    }
+
+    /// Fusion of `dets` on the one cluster segmentation keeps from the scan `pts`.
+    fn fuse_points(
+        pts: &[[f32; 4]],
+        gate: bool,
+        score_threshold: f32,
+        p: &FuseParams,
+        dets: impl FnOnce(Box2) -> Vec<RawDetection>,
+    ) -> Vec<Object> {
+        let calib = camera();
+        let seg = segment(pts, &calib, 1242, 375, &Params::default());
         assert_eq!(seg.clusters.len(), 1, "one cluster for the box");
         let detections = dets(seg.clusters[0].image_box);
         let input = FuseInput {
@@ -1086,6 +1129,23 @@ mod tests {
         assert_eq!(objects.len(), 1, "{objects:?}");
         assert_eq!(objects[0].class_id, Class::Obstacle);
         assert!(objects[0].num_points > 20);
+    }
+
+    #[test]
+    fn a_person_on_points_returning_at_full_scale_is_demoted() {
+        // The supported 1.75 m person of the test above, at the camera's 0.6: diffuse returns
+        // (0.3) lift it by 1 in log-odds; retroreflective ones (0.95, a road post's
+        // reflectors) contradict it by 3.
+        let b = person_at(12.0, 1.75);
+        let det = |_| one(CocoClass::PERSON, face_box(b), 0.6);
+        for (reflectance, shift) in [(0.3, 1.0), (0.95, -3.0)] {
+            let objects = fuse_scene_reflecting(b, reflectance, det);
+            assert_eq!(objects.len(), 1, "{objects:?}");
+            assert_eq!(objects[0].class_id, Class::Pedestrian);
+            let want = sigmoid(1.5f32.ln() + shift);
+            let got = objects[0].score.unwrap();
+            assert!((got - want).abs() < 1e-4, "{reflectance}: {got} vs {want}");
+        }
     }
 
     #[test]

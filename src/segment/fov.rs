@@ -57,7 +57,7 @@ impl Projector {
     /// The view point of a return that passed `in_view`.
     #[inline]
     fn view_point(&self, i: usize, pt: &[f32; 4], ring: u16) -> ViewPoint {
-        let [x, y, z, _] = *pt;
+        let [x, y, z, reflectance] = *pt;
         let m = &self.m;
         let inv = 1.0 / (m[2][0] * x + m[2][1] * y + m[2][2] * z + m[2][3]);
         let nu = m[0][0] * x + m[0][1] * y + m[0][2] * z + m[0][3];
@@ -74,6 +74,7 @@ impl Projector {
             ground: false,
             u: (nu * inv).min(self.w_below),
             v: (nv * inv).min(self.h_below),
+            reflectance,
         }
     }
 }

@@ -121,6 +121,8 @@ pub struct ViewPoint {
     /// Image pixel.
     pub u: f32,
     pub v: f32,
+    /// The return's reflectance as the scan gives it (KITTI: 0-1).
+    pub reflectance: f32,
 }
 
 /// One object candidate: a connected set of non-ground points.

@@ -427,7 +427,7 @@ mod tests {
     use crate::detect::{Detector, RawDetection, TensorShape};
     use crate::frame::PointCloud;
     use crate::pipeline::{Config, Pipeline};
-    use crate::segment::synthetic::{camera, scan, SceneBox};
+    use crate::segment::synthetic::{camera, flat, scan, SceneBox};
 
     /// A detector that sees nothing.
     struct Blind;
@@ -442,10 +442,6 @@ mod tests {
         fn infer(&mut self, _: &[f32], _: TensorShape, _: f32) -> crate::Result<Vec<RawDetection>> {
             Ok(Vec::new())
         }
-    }
-
-    fn flat(_: f32, _: f32) -> f32 {
-        -1.73
     }
 
     /// A label for a box of the scene (axis-aligned: rotation_y pi/2), its 2D box from the

@@ -62,23 +62,8 @@ mod tests {
     use crate::class::CocoClass;
     use crate::detect::RawDetection;
     use crate::fuse::{fuse, FuseInput};
-    use crate::segment::synthetic::{camera, scan, SceneBox};
+    use crate::segment::synthetic::{camera, flat, scan, SceneBox, CAR};
     use crate::segment::{segment, Params};
-
-    fn flat(_: f32, _: f32) -> f32 {
-        -1.73
-    }
-
-    /// A car 4 m long along x and as wide as the prior (1.6 m), 13-17 m ahead and 3.2-4.8 m
-    /// to the right: its back and its left side are seen.
-    const CAR: SceneBox = SceneBox {
-        cx: 15.0,
-        cy: -4.0,
-        l: 4.0,
-        w: 1.6,
-        h: 1.5,
-        bottom: -1.73,
-    };
 
     /// A 0.5 m post at 7 m, covering bearings 17-22 deg right: in front of the right part of
     /// the car's back (13.8-20.3 deg).

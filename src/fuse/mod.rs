@@ -865,12 +865,8 @@ impl Geometry {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::segment::synthetic::{camera, scan, SceneBox};
+    use crate::segment::synthetic::{camera, flat, scan, SceneBox};
     use crate::segment::{segment, Params};
-
-    fn flat(_: f32, _: f32) -> f32 {
-        -1.73
-    }
 
     /// One box of the scene, ray-cast; the detections `dets` gives for its cluster's image
     /// box; the fused objects.

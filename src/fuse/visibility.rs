@@ -96,26 +96,12 @@ impl Returns {
 mod tests {
     use super::*;
     use crate::class::Class;
-    use crate::segment::synthetic::{camera, scan, SceneBox};
+    use crate::segment::synthetic::{camera, flat, scan, SceneBox, CAR};
     use crate::segment::{segment, Params};
-
-    fn flat(_: f32, _: f32) -> f32 {
-        -1.73
-    }
 
     const IMAGE: ImageSize = ImageSize {
         width: 1242,
         height: 375,
-    };
-
-    /// A car 4 m long along x, 13-17 m ahead, 3.2-4.8 m to the right (bearings 10.7-20.3 deg).
-    const CAR: SceneBox = SceneBox {
-        cx: 15.0,
-        cy: -4.0,
-        l: 4.0,
-        w: 1.6,
-        h: 1.5,
-        bottom: -1.73,
     };
 
     /// A fused car on `car`'s own 3D box and image box, estimated against a scan of `scene`.

@@ -349,7 +349,7 @@ pub fn fast_atan2(y: f32, x: f32) -> f32 {
 
 #[cfg(test)]
 mod tests {
-    use super::synthetic::{camera, scan, SceneBox};
+    use super::synthetic::{camera, flat, scan, SceneBox};
     use super::*;
 
     /// The buildings `scan` puts all around at 75 m.
@@ -457,9 +457,6 @@ mod tests {
 
     #[test]
     fn one_pass_rings_match_the_two_pass_rings() {
-        fn flat(_: f32, _: f32) -> f32 {
-            -1.73
-        }
         let pts = scan(flat, &[car(12.0, 2.5, -1.73)], 1500);
         let cam = camera();
         let p = Params::default();
@@ -503,9 +500,6 @@ mod tests {
 
     #[test]
     fn flat_street_with_a_car_a_person_and_a_wall() {
-        fn flat(_: f32, _: f32) -> f32 {
-            -1.73
-        }
         let wall = SceneBox {
             cx: 25.0,
             cy: -9.0,

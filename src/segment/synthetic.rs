@@ -71,6 +71,22 @@ impl SceneBox {
 /// Ground height as a function of (x, y).
 pub type GroundFn = fn(f32, f32) -> f32;
 
+/// Level ground at KITTI's mounting height below the sensor.
+pub fn flat(_: f32, _: f32) -> f32 {
+    -1.73
+}
+
+/// A car 4 m long along x and as wide as the prior (1.6 m), 13-17 m ahead and 3.2-4.8 m to
+/// the right (bearings 10.7-20.3 deg): its back and its left side are seen.
+pub const CAR: SceneBox = SceneBox {
+    cx: 15.0,
+    cy: -4.0,
+    l: 4.0,
+    w: 1.6,
+    h: 1.5,
+    bottom: -1.73,
+};
+
 /// 64 lasers from +2 deg to -24.8 deg, KITTI's sweep order (top laser first, each from just
 /// left of straight ahead counter-clockwise), `firings` a turn, returns within 80 m.
 pub fn scan(ground: GroundFn, boxes: &[SceneBox], firings: usize) -> Vec<[f32; 4]> {

@@ -12,8 +12,11 @@
 //!   person riding it (union box), and a "person" whose cluster is long on the ground is a
 //!   cyclist.
 //! - Verification (gated runs): each score moves in log-odds with the LiDAR's agreement with
-//!   the class; a detection left with no points of its own (all taken by better ones) is
-//!   contradicted.
+//!   the class (box height at the points' depth, the points' top; a person's points may not
+//!   be retroreflective); a detection left with no points of its own (all taken by better
+//!   ones) is contradicted.
+//! - Occluded sides of cars go out to the completed 3D box (`hidden`); every object gets
+//!   KITTI's truncation and occlusion (`visibility`).
 //! - Clusters no detection explains are reported as `obstacle`s: never dropped.
 
 use crate::api::{Box2, Box3d, Class, ImageSize, Object, Source};

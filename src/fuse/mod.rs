@@ -121,7 +121,8 @@ crate::params! {
         pub person_min_height_m: f32 = 1.0,
         /// Points whose median reflectance is above this contradict a pedestrian or cyclist:
         /// skin and clothes reflect diffusely, while the retroreflectors of road posts, signs
-        /// and plates return near full scale (KITTI reflectance runs 0-1; off: above 1).
+        /// and plates return near full scale (KITTI reflectance runs 0-1; off: above 1; a scan
+        /// with a return outside 0-1 is on another scale, and the cue is skipped).
         pub person_max_reflectance: f32 = 0.5,
         /// Points reaching higher than this above the ground contradict a car, pedestrian or
         /// cyclist (vans, trucks, poles, trees).
@@ -500,7 +501,9 @@ fn verified_score(
         .is_some_and(|r| r < p.min_box_height_ratio || r > p.max_box_height_ratio)
         || top > p.road_user_max_height_m
         || (person && top < p.person_min_height_m)
-        || (person && geom.median_reflectance() > p.person_max_reflectance);
+        || (person
+            && input.seg.unit_reflectance
+            && geom.median_reflectance() > p.person_max_reflectance);
     let near = |r: f32| r * p.support_height_factor >= 1.0 && r <= p.support_height_factor;
     let wide_enough = class != Class::Car
         || d.bbox.width() * depth / input.calib.p2[(0, 0)] as f32
@@ -891,10 +894,12 @@ mod tests {
         fuse_scene_with(b, &[], gate, score_threshold, &p, dets)
     }
 
-    /// `fuse_scene` on a scan whose every return has this reflectance.
+    /// `fuse_scene` on a scan whose every return has this reflectance, but for the first
+    /// return in view, which has `first` when given.
     fn fuse_scene_reflecting(
         b: SceneBox,
         reflectance: f32,
+        first: Option<f32>,
         dets: impl FnOnce(Box2) -> Vec<RawDetection>,
     ) -> Vec<Object> {
         let p = FuseParams {
@@ -903,6 +908,15 @@ mod tests {
         };
         let mut pts = scan(flat, &[b], 2000);
         pts.iter_mut().for_each(|q| q[3] = reflectance);
+        if let Some(r) = first {
+            // A return on the road 10 m or more ahead is in view (the image shows the road from
+            // 6.5 m on).
+            let ahead = pts
+                .iter_mut()
+                .find(|q| q[0] > 10.0 && q[1].abs() < 1.0)
+                .unwrap();
+            ahead[3] = r;
+        }
         fuse_points(&pts, true, 0.05, &p, dets)
     }
 
@@ -1138,13 +1152,20 @@ mod tests {
         let b = person_at(12.0, 1.75);
         let det = |_| one(CocoClass::PERSON, face_box(b), 0.6);
         for (reflectance, shift) in [(0.3, 1.0), (0.95, -3.0)] {
-            let objects = fuse_scene_reflecting(b, reflectance, det);
+            let objects = fuse_scene_reflecting(b, reflectance, None, det);
             assert_eq!(objects.len(), 1, "{objects:?}");
             assert_eq!(objects[0].class_id, Class::Pedestrian);
             let want = sigmoid(1.5f32.ln() + shift);
             let got = objects[0].score.unwrap();
             assert!((got - want).abs() < 1e-4, "{reflectance}: {got} vs {want}");
         }
+        // In a scan on a 0-255 scale (one return at 200) the same 0.95 says nothing: lifted.
+        let objects = fuse_scene_reflecting(b, 0.95, Some(200.0), det);
+        let want = sigmoid(1.5f32.ln() + 1.0);
+        assert!(
+            (objects[0].score.unwrap() - want).abs() < 1e-4,
+            "{objects:?}"
+        );
     }
 
     #[test]

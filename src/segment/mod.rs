@@ -192,6 +192,9 @@ pub struct Segmentation {
     pub stats: SegmentStats,
     pub times: StageTimes,
     pub ground_model: ground::GroundGrid,
+    /// Every return in view has a reflectance within 0-1, KITTI's scale (another sensor's
+    /// intensities, 0-255 say, mean nothing to the rules chosen on it).
+    pub unit_reflectance: bool,
 }
 
 fn ms(t: Instant) -> f64 {
@@ -263,7 +266,9 @@ pub fn segment(
         clusters_found: n_found as u32,
         clusters_kept: clusters.len() as u32,
     };
+    let unit_reflectance = view.iter().all(|vp| (0.0..=1.0).contains(&vp.reflectance));
     Segmentation {
+        unit_reflectance,
         view,
         clusters,
         background,

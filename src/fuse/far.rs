@@ -21,8 +21,7 @@ pub(super) fn seen_by_camera_alone(d: &Candidate, input: &FuseInput, p: &FusePar
         return false;
     };
     let b = &d.bbox;
-    let cut = b.y1 <= 1.0 || b.y2 >= input.image.height as f32 - 1.0;
-    if cut || b.height() < 1.0 {
+    if input.cut_vertically(b) || b.height() < 1.0 {
         return false;
     }
     let focal = input.calib.p2[(1, 1)] as f32;

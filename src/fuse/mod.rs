@@ -234,6 +234,14 @@ pub struct FuseInput<'a> {
     pub min_points: usize,
 }
 
+impl FuseInput<'_> {
+    /// Does `b` touch the image's top or bottom edge (the object is cut there, and the box's
+    /// height says nothing of its own)?
+    fn cut_vertically(&self, b: &Box2) -> bool {
+        b.y1 <= 1.0 || b.y2 >= self.image.height as f32 - 1.0
+    }
+}
+
 /// Output of fusion.
 pub struct Fused {
     pub objects: Vec<Object>,
@@ -491,7 +499,7 @@ fn verified_score(
     let Some(typical) = p.typical_height(class) else {
         return d.score;
     };
-    let cut = d.bbox.y1 <= 1.0 || d.bbox.y2 >= input.image.height as f32 - 1.0;
+    let cut = input.cut_vertically(&d.bbox);
     let depth = input.calib.velo_to_cam(geom.mean())[2];
     let focal = input.calib.p2[(1, 1)] as f32;
     let box_ratio = (!cut && depth > 0.0).then(|| d.bbox.height() * depth / focal / typical);
@@ -503,7 +511,7 @@ fn verified_score(
         || (person && top < p.person_min_height_m)
         || (person
             && input.seg.unit_reflectance
-            && geom.median_reflectance() > p.person_max_reflectance);
+            && geom.median_reflectance > p.person_max_reflectance);
     let near = |r: f32| r * p.support_height_factor >= 1.0 && r <= p.support_height_factor;
     let wide_enough = class != Class::Car
         || d.bbox.width() * depth / input.calib.p2[(0, 0)] as f32
@@ -681,7 +689,8 @@ struct Geometry {
     z_sum: f32,
     ground_z: f32,
     distance: f32,
-    reflectance: Vec<f32>,
+    /// The points' median reflectance.
+    median_reflectance: f32,
 }
 
 impl Geometry {
@@ -692,27 +701,22 @@ impl Geometry {
             z_sum: 0.0,
             ground_z,
             distance: f32::INFINITY,
-            reflectance: Vec::with_capacity(points.len()),
+            median_reflectance: 0.0,
         };
+        let mut reflectance = Vec::with_capacity(points.len());
         for &vi in points {
             let vp = seg.at(vi);
-            g.reflectance.push(vp.reflectance);
+            reflectance.push(vp.reflectance);
             g.xy.push([vp.x, vp.y]);
             g.z_max = g.z_max.max(vp.z);
             g.z_sum += vp.z;
             g.distance = g.distance.min(vp.range);
         }
-        g
-    }
-
-    /// The points' median reflectance.
-    fn median_reflectance(&self) -> f32 {
-        let mut r = self.reflectance.clone();
-        if r.is_empty() {
-            return 0.0;
+        if !reflectance.is_empty() {
+            let mid = reflectance.len() / 2;
+            g.median_reflectance = *reflectance.select_nth_unstable_by(mid, f32::total_cmp).1;
         }
-        let mid = r.len() / 2;
-        *r.select_nth_unstable_by(mid, f32::total_cmp).1
+        g
     }
 
     /// Height of the highest point above the ground.

@@ -60,15 +60,12 @@ fn main() {
                         if mirrored {
                             pre.mirror(&crop);
                         }
-                        let pw = crop.picture_width() as f32;
                         let raw = det.infer(&pre.tensor, crop.tensor, FLOOR).expect("infer");
                         let found: Vec<_> = raw
                             .into_iter()
                             .map(|mut d| {
                                 if mirrored {
-                                    let (a, b) = (pw - d.bbox.x2, pw - d.bbox.x1);
-                                    d.bbox.x1 = a;
-                                    d.bbox.x2 = b;
+                                    d.bbox = crop.unmirrored(&d.bbox);
                                 }
                                 d.bbox = region.to_image(&d.bbox);
                                 d

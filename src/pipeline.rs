@@ -1,7 +1,7 @@
 //! The stages in order, with timings. Plain synchronous code: no async, no server types.
 
 use crate::api::{
-    self, Box2, Class, DetectResult, ImageSize, Mode, ModelInfo, Options, Region, Roi, Timings,
+    self, Class, DetectResult, ImageSize, Mode, ModelInfo, Options, Region, Roi, Timings,
 };
 use crate::detect::preprocess::Preprocessor;
 use crate::detect::yolox::{Yolox, YoloxConfig};
@@ -274,11 +274,10 @@ impl Pipeline {
             self.detector.infer(&self.pre.tensor, crop.tensor, floor)
         })?;
         Ok(timed(&mut t.postprocess, || {
-            let w = crop.picture_width() as f32;
             let unmirrored = mirrored
                 .into_iter()
                 .map(|d| RawDetection {
-                    bbox: Box2::new(w - d.bbox.x2, d.bbox.y1, w - d.bbox.x1, d.bbox.y2),
+                    bbox: crop.unmirrored(&d.bbox),
                     ..d
                 })
                 .collect();

@@ -1,6 +1,7 @@
 //! Builds the detector's input tensor from an image region: crop, resize, pad, BGR planar f32.
 
 use super::TensorShape;
+use crate::geom::Box2;
 use fast_image_resize as fr;
 use image::RgbImage;
 
@@ -100,7 +101,7 @@ impl Preprocessor {
 impl Preprocessor {
     /// Mirrors the picture `fill` put in `self.tensor` left to right (the padding stays right
     /// and below): the input of a flip pass. A box `[x1, x2]` found in it is `[w - x2, w - x1]`
-    /// in the unmirrored tensor, `w` the picture's width (`Crop::picture_width`).
+    /// in the unmirrored tensor, `w` the picture's width (`Crop::unmirrored`).
     pub fn mirror(&mut self, crop: &Crop) {
         let (tw, th) = (crop.tensor.width, crop.tensor.height);
         let w = crop.picture_width();
@@ -117,6 +118,12 @@ impl Crop {
     /// Width of the resized picture inside the tensor (the rest is padding).
     pub fn picture_width(&self) -> usize {
         (self.resized.0 as usize).min(self.tensor.width)
+    }
+
+    /// A box found in the mirrored tensor (`Preprocessor::mirror`), in the unmirrored one.
+    pub fn unmirrored(&self, b: &Box2) -> Box2 {
+        let w = self.picture_width() as f32;
+        Box2::new(w - b.x2, b.y1, w - b.x1, b.y2)
     }
 }
 
@@ -161,6 +168,9 @@ mod tests {
         assert_eq!(pre.tensor[2 * plane + 3], 2.0);
         assert_eq!(pre.tensor[2 * plane + 4], PAD);
         assert_eq!(pre.tensor[plane + 32], 2.0); // G of row 1 is image y = 2
+                                                 // A box over mirrored tensor columns 0-1 (image x 5, 4) is over columns 2-3 unmirrored.
+        let b = crop(2, 1, 4, 3, (4, 3)).unmirrored(&Box2::new(0.0, 0.0, 2.0, 3.0));
+        assert_eq!(b, Box2::new(2.0, 0.0, 4.0, 3.0));
 
         // The mirror of a crop is the same crop of the mirrored image (8 - 2 - 4 = 2).
         pre.fill(&img, &crop(2, 1, 4, 3, (8, 6)));

@@ -353,24 +353,26 @@ const TRUNCATED_ABOVE: f32 = 0.05;
 
 /// The matched object's truncation and occlusion against the label's.
 fn visibility(acc: &mut Acc, g: &LabelObject, o: &crate::api::Object) {
+    // (agreeing, all)
+    let tally = |count: &mut (usize, usize), agrees: bool| {
+        count.0 += agrees as usize;
+        count.1 += 1;
+    };
     let v = &mut acc.visibility;
     if let Some(est) = o.occlusion {
         let visible = est == crate::api::Occlusion::Visible;
         match g.occluded {
-            0 => v.visible = (v.visible.0 + visible as usize, v.visible.1 + 1),
-            1 | 2 => v.occluded = (v.occluded.0 + !visible as usize, v.occluded.1 + 1),
+            0 => tally(&mut v.visible, visible),
+            1 | 2 => tally(&mut v.occluded, !visible),
             _ => {}
         }
     }
     if let Some(t) = o.truncation {
         if g.truncated > 0.0 {
-            v.truncated = (
-                v.truncated.0 + (t > TRUNCATED_ABOVE) as usize,
-                v.truncated.1 + 1,
-            );
+            tally(&mut v.truncated, t > TRUNCATED_ABOVE);
             acc.truncation_errors.push((t - g.truncated).abs());
         } else {
-            v.whole = (v.whole.0 + (t <= TRUNCATED_ABOVE) as usize, v.whole.1 + 1);
+            tally(&mut v.whole, t <= TRUNCATED_ABOVE);
         }
     }
 }

@@ -5,7 +5,7 @@ use crate::api::{
 };
 use crate::detect::preprocess::Preprocessor;
 use crate::detect::yolox::{Yolox, YoloxConfig};
-use crate::detect::{nms, Detector, RawDetection};
+use crate::detect::{nms, pool_vehicles, Detector, RawDetection};
 use crate::error::{Error, Result};
 use crate::frame::{Frame, Limits};
 use crate::fuse::{fuse, FuseInput, FuseParams};
@@ -331,7 +331,7 @@ impl Pipeline {
                 raw.select_nth_unstable_by(k, |a, b| b.score.total_cmp(&a.score));
                 raw.truncate(k);
             }
-            let mut kept = nms(raw, opts.nms_threshold);
+            let mut kept = pool_vehicles(nms(raw, opts.nms_threshold), rp.vehicle_pool_iou);
             kept.retain(|d| d.bbox.is_proper());
             kept.truncate(limits.max_detections);
             kept

@@ -47,6 +47,10 @@ crate::params! {
         pub flip_min_scale: f32 = 0.0,
         /// Boxes of the two passes overlapping by more than this IoU are one.
         pub wbf_iou: f32 = 0.55,
+        /// A car, truck or bus box overlapping a better-scored box of another of these classes
+        /// by at least this IoU is the same vehicle, named twice by the detector: it joins that
+        /// box, whose score becomes the chance that either is right (more than 1: off).
+        pub vehicle_pool_iou: f32 = 0.7,
     }
 }
 

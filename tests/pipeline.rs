@@ -173,6 +173,49 @@ fn parked_cars_are_flagged_occluded_and_truncated_as_labelled() {
 }
 
 #[test]
+fn a_car_the_detector_also_calls_a_truck_is_one_car() {
+    // 000006 (fold b): the detector splits cars between COCO `car` and `truck` boxes; the car
+    // at 38 m (34 px) gets car 0.29 and truck 0.15, each under the operating threshold alone.
+    let Some(a) = common::assets() else { return };
+    let mut p = a.pipeline();
+    let paths = a.paths("000006");
+    let frame = paths.load(&Limits::default()).unwrap();
+    let opts = Options::default();
+    let r = p.run(&frame, &opts).unwrap().result;
+    let cars: Vec<_> = paths
+        .labels()
+        .unwrap()
+        .into_iter()
+        .filter(|g| g.kind == "Car")
+        .collect();
+    assert_eq!(cars.len(), 4);
+    for g in &cars {
+        let on: Vec<_> = r
+            .objects
+            .iter()
+            .filter(|o| o.score.is_some() && common::iou(&o.box_2d, &g.bbox) >= 0.7)
+            .map(|o| (o.class_id, o.score))
+            .collect();
+        assert!(
+            !on.iter().any(|(c, _)| *c == Class::Truck),
+            "{:?}: one vehicle, one box: {on:?}",
+            g.bbox
+        );
+    }
+    let far = cars
+        .iter()
+        .find(|g| (30.0..40.0).contains(&g.bbox.height()))
+        .unwrap();
+    assert!(
+        found(&r.objects, Class::Car, &far.bbox, 0.7),
+        "{:?} not found at {}: {:?}",
+        far.bbox,
+        opts.score_threshold,
+        r.detections
+    );
+}
+
+#[test]
 fn roadside_posts_with_reflectors_are_not_people() {
     // 000012 and 000027 (fold b) label no pedestrian or cyclist; the detector takes roadside
     // posts for people there (person-sized, person-tall points), but their reflectors return

@@ -90,6 +90,29 @@ pub fn nms(mut dets: Vec<RawDetection>, iou_threshold: f32) -> Vec<RawDetection>
     keep
 }
 
+/// COCO splits a road vehicle's evidence between `car`, `truck` and `bus` (an SUV, a van, a
+/// pickup gets two boxes of two classes). Boxes of these classes overlapping a better-scored
+/// one of another of them by at least `iou` are that vehicle: they join it, it keeps its box
+/// and class and takes the chance that at least one of the group is right,
+/// `1 - (1 - s1)(1 - s2)...`. `dets` sorted by score, descending (as `nms` leaves them); so
+/// is the result.
+pub fn pool_vehicles(dets: Vec<RawDetection>, iou: f32) -> Vec<RawDetection> {
+    let vehicle = |c: CocoClass| matches!(c, CocoClass::CAR | CocoClass::TRUCK | CocoClass::BUS);
+    let mut kept: Vec<RawDetection> = Vec::with_capacity(dets.len());
+    for d in dets {
+        let joins = vehicle(d.coco).then(|| {
+            kept.iter_mut()
+                .find(|k| vehicle(k.coco) && k.coco != d.coco && k.bbox.iou(&d.bbox) >= iou)
+        });
+        match joins.flatten() {
+            Some(k) => k.score = 1.0 - (1.0 - k.score) * (1.0 - d.score),
+            None => kept.push(d),
+        }
+    }
+    kept.sort_by(|a, b| b.score.total_cmp(&a.score));
+    kept
+}
+
 /// Weighted box fusion (Solovyev et al., 2021) of detector passes over the same picture, each
 /// after NMS: boxes of one COCO class overlapping a fused box by more than `iou` join it, best
 /// first. A fused box is its members' score-weighted mean; its score their mean score times the
@@ -172,6 +195,37 @@ mod tests {
             .map(|o| o.score)
             .collect();
         assert_eq!(people, vec![0.2, 0.4]);
+    }
+
+    #[test]
+    fn a_vehicle_named_car_and_truck_is_one_box_with_both_scores() {
+        let d = |x1: f32, x2: f32, s: f32, c: CocoClass| RawDetection {
+            bbox: Box2::new(x1, 0.0, x2, 10.0),
+            score: s,
+            coco: c,
+        };
+        let person = CocoClass(0);
+        let out = pool_vehicles(
+            vec![
+                d(0.0, 10.0, 0.29, CocoClass::CAR),
+                // IoU with the car 9/10: the same vehicle.
+                d(0.0, 9.0, 0.15, CocoClass::TRUCK),
+                // A person on the car's box is no vehicle: kept as it is.
+                d(0.0, 10.0, 0.1, person),
+                // A truck beside it (IoU 5/15 with the car): a vehicle of its own.
+                d(5.0, 15.0, 0.05, CocoClass::TRUCK),
+            ],
+            0.7,
+        );
+        assert_eq!(out.len(), 3, "{out:?}");
+        // 1 - (1 - 0.29)(1 - 0.15) = 0.3965, on the car's box and class.
+        assert_eq!(out[0].coco, CocoClass::CAR);
+        assert_eq!(out[0].bbox, Box2::new(0.0, 0.0, 10.0, 10.0));
+        assert!((out[0].score - 0.3965).abs() < 1e-6, "{}", out[0].score);
+        assert_eq!((out[1].coco, out[1].score), (person, 0.1));
+        assert_eq!((out[2].coco, out[2].score), (CocoClass::TRUCK, 0.05));
+        // Off: nothing joins.
+        assert_eq!(pool_vehicles(out.clone(), 1.1), out);
     }
 
     #[test]

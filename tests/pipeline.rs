@@ -4,12 +4,18 @@ mod common;
 
 use ryolo::api::{Box2, Class, Mode, Options, Source};
 use ryolo::error::Error;
-use ryolo::frame::Limits;
+use ryolo::frame::{KittiPaths, LabelObject, Limits};
 
 fn found(objects: &[ryolo::api::Object], class: Class, b: &Box2, min_iou: f32) -> bool {
     objects
         .iter()
         .any(|o| o.class_id == class && common::iou(&o.box_2d, b) >= min_iou)
+}
+
+/// The frame's labelled objects of one KITTI type.
+fn labelled(paths: &KittiPaths, kind: &str) -> Vec<LabelObject> {
+    let all = paths.labels().unwrap();
+    all.into_iter().filter(|g| g.kind == kind).collect()
 }
 
 #[test]
@@ -20,12 +26,7 @@ fn frame_000008_finds_most_of_its_cars() {
     let frame = paths.load(&Limits::default()).unwrap();
     let out = p.run(&frame, &Options::default()).unwrap();
     let r = &out.result;
-    let cars: Vec<_> = paths
-        .labels()
-        .unwrap()
-        .into_iter()
-        .filter(|g| g.kind == "Car")
-        .collect();
+    let cars = labelled(&paths, "Car");
     assert_eq!(cars.len(), 6);
     let hits = cars
         .iter()
@@ -123,7 +124,7 @@ fn parked_cars_are_flagged_occluded_and_truncated_as_labelled() {
     let frame = paths.load(&Limits::default()).unwrap();
     let r = p.run(&frame, &Options::default()).unwrap().result;
     let (mut matched, mut occluded) = (0, 0);
-    for g in paths.labels().unwrap().iter().filter(|g| g.kind == "Car") {
+    for g in &labelled(&paths, "Car") {
         let Some(o) = r
             .objects
             .iter()
@@ -182,12 +183,7 @@ fn a_car_the_detector_also_calls_a_truck_is_one_car() {
     let frame = paths.load(&Limits::default()).unwrap();
     let opts = Options::default();
     let r = p.run(&frame, &opts).unwrap().result;
-    let cars: Vec<_> = paths
-        .labels()
-        .unwrap()
-        .into_iter()
-        .filter(|g| g.kind == "Car")
-        .collect();
+    let cars = labelled(&paths, "Car");
     assert_eq!(cars.len(), 4);
     for g in &cars {
         let on: Vec<_> = r

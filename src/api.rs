@@ -257,7 +257,8 @@ impl DetectResult {
     }
 }
 
-/// One detector output after NMS, in full-image pixels (before fusion and gating).
+/// One detector output after NMS and vehicle pooling, in full-image pixels (before fusion
+/// and gating).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Detection {
     pub class: String,

@@ -212,6 +212,31 @@ fn a_car_the_detector_also_calls_a_truck_is_one_car() {
 }
 
 #[test]
+fn parked_bicycles_are_not_cyclists() {
+    // 000015 (fold b) labels no cyclist; two bicycles parked by the kerb 7 m away get person
+    // boxes at their bars (a 33 px "person" 13 px above one bicycle's box, a person-like shape
+    // behind the other), no higher than a bicycle stands.
+    let Some(a) = common::assets() else { return };
+    let mut p = a.pipeline();
+    let paths = a.paths("000015");
+    assert!(labelled(&paths, "Cyclist").is_empty());
+    let frame = paths.load(&Limits::default()).unwrap();
+    let r = p.run(&frame, &Options::default()).unwrap().result;
+    let cyclists: Vec<_> = r
+        .objects
+        .iter()
+        .filter(|o| o.class_id == Class::Cyclist)
+        .map(|o| (o.box_2d, o.score))
+        .collect();
+    assert!(cyclists.is_empty(), "{cyclists:?}");
+    assert!(
+        r.objects.iter().any(|o| o.class == "bicycle"),
+        "{:?}",
+        r.detections
+    );
+}
+
+#[test]
 fn roadside_posts_with_reflectors_are_not_people() {
     // 000012 and 000027 (fold b) label no pedestrian or cyclist; the detector takes roadside
     // posts for people there (person-sized, person-tall points), but their reflectors return

@@ -56,8 +56,13 @@ crate::params! {
         /// How far behind its nearest point any other object's points may lie.
         pub other_depth_m: f32 = 2.5,
         /// A person box covering this share of a bicycle box (intersection over the smaller)
-        /// is its rider.
+        /// is its rider ...
         pub rider_ios: f32 = 0.3,
+        /// ... when it is centred over the bicycle (a rider sits between the wheels) and its
+        /// top stands above the bicycle box's by at least this share of the bicycle box's
+        /// height (a rider's head is 0.4 m or more over a ~1.1 m bicycle; a lower "person" is
+        /// a part of the bicycle or something parked beside it).
+        pub rider_above_share: f32 = 0.35,
         /// A bicycle detection with no person box on it is a cyclist only when its points
         /// reach this high above the ground (a bicycle stands ~1.1 m, a rider's head ~1.6 m);
         /// else it is a bicycle.
@@ -384,7 +389,7 @@ pub fn fuse(input: &FuseInput, p: &FuseParams) -> Fused {
 /// (when gating) only those overlapping some cluster's box.
 fn candidates(input: &FuseInput, p: &FuseParams) -> Vec<Candidate> {
     let mut dets: Vec<Candidate> = input.detections.iter().map(Candidate::of).collect();
-    join_bicycles_and_riders(&mut dets, p.rider_ios);
+    join_bicycles_and_riders(&mut dets, p);
     if input.gate {
         dets.retain_mut(|d| {
             let gated = p.gates(&d.bbox, &input.seg.clusters);
@@ -616,14 +621,20 @@ fn weighted_ground<'a>(clusters: impl Iterator<Item = &'a Cluster>) -> f32 {
 /// A bicycle seen with a person on it is one cyclist: the union of both boxes, the better
 /// score. (This COCO model rarely sees the bicycle of a small cyclist; the LiDAR rule in
 /// `classify` covers that case.)
-fn join_bicycles_and_riders(dets: &mut Vec<Candidate>, rider_ios: f32) {
+fn join_bicycles_and_riders(dets: &mut Vec<Candidate>, p: &FuseParams) {
+    let rides = |person: &Box2, bike: &Box2| {
+        let centre = 0.5 * (person.x1 + person.x2);
+        person.ios(bike) >= p.rider_ios
+            && (bike.x1..=bike.x2).contains(&centre)
+            && bike.y1 - person.y1 >= p.rider_above_share * bike.height()
+    };
     let mut i = 0;
     while i < dets.len() {
         if dets[i].lone_bicycle() {
             let bike = dets[i].bbox;
             let rider = (0..dets.len())
                 .filter(|&j| dets[j].class == Class::Pedestrian)
-                .filter(|&j| dets[j].bbox.ios(&bike) >= rider_ios)
+                .filter(|&j| rides(&dets[j].bbox, &bike))
                 .max_by(|&a, &b| dets[a].bbox.ios(&bike).total_cmp(&dets[b].bbox.ios(&bike)));
             if let Some(j) = rider {
                 let r = dets.remove(j);
@@ -968,9 +979,9 @@ mod tests {
     }
 
     /// A box seen side-on 10 m ahead (1.7 m long across the line of sight, 0.5 m deep), `h`
-    /// tall; a bicycle detection on its cluster's image box, and a person box on the upper
-    /// half of it when `rider_box`.
-    fn fuse_bicycle(h: f32, rider_box: bool) -> Vec<Object> {
+    /// tall; a bicycle detection on its cluster's image box, and a person box from `top`
+    /// bicycle heights above that box's top down to its middle.
+    fn fuse_bicycle(h: f32, rider_top: Option<f32>) -> Vec<Object> {
         let b = SceneBox {
             cx: 10.0,
             cy: 1.0,
@@ -985,10 +996,11 @@ mod tests {
                 score: 0.8,
                 coco: CocoClass::BICYCLE,
             }];
-            if rider_box {
+            if let Some(top) = rider_top {
                 let mid = (bbox.y1 + bbox.y2) / 2.0;
+                let y1 = bbox.y1 - top * bbox.height();
                 detections.push(RawDetection {
-                    bbox: Box2::new(bbox.x1 + 10.0, bbox.y1, bbox.x2 - 10.0, mid),
+                    bbox: Box2::new(bbox.x1 + 10.0, y1, bbox.x2 - 10.0, mid),
                     score: 0.7,
                     coco: CocoClass::PERSON,
                 });
@@ -999,7 +1011,7 @@ mod tests {
 
     #[test]
     fn a_parked_bicycle_is_a_bicycle_not_a_cyclist() {
-        let objects = fuse_bicycle(1.05, false);
+        let objects = fuse_bicycle(1.05, None);
         assert_eq!(objects.len(), 1, "{objects:?}");
         let o = &objects[0];
         assert_eq!(o.class_id, Class::Other);
@@ -1010,15 +1022,58 @@ mod tests {
 
     #[test]
     fn a_bicycle_as_tall_as_a_rider_or_under_a_person_box_is_a_cyclist() {
-        for (h, rider_box) in [(1.75, false), (1.05, true), (1.75, true)] {
-            let objects = fuse_bicycle(h, rider_box);
+        // A rider's head 0.6 m over a 1.05 m bicycle: 0.57 of its box's height above it.
+        for (h, rider_top) in [(1.75, None), (1.05, Some(0.57)), (1.75, Some(0.57))] {
+            let objects = fuse_bicycle(h, rider_top);
             assert_eq!(
                 objects.len(),
                 1,
-                "{h} m, rider box {rider_box}: {objects:?}"
+                "{h} m, rider box {rider_top:?}: {objects:?}"
             );
-            assert_eq!(objects[0].class_id, Class::Cyclist, "{h} m, {rider_box}");
+            assert_eq!(objects[0].class_id, Class::Cyclist, "{h} m, {rider_top:?}");
             assert_eq!(objects[0].class, "cyclist");
+        }
+    }
+
+    #[test]
+    fn a_rider_sits_over_the_bicycle_a_passer_by_does_not() {
+        // 000011: a bicycle at 16 m, a pedestrian walking past it (the labels: a pedestrian)
+        // whose box covers a third of the bicycle's from the side.
+        let det = |b: [f32; 4], score: f32, coco: CocoClass| {
+            Candidate::of(&RawDetection {
+                bbox: Box2::new(b[0], b[1], b[2], b[3]),
+                score,
+                coco,
+            })
+        };
+        let bike = [265.0, 209.0, 283.0, 248.0];
+        let beside = det([240.0, 192.0, 271.0, 260.0], 0.78, CocoClass::PERSON);
+        let mut dets = vec![beside.clone(), det(bike, 0.16, CocoClass::BICYCLE)];
+        join_bicycles_and_riders(&mut dets, &FuseParams::default());
+        assert_eq!(dets.len(), 2, "{dets:?}");
+        assert!(dets.iter().all(|d| d.class != Class::Cyclist), "{dets:?}");
+        // The same person centred over the bicycle, head 17 px (0.44 of it) above: a rider.
+        let over = det([259.0, 192.0, 290.0, 260.0], 0.78, CocoClass::PERSON);
+        let mut dets = vec![over, det(bike, 0.16, CocoClass::BICYCLE)];
+        join_bicycles_and_riders(&mut dets, &FuseParams::default());
+        assert_eq!(dets.len(), 1, "{dets:?}");
+        assert_eq!(dets[0].class, Class::Cyclist);
+        assert_eq!(dets[0].bbox, Box2::new(259.0, 192.0, 290.0, 260.0));
+        assert_eq!(dets[0].score, 0.78);
+    }
+
+    #[test]
+    fn a_person_box_no_higher_than_the_bicycle_is_no_rider() {
+        // 000015: a parked bicycle with a 33 px "person" at its bars, 13 px above its box.
+        for top in [0.0, 0.1] {
+            let objects = fuse_bicycle(1.05, Some(top));
+            assert!(
+                objects
+                    .iter()
+                    .all(|o| o.class_id != Class::Cyclist && o.class != "cyclist"),
+                "{top}: {objects:?}"
+            );
+            assert!(objects.iter().any(|o| o.class == "bicycle"), "{objects:?}");
         }
     }
 

@@ -205,6 +205,15 @@ pub enum Occlusion {
 }
 
 impl Occlusion {
+    /// The wire name (as serde writes it).
+    pub const fn name(self) -> &'static str {
+        match self {
+            Occlusion::Visible => "visible",
+            Occlusion::Partly => "partly",
+            Occlusion::Largely => "largely",
+        }
+    }
+
     /// KITTI's `occluded` value (3, "unknown", is an object without an estimate).
     pub fn kitti(self) -> u8 {
         match self {
@@ -345,4 +354,21 @@ pub struct DetectResult {
     /// One value per input point, in input order (the `Class` values); present when asked for.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub point_labels: Option<Vec<u8>>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn occlusion_names_are_the_json_ones_and_kitti_levels_in_order() {
+        for (o, name, level) in [
+            (Occlusion::Visible, "visible", 0),
+            (Occlusion::Partly, "partly", 1),
+            (Occlusion::Largely, "largely", 2),
+        ] {
+            assert_eq!((o.name(), o.kitti()), (name, level));
+            assert_eq!(serde_json::to_string(&o).unwrap(), format!("\"{name}\""));
+        }
+    }
 }

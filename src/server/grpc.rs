@@ -67,9 +67,7 @@ fn to_proto(frame_id: String, r: &api::DetectResult) -> proto::DetectResponse {
                 truncation: o.truncation,
                 occlusion: o
                     .occlusion
-                    .and_then(|v| serde_json::to_value(v).ok())
-                    .and_then(|v| v.as_str().map(str::to_string))
-                    .unwrap_or_default(),
+                    .map_or_else(String::new, |v| v.name().to_string()),
             })
             .collect(),
         timings_ms: r

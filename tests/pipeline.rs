@@ -2,14 +2,21 @@
 
 mod common;
 
-use ryolo::api::{Box2, Class, Mode, Options, Source};
+use ryolo::api::{Box2, Class, DetectResult, Mode, Options, Source};
 use ryolo::error::Error;
 use ryolo::frame::{KittiPaths, LabelObject, Limits};
+use ryolo::pipeline::Pipeline;
 
 fn found(objects: &[ryolo::api::Object], class: Class, b: &Box2, min_iou: f32) -> bool {
     objects
         .iter()
         .any(|o| o.class_id == class && common::iou(&o.box_2d, b) >= min_iou)
+}
+
+/// The frame's result at the default options.
+fn detect(p: &mut Pipeline, paths: &KittiPaths) -> DetectResult {
+    let frame = paths.load(&Limits::default()).unwrap();
+    p.run(&frame, &Options::default()).unwrap().result
 }
 
 /// The frame's labelled objects of one KITTI type.
@@ -91,11 +98,9 @@ fn parked_cars_partly_hidden_by_nearer_ones_are_boxed_whole() {
     let Some(a) = common::assets() else { return };
     let paths = a.paths("000142");
     let frame = paths.load(&Limits::default()).unwrap();
-    let hidden: Vec<_> = paths
-        .labels()
-        .unwrap()
+    let hidden: Vec<_> = labelled(&paths, "Car")
         .into_iter()
-        .filter(|g| g.kind == "Car" && g.occluded == 1)
+        .filter(|g| g.occluded == 1)
         .collect();
     assert_eq!(hidden.len(), 5);
     let matched = |hidden_sides: bool| {
@@ -121,8 +126,7 @@ fn parked_cars_are_flagged_occluded_and_truncated_as_labelled() {
     let Some(a) = common::assets() else { return };
     let mut p = a.pipeline();
     let paths = a.paths("000142");
-    let frame = paths.load(&Limits::default()).unwrap();
-    let r = p.run(&frame, &Options::default()).unwrap().result;
+    let r = detect(&mut p, &paths);
     let (mut matched, mut occluded) = (0, 0);
     for g in &labelled(&paths, "Car") {
         let Some(o) = r
@@ -180,9 +184,7 @@ fn a_car_the_detector_also_calls_a_truck_is_one_car() {
     let Some(a) = common::assets() else { return };
     let mut p = a.pipeline();
     let paths = a.paths("000006");
-    let frame = paths.load(&Limits::default()).unwrap();
-    let opts = Options::default();
-    let r = p.run(&frame, &opts).unwrap().result;
+    let r = detect(&mut p, &paths);
     let cars = labelled(&paths, "Car");
     assert_eq!(cars.len(), 4);
     for g in &cars {
@@ -206,7 +208,7 @@ fn a_car_the_detector_also_calls_a_truck_is_one_car() {
         found(&r.objects, Class::Car, &far.bbox, 0.7),
         "{:?} not found at {}: {:?}",
         far.bbox,
-        opts.score_threshold,
+        Options::default().score_threshold,
         r.detections
     );
 }
@@ -220,8 +222,7 @@ fn parked_bicycles_are_not_cyclists() {
     let mut p = a.pipeline();
     let paths = a.paths("000015");
     assert!(labelled(&paths, "Cyclist").is_empty());
-    let frame = paths.load(&Limits::default()).unwrap();
-    let r = p.run(&frame, &Options::default()).unwrap().result;
+    let r = detect(&mut p, &paths);
     let cyclists: Vec<_> = r
         .objects
         .iter()
@@ -249,8 +250,7 @@ fn roadside_posts_with_reflectors_are_not_people() {
         assert!(!labels
             .iter()
             .any(|g| g.kind == "Pedestrian" || g.kind == "Cyclist"));
-        let frame = paths.load(&Limits::default()).unwrap();
-        let r = p.run(&frame, &Options::default()).unwrap().result;
+        let r = detect(&mut p, &paths);
         let people: Vec<_> = r
             .objects
             .iter()

@@ -445,27 +445,14 @@ mod tests {
     }
 
     /// A label for a box of the scene (axis-aligned: rotation_y pi/2), its 2D box from the
-    /// projection of its corners.
+    /// projection of its corners (`frame` is shot with `camera()`).
     fn label(kind: &str, b: &SceneBox, frame: &Frame) -> LabelObject {
-        let m = frame.calib.image_rows();
-        let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
-        for dx in [-0.5, 0.5] {
-            for dy in [-0.5, 0.5] {
-                for z in [b.bottom, b.bottom + b.h] {
-                    let q = [b.cx + dx * b.l, b.cy + dy * b.w, z, 1.0];
-                    let row = |r: usize| (0..4).map(|k| m[r][k] * q[k]).sum::<f32>();
-                    let uv = [row(0) / row(2), row(1) / row(2)];
-                    lo = [lo[0].min(uv[0]), lo[1].min(uv[1])];
-                    hi = [hi[0].max(uv[0]), hi[1].max(uv[1])];
-                }
-            }
-        }
         LabelObject {
             kind: kind.into(),
             truncated: 0.0,
             occluded: 0,
             alpha: 0.0,
-            bbox: crate::api::Box2::new(lo[0], lo[1], hi[0], hi[1]),
+            bbox: b.image_box(),
             dimensions: [b.h, b.w, b.l],
             location: frame.calib.velo_to_cam([b.cx, b.cy, b.bottom]),
             rotation_y: std::f32::consts::FRAC_PI_2,

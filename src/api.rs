@@ -73,7 +73,8 @@ pub struct Options {
     pub gate: Option<bool>,
     /// Return one label per input point (`point_labels`). Large: one number per point.
     pub point_labels: bool,
-    /// At most this many detector regions in `ryolo` mode (the paper uses 2).
+    /// At most this many detector regions in `ryolo` mode (the paper uses 2), and as many more
+    /// coarse ones for the large ROIs the pixel budget left out.
     pub max_regions: usize,
 }
 

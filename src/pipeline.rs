@@ -317,6 +317,10 @@ impl Pipeline {
             timed(&mut t.postprocess, || {
                 raw.extend(found.into_iter().filter_map(|d| {
                     let bbox = r.to_image(&d.bbox).clip(w, h);
+                    // Where a finer region saw the whole box, its own detections stand.
+                    if regions.iter().any(|o| o.scale > r.scale && o.holds(&bbox)) {
+                        return None;
+                    }
                     let mut score = d.score;
                     if r.cuts(&bbox, w, h, rp.cut_edge_px) {
                         score *= rp.cut_score_factor;

@@ -29,6 +29,10 @@ crate::params! {
         pub downscale: f32 = 0.5,
         /// Detector pixels of all regions together, as a share of the image's pixels.
         pub pixel_budget: f32 = 0.4,
+        /// ROIs the budget left out that are at least `large_height_px` / 2 tall (near vans,
+        /// trucks, cars cut by the image edge) are still seen, at `downscale`, in regions of
+        /// their own within this further share of the image's pixels (0: they stay unseen).
+        pub coarse_pixel_budget: f32 = 0.1,
         /// Smallest crop side in image pixels, for context.
         pub min_side_px: f32 = 96.0,
         /// Fixed cost of one more detector run, in pixels (so near ROIs share a region).
@@ -129,6 +133,11 @@ impl PlannedRegion {
             || (self.y0 > 0 && b.y1 <= c.y1 + tol)
             || (self.x1 < width && b.x2 >= c.x2 - tol)
             || (self.y1 < height && b.y2 >= c.y2 - tol)
+    }
+
+    /// Does this crop hold all of the image box `b`?
+    pub fn holds(&self, b: &Box2) -> bool {
+        b.covered_by(&self.crop_box()) >= 0.999
     }
 
     /// The same crop at `factor` times its scale.
@@ -325,6 +334,7 @@ pub fn plan(
     let budget = p.pixel_budget * width as f32 * height as f32;
     // Each step lowers a scale or removes ROIs, so this ends; the cap is a second guard.
     let mut steps = 0;
+    let mut left_out: Vec<RoiInput> = Vec::new();
     let mut regions = loop {
         steps += 1;
         let items = merge(&rois, max_regions, p);
@@ -336,7 +346,10 @@ pub fn plan(
         }
         let lowest = rois.iter().map(|r| r.roi.priority).min();
         if let Some(lowest) = lowest.filter(|&l| rois.iter().any(|r| r.roi.priority > l)) {
-            rois.retain(|r| r.roi.priority > lowest);
+            let (kept, out): (Vec<Wanted>, Vec<Wanted>) =
+                rois.into_iter().partition(|r| r.roi.priority > lowest);
+            rois = kept;
+            left_out.extend(out.into_iter().map(|w| w.roi));
             continue;
         }
         let costliest = |pred: &dyn Fn(&Item) -> bool| {
@@ -363,8 +376,40 @@ pub fn plan(
         }
         break regions;
     };
+    // A left-out ROI that a region happens to hold whole was seen after all.
+    left_out.retain(|r| !regions.iter().any(|g| g.holds(&r.ctx)));
+    regions.extend(coarse(&left_out, width, height, max_regions, p));
     regions.sort_by_key(|r| (r.y0, r.x0));
     regions
+}
+
+/// The regions for the large ROIs the budget left out: at `downscale`, merged like the others,
+/// shrunk alike to fit `coarse_pixel_budget`. A near object is many pixels tall, so a coarse
+/// look finds it at a small share of what the fine regions cost.
+fn coarse(
+    left_out: &[RoiInput],
+    width: u32,
+    height: u32,
+    max_regions: usize,
+    p: &RegionParams,
+) -> Vec<PlannedRegion> {
+    let large: Vec<Wanted> = left_out
+        .iter()
+        .filter(|r| r.height >= p.large_height_px / 2.0)
+        .map(|&roi| Wanted {
+            roi,
+            scale: p.downscale,
+        })
+        .collect();
+    let budget = (p.coarse_pixel_budget * width as f32 * height as f32).max(0.0);
+    if large.is_empty() || budget < 1.0 {
+        return Vec::new();
+    }
+    let regions = merge(&large, max_regions, p)
+        .iter()
+        .map(|it| p.snap(it, width, height))
+        .collect();
+    fit(regions, budget as u64, p.stride)
 }
 
 #[cfg(test)]
@@ -479,6 +524,7 @@ mod tests {
         let plan_at = |budget: f32| {
             let p = RegionParams {
                 pixel_budget: budget,
+                coarse_pixel_budget: 0.0,
                 ..Default::default()
             };
             plan(&inputs, 1242, 375, 2, &p)
@@ -500,6 +546,50 @@ mod tests {
         // Never below one level: with only road users over budget, they all stay.
         let r = plan_at(0.01);
         assert!(covers(&r, 500.0, 700.0), "{r:?}");
+    }
+
+    /// A near van the budget leaves out is seen at `downscale` within the coarse budget; a
+    /// short one left out stays unseen (at half scale the detector would not find it).
+    #[test]
+    fn left_out_large_rois_get_a_coarse_region() {
+        let roi = |x0: f32, x1: f32, y0: f32, y1: f32, priority: Priority| RoiInput {
+            ctx: Box2::new(x0, y0, x1, y1),
+            height: y1 - y0,
+            priority,
+        };
+        // A far car (2x), a near van taller than any car, a short post far off to the right.
+        let inputs = [
+            roi(600.0, 640.0, 170.0, 200.0, Priority::RoadUser),
+            roi(20.0, 320.0, 110.0, 310.0, Priority::Tall),
+            roi(1150.0, 1160.0, 160.0, 220.0, Priority::Tall),
+        ];
+        let at = |coarse: f32| {
+            let p = RegionParams {
+                pixel_budget: 0.05,
+                coarse_pixel_budget: coarse,
+                ..Default::default()
+            };
+            plan(&inputs, 1242, 375, 2, &p)
+        };
+        let holds = |r: &[PlannedRegion], b: &RoiInput| r.iter().any(|g| g.holds(&b.ctx));
+        let off = at(0.0);
+        assert!(
+            holds(&off, &inputs[0]) && !holds(&off, &inputs[1]),
+            "{off:?}"
+        );
+        let on = at(0.1);
+        let van: Vec<_> = on.iter().filter(|g| g.holds(&inputs[1].ctx)).collect();
+        assert_eq!(van.len(), 1, "{on:?}");
+        assert_eq!(van[0].scale, 0.5);
+        assert!(!holds(&on, &inputs[2]), "{on:?}");
+        // The fine regions are as they were; the coarse one costs at most its budget.
+        assert!(off.iter().all(|g| on.contains(g)));
+        assert!(van[0].pixels() as f32 <= 0.1 * 1242.0 * 375.0);
+        // A tighter coarse budget shrinks the look, it does not drop it.
+        let tight = at(0.03);
+        let van: Vec<_> = tight.iter().filter(|g| g.holds(&inputs[1].ctx)).collect();
+        assert!(van.len() == 1 && van[0].scale < 0.5, "{tight:?}");
+        assert!(van[0].pixels() as f32 <= 0.03 * 1242.0 * 375.0);
     }
 
     #[test]

@@ -103,6 +103,40 @@ fn raw_drive_projects_and_finds_road_users() {
     );
 }
 
+/// Frames 11, 12, 15, 17 and 18 of the raw drive show a silver car 4 m ahead on the left, cut
+/// by the image's left edge (seen in the images; its cluster is 4 m away). Too low and cut to
+/// look like a whole road user, it is the first the pixel budget leaves out of the regions;
+/// the coarse look at the left-out near ROIs is what names it a car.
+#[test]
+fn a_near_car_the_budget_leaves_out_is_seen_coarsely() {
+    let Some(a) = common::assets() else { return };
+    let Some(date) = raw_date(&a) else { return };
+    let drive = &discover(&date).unwrap()[0];
+    let mut off = ryolo::pipeline::Config::default();
+    off.regions.coarse_pixel_budget = 0.0;
+    let mut on = a.pipeline();
+    let mut off = ryolo::pipeline::Pipeline::load(&a.yolox(), off).unwrap();
+    let near_left_car = |r: &DetectResult| {
+        r.objects.iter().any(|o| {
+            o.class_id == Class::Car
+                && o.box_2d.x1 < 5.0
+                && o.distance_m.is_some_and(|d| d < 6.0)
+                && o.score.is_some_and(|s| s >= 0.5)
+        })
+    };
+    for k in [11, 12, 15, 17, 18] {
+        let f = drive.frames[k].load(&Limits::default()).unwrap();
+        let with = on.run(&f, &Options::default()).unwrap().result;
+        assert!(near_left_car(&with), "frame {k}: {:?}", with.objects);
+        let without = off.run(&f, &Options::default()).unwrap().result;
+        assert!(
+            !near_left_car(&without),
+            "frame {k} without the coarse look"
+        );
+        assert!(with.regions.len() > without.regions.len());
+    }
+}
+
 /// A tracking sequence (`velodyne/0000/`, `image_02/0000/`, `calib/0000.txt` with `R_rect` and
 /// `Tr_velo_cam` without colons, as the devkit writes them) made of an object frame gives
 /// that frame's result.

@@ -490,8 +490,9 @@ mod tests {
             label("Pedestrian", &empty, &frame),
         ];
         let mut config = Config::default();
-        // Pixels for one region only: the tall cluster's ROI is left out.
+        // Pixels for one region only, and no coarse look: the tall cluster's ROI is left out.
         config.regions.pixel_budget = 0.08;
+        config.regions.coarse_pixel_budget = 0.0;
         let seg_params = config.segment.clone();
         let mut p = Pipeline::new(Box::new(Blind), config);
         let out = p

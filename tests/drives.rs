@@ -137,6 +137,42 @@ fn a_near_car_the_budget_leaves_out_is_seen_coarsely() {
     }
 }
 
+/// A tanker truck passes 4 m to the right in frames 5-18; its box reaches the image's top
+/// row, which at 4 m lies 2.6 m above the road (`P2`: rows 0-173 above the centre, f 721 px):
+/// nothing that tall is a car, whatever the detector calls it, so a "car" there is
+/// contradicted: its score is the camera's less `fuse.contradict_logit` (3) in log-odds.
+#[test]
+fn a_car_rising_past_the_image_top_within_6_m_is_contradicted() {
+    let Some(a) = common::assets() else { return };
+    let Some(date) = raw_date(&a) else { return };
+    let drive = &discover(&date).unwrap()[0];
+    let mut p = a.pipeline();
+    // At a low threshold the demoted ones stay in the result.
+    let opts = Options {
+        score_threshold: 0.05,
+        ..Options::default()
+    };
+    let mut near_tall = 0;
+    for f in &drive.frames {
+        let r = p.run(&f.load(&Limits::default()).unwrap(), &opts).unwrap();
+        for o in &r.result.objects {
+            if o.box_2d.y1 <= 1.0 && o.distance_m.is_some_and(|d| d < 6.0) {
+                near_tall += 1;
+                if o.class_id == Class::Car {
+                    let c = o.camera_score.unwrap();
+                    let demoted = 1.0 / (1.0 + (-((c / (1.0 - c)).ln() - 3.0)).exp());
+                    let s = o.score.unwrap();
+                    assert!((s - demoted).abs() < 1e-3, "{}: {o:?}", f.name);
+                }
+            }
+        }
+    }
+    assert!(
+        near_tall >= 10,
+        "{near_tall} objects reach the top row within 6 m"
+    );
+}
+
 /// A tracking sequence (`velodyne/0000/`, `image_02/0000/`, `calib/0000.txt` with `R_rect` and
 /// `Tr_velo_cam` without colons, as the devkit writes them) made of an object frame gives
 /// that frame's result.

@@ -130,7 +130,8 @@ crate::params! {
         /// with a return outside 0-1 is on another scale, and the cue is skipped).
         pub person_max_reflectance: f32 = 0.5,
         /// Points reaching higher than this above the ground contradict a car, pedestrian or
-        /// cyclist (vans, trucks, poles, trees).
+        /// cyclist (vans, trucks, poles, trees), as does a box reaching the image's top row
+        /// where that row lies higher at the points' depth.
         pub road_user_max_height_m: f32 = 2.3,
         /// The LiDAR supports a class when the box height at the points' depth and the points'
         /// top are both within this factor of the class's typical height.
@@ -244,6 +245,22 @@ impl FuseInput<'_> {
     /// height says nothing of its own)?
     fn cut_vertically(&self, b: &Box2) -> bool {
         b.y1 <= 1.0 || b.y2 >= self.image.height as f32 - 1.0
+    }
+
+    /// How high above `ground_z` an object whose box `b` reaches the image's top row stands
+    /// at least: the height of that row at the depth of the points `at` (Velodyne frame), the
+    /// object rising past what the camera sees. `None` when `b` stops below the top row.
+    fn height_past_the_top(&self, b: &Box2, at: [f32; 3], ground_z: f32) -> Option<f32> {
+        let cam = self.calib.velo_to_cam(at);
+        if b.y1 > 1.0 || cam[2] <= 0.0 {
+            return None;
+        }
+        let p2 = &self.calib.p2;
+        let (fy, cy, t1) = (p2[(1, 1)], p2[(1, 2)], p2[(1, 3)]);
+        // Row 0 at depth z: (fy y + cy z + t1) / (z + t3) = 0.
+        let z = cam[2] as f64;
+        let y = -(cy * z + t1) / fy;
+        Some(self.calib.cam_to_velo([cam[0], y as f32, cam[2]])[2] - ground_z)
     }
 }
 
@@ -508,7 +525,9 @@ fn verified_score(
     let depth = input.calib.velo_to_cam(geom.mean())[2];
     let focal = input.calib.p2[(1, 1)] as f32;
     let box_ratio = (!cut && depth > 0.0).then(|| d.bbox.height() * depth / focal / typical);
-    let top = geom.height();
+    let top = input
+        .height_past_the_top(&d.bbox, geom.mean(), geom.ground_z)
+        .map_or(geom.height(), |h| h.max(geom.height()));
     let person = matches!(class, Class::Pedestrian | Class::Cyclist);
     let contradicted = box_ratio
         .is_some_and(|r| r < p.min_box_height_ratio || r > p.max_box_height_ratio)
@@ -1246,6 +1265,34 @@ mod tests {
         let want = sigmoid(9f32.ln() - 3.0);
         assert!((car.score.unwrap() - want).abs() < 1e-4, "{:?}", car.score);
         assert_eq!(car.camera_score, Some(0.9));
+    }
+
+    #[test]
+    fn a_car_box_rising_past_the_image_top_this_near_is_no_car() {
+        // A truck's rear 3 m ahead whose points the LiDAR sees up to 2.1 m: the test camera
+        // (f 700 px, centre row 187, at the sensor 1.73 m up) shows 1.73 + 3 x 187 / 700 =
+        // 2.53 m at the top row there, so a box reaching that row is on something taller than
+        // any road user (2.3 m). The same box stopping below the row keeps the camera's score
+        // (cut at the bottom, its height says nothing).
+        let b = SceneBox {
+            cx: 5.0,
+            cy: 0.0,
+            l: 4.0,
+            w: 2.0,
+            h: 2.1,
+            bottom: -1.73,
+        };
+        let face = face_box(b);
+        let score = |top: f32| {
+            let bbox = Box2::new(face.x1, top, face.x2, 375.0);
+            let objects = fuse_scene(b, true, 0.05, |_| one(CocoClass::CAR, bbox, 0.9));
+            let car = objects.iter().find(|o| o.class_id == Class::Car).unwrap();
+            car.score.unwrap()
+        };
+        assert!(face.y1 > 50.0, "{face:?}");
+        assert_eq!(score(face.y1), 0.9);
+        let want = sigmoid(9f32.ln() - 3.0);
+        assert!((score(0.0) - want).abs() < 1e-4, "{}", score(0.0));
     }
 
     #[test]

@@ -85,6 +85,16 @@ fn ap_at_a_low_threshold_is_at_least_ap_at_the_operating_one() {
         v.truncated.1 >= 5 && v.truncated.0 + 1 >= v.truncated.1,
         "{v:?}"
     );
+    // The detector's cost, free of timing noise: the native baseline's one image per frame
+    // (1224-1242 x 370-376 here) padded to the 32 px stride is 1248 x 384; ryolo under half.
+    let native = &report.modes["full-native+gate"].detector;
+    assert_eq!(native.pixels_per_frame, 1248.0 * 384.0, "{native:?}");
+    assert_eq!(native.runs_per_frame, 1.0);
+    let ryolo = &report.modes["ryolo"].detector;
+    assert!(
+        ryolo.pixels_per_frame < 0.5 * native.pixels_per_frame && ryolo.runs_per_frame >= 1.0,
+        "{ryolo:?}"
+    );
     // The gated baseline is what its label says.
     assert!(
         report.modes.contains_key("full-native+gate"),

@@ -151,6 +151,16 @@ pub struct SmallObjects {
     pub fp: usize,
 }
 
+/// What the detector was given, per frame on average: a cost measure free of the timing
+/// noise of a shared machine.
+#[derive(Debug, Clone, Serialize, Default)]
+pub struct DetectorCost {
+    /// Tensor pixels of all regions together.
+    pub pixels_per_frame: f64,
+    /// Detector runs (regions).
+    pub runs_per_frame: f64,
+}
+
 #[derive(Debug, Clone, Serialize, Default)]
 pub struct Quantiles {
     pub median: f32,
@@ -211,6 +221,7 @@ pub struct ModeReport {
     pub boxes_3d: BTreeMap<String, Boxes3d>,
     pub visibility: Visibility,
     pub point_labels: PointLabels,
+    pub detector: DetectorCost,
     pub timings_ms: BTreeMap<String, f64>,
 }
 
@@ -266,6 +277,9 @@ struct Acc {
     inside_ok: usize,
     outside: usize,
     outside_obj: usize,
+    frames: usize,
+    detector_pixels: u64,
+    detector_runs: usize,
     timings: BTreeMap<String, Vec<f64>>,
 }
 
@@ -497,6 +511,9 @@ pub fn evaluate(
             for (k, v) in out.result.timings_ms.stages() {
                 g.acc.timings.entry(k.to_string()).or_default().push(v);
             }
+            g.acc.frames += 1;
+            g.acc.detector_pixels += out.result.detector_pixels();
+            g.acc.detector_runs += out.result.regions.len();
             let low = if thresholds.ap == thresholds.operating {
                 dets.clone()
             } else {
@@ -598,6 +615,11 @@ fn mode_report(g: Gathered) -> ModeReport {
         inside_correct: 100.0 * ratio(acc.inside_ok, acc.inside),
         outside_as_object: 100.0 * ratio(acc.outside_obj, acc.outside),
         inside_points: acc.inside,
+    };
+    let per_frame = |v: f64| v / acc.frames.max(1) as f64;
+    m.detector = DetectorCost {
+        pixels_per_frame: per_frame(acc.detector_pixels as f64),
+        runs_per_frame: per_frame(acc.detector_runs as f64),
     };
     for (k, mut v) in acc.timings {
         m.timings_ms.insert(k, median_f64(&mut v));
@@ -722,6 +744,12 @@ pub fn markdown(r: &Report) -> String {
     });
     row(&mut s, "points outside boxes labelled object %", &|m| {
         format!("{:.2}", m.point_labels.outside_as_object)
+    });
+    row(&mut s, "detector tensor pixels per frame (mean)", &|m| {
+        format!("{:.0}", m.detector.pixels_per_frame)
+    });
+    row(&mut s, "detector runs per frame (mean)", &|m| {
+        format!("{:.2}", m.detector.runs_per_frame)
     });
     for stage in [
         "segmentation",

@@ -156,7 +156,7 @@ fn a_car_rising_past_the_image_top_within_6_m_is_contradicted() {
     for f in &drive.frames {
         let r = p.run(&f.load(&Limits::default()).unwrap(), &opts).unwrap();
         for o in &r.result.objects {
-            if o.box_2d.y1 <= 1.0 && o.distance_m.is_some_and(|d| d < 6.0) {
+            if o.box_2d.y1 <= 4.0 && o.distance_m.is_some_and(|d| d < 6.0) {
                 near_tall += 1;
                 if o.class_id == Class::Car {
                     let c = o.camera_score.unwrap();

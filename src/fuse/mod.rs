@@ -133,6 +133,9 @@ crate::params! {
         /// cyclist (vans, trucks, poles, trees), as does a box reaching the image's top row
         /// where that row lies higher at the points' depth.
         pub road_user_max_height_m: f32 = 2.3,
+        /// A box whose top is within this many pixels of the image's top row reaches it
+        /// (detector boxes land a few pixels off an edge).
+        pub top_edge_px: f32 = 4.0,
         /// The LiDAR supports a class when the box height at the points' depth and the points'
         /// top are both within this factor of the class's typical height.
         pub support_height_factor: f32 = 1.33,
@@ -247,19 +250,20 @@ impl FuseInput<'_> {
         b.y1 <= 1.0 || b.y2 >= self.image.height as f32 - 1.0
     }
 
-    /// How high above `ground_z` an object whose box `b` reaches the image's top row stands
-    /// at least: the height of that row at the depth of the points `at` (Velodyne frame), the
-    /// object rising past what the camera sees. `None` when `b` stops below the top row.
-    fn height_past_the_top(&self, b: &Box2, at: [f32; 3], ground_z: f32) -> Option<f32> {
+    /// How high above `ground_z` an object whose box `b` reaches the image's top row (within
+    /// `tol` pixels) stands at least: the height of the box's top row at the depth of the
+    /// points `at` (Velodyne frame), the object rising past what the camera sees. `None` when
+    /// `b` stops below the top row.
+    fn height_past_the_top(&self, b: &Box2, tol: f32, at: [f32; 3], ground_z: f32) -> Option<f32> {
         let cam = self.calib.velo_to_cam(at);
-        if b.y1 > 1.0 || cam[2] <= 0.0 {
+        if b.y1 > tol || cam[2] <= 0.0 {
             return None;
         }
         let p2 = &self.calib.p2;
-        let (fy, cy, t1) = (p2[(1, 1)], p2[(1, 2)], p2[(1, 3)]);
-        // Row 0 at depth z: (fy y + cy z + t1) / (z + t3) = 0.
-        let z = cam[2] as f64;
-        let y = -(cy * z + t1) / fy;
+        let (fy, cy, t1, t3) = (p2[(1, 1)], p2[(1, 2)], p2[(1, 3)], p2[(2, 3)]);
+        // Row v at depth z: (fy y + cy z + t1) / (z + t3) = v.
+        let (v, z) = (b.y1.max(0.0) as f64, cam[2] as f64);
+        let y = (v * (z + t3) - cy * z - t1) / fy;
         Some(self.calib.cam_to_velo([cam[0], y as f32, cam[2]])[2] - ground_z)
     }
 }
@@ -526,7 +530,7 @@ fn verified_score(
     let focal = input.calib.p2[(1, 1)] as f32;
     let box_ratio = (!cut && depth > 0.0).then(|| d.bbox.height() * depth / focal / typical);
     let top = input
-        .height_past_the_top(&d.bbox, geom.mean(), geom.ground_z)
+        .height_past_the_top(&d.bbox, p.top_edge_px, geom.mean(), geom.ground_z)
         .map_or(geom.height(), |h| h.max(geom.height()));
     let person = matches!(class, Class::Pedestrian | Class::Cyclist);
     let contradicted = box_ratio

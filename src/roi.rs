@@ -33,6 +33,9 @@ crate::params! {
         /// trucks, cars cut by the image edge) are still seen, at `downscale`, in regions of
         /// their own within this further share of the image's pixels (0: they stay unseen).
         pub coarse_pixel_budget: f32 = 0.1,
+        /// A left-out ROI with at least this share of its box inside a region was seen there
+        /// (an object that region cut is scored down, not missed) and gets no coarse look.
+        pub seen_share: f32 = 0.5,
         /// Smallest crop side in image pixels, for context.
         pub min_side_px: f32 = 96.0,
         /// Fixed cost of one more detector run, in pixels (so near ROIs share a region).
@@ -376,8 +379,11 @@ pub fn plan(
         }
         break regions;
     };
-    // A left-out ROI that a region happens to hold whole was seen after all.
-    left_out.retain(|r| !regions.iter().any(|g| g.holds(&r.ctx)));
+    left_out.retain(|r| {
+        !regions
+            .iter()
+            .any(|g| r.ctx.covered_by(&g.crop_box()) >= p.seen_share)
+    });
     regions.extend(coarse(&left_out, width, height, max_regions, p));
     regions.sort_by_key(|r| (r.y0, r.x0));
     regions

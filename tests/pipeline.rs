@@ -414,7 +414,7 @@ fn ryolo_regions_cost_under_half_the_native_pixels_on_every_frame_together() {
     }
     let ratio = ryolo_px as f64 / native_px as f64;
     eprintln!("pixels {ratio:.3} of native; found {found_ryolo} (ryolo) / {found_native} (native) of {n_gt}");
-    assert!(ratio < 0.5, "ryolo uses {ratio:.3} of the native pixels");
+    assert!(ratio < 0.45, "ryolo uses {ratio:.3} of the native pixels");
     assert!(n_gt >= 20, "{n_gt} labelled objects");
     assert!(
         found_ryolo + 2 >= found_native,

@@ -478,6 +478,63 @@ impl Config {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::api::Box2;
+    use crate::detect::TensorShape;
+
+    /// Returns the same two boxes, in tensor pixels, on every region it is run on.
+    struct Fixed;
+
+    impl Detector for Fixed {
+        fn name(&self) -> &str {
+            "fixed"
+        }
+        fn sha256(&self) -> &str {
+            "0"
+        }
+        fn infer(&mut self, _: &[f32], _: TensorShape, _: f32) -> Result<Vec<RawDetection>> {
+            let car = |x1, y1, x2, y2| RawDetection {
+                bbox: Box2::new(x1, y1, x2, y2),
+                score: 0.9,
+                coco: crate::class::CocoClass::CAR,
+            };
+            Ok(vec![
+                car(200.0, 80.0, 220.0, 100.0),
+                car(10.0, 10.0, 30.0, 30.0),
+            ])
+        }
+    }
+
+    /// Where a 2x region holds a 0.5x region's detection whole, the finer look stands; the
+    /// coarse region's detection elsewhere is kept.
+    #[test]
+    fn a_coarser_regions_detection_inside_a_finer_region_is_dropped() {
+        let frame = Frame {
+            points: crate::frame::PointCloud::from_points(vec![]),
+            image: image::RgbImage::new(1242, 375),
+            calib: crate::segment::synthetic::camera(),
+        };
+        let fine = PlannedRegion::new(320, 128, 480, 256, 2.0, 32);
+        let coarse = PlannedRegion::new(0, 0, 1242, 375, 0.5, 32);
+        let mut p = Pipeline::new(Box::new(Fixed), Config::default());
+        let mut t = Timings::default();
+        let opts = Options::default();
+        let dets = p
+            .detect(&frame, &[coarse, fine], &opts, Deadline::NONE, &mut t)
+            .unwrap();
+        let mut boxes: Vec<[f32; 4]> = dets.iter().map(|d| d.bbox.to_array()).collect();
+        boxes.sort_by(|a, b| a[0].total_cmp(&b[0]));
+        // By hand: image = tensor / scale + origin. Coarse: (200, 80, 220, 100) -> (400, 160,
+        // 440, 200), inside the fine crop (320-480 x 128-256): dropped; (10, 10, 30, 30) ->
+        // (20, 20, 60, 60), outside it: kept. Fine: (420, 168, 430, 178), (325, 133, 335, 143).
+        assert_eq!(
+            boxes,
+            [
+                [20.0, 20.0, 60.0, 60.0],
+                [325.0, 133.0, 335.0, 143.0],
+                [420.0, 168.0, 430.0, 178.0]
+            ]
+        );
+    }
 
     #[test]
     fn set_edits_one_parameter_and_names_bad_ones() {

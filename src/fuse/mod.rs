@@ -251,11 +251,10 @@ impl FuseInput<'_> {
     }
 
     /// How high above `ground_z` an object whose box `b` reaches the image's top row (within
-    /// `tol` pixels) stands at least: the height of the box's top row at the depth of the
-    /// points `at` (Velodyne frame), the object rising past what the camera sees. `None` when
-    /// `b` stops below the top row.
-    fn height_past_the_top(&self, b: &Box2, tol: f32, at: [f32; 3], ground_z: f32) -> Option<f32> {
-        let cam = self.calib.velo_to_cam(at);
+    /// `tol` pixels) stands at least: the height of the box's top row at the depth of its
+    /// points' mean `cam` (rectified camera frame), the object rising past what the camera
+    /// sees. `None` when `b` stops below the top row.
+    fn height_past_the_top(&self, b: &Box2, tol: f32, cam: [f32; 3], ground_z: f32) -> Option<f32> {
         if b.y1 > tol || cam[2] <= 0.0 {
             return None;
         }
@@ -526,11 +525,12 @@ fn verified_score(
         return d.score;
     };
     let cut = input.cut_vertically(&d.bbox);
-    let depth = input.calib.velo_to_cam(geom.mean())[2];
+    let mean_cam = input.calib.velo_to_cam(geom.mean());
+    let depth = mean_cam[2];
     let focal = input.calib.p2[(1, 1)] as f32;
     let box_ratio = (!cut && depth > 0.0).then(|| d.bbox.height() * depth / focal / typical);
     let top = input
-        .height_past_the_top(&d.bbox, p.top_edge_px, geom.mean(), geom.ground_z)
+        .height_past_the_top(&d.bbox, p.top_edge_px, mean_cam, geom.ground_z)
         .map_or(geom.height(), |h| h.max(geom.height()));
     let person = matches!(class, Class::Pedestrian | Class::Cyclist);
     let contradicted = box_ratio

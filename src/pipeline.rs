@@ -479,30 +479,6 @@ impl Config {
 mod tests {
     use super::*;
     use crate::api::Box2;
-    use crate::detect::TensorShape;
-
-    /// Returns the same two boxes, in tensor pixels, on every region it is run on.
-    struct Fixed;
-
-    impl Detector for Fixed {
-        fn name(&self) -> &str {
-            "fixed"
-        }
-        fn sha256(&self) -> &str {
-            "0"
-        }
-        fn infer(&mut self, _: &[f32], _: TensorShape, _: f32) -> Result<Vec<RawDetection>> {
-            let car = |x1, y1, x2, y2| RawDetection {
-                bbox: Box2::new(x1, y1, x2, y2),
-                score: 0.9,
-                coco: crate::class::CocoClass::CAR,
-            };
-            Ok(vec![
-                car(200.0, 80.0, 220.0, 100.0),
-                car(10.0, 10.0, 30.0, 30.0),
-            ])
-        }
-    }
 
     /// Where a 2x region holds a 0.5x region's detection whole, the finer look stands; the
     /// coarse region's detection elsewhere is kept.
@@ -515,7 +491,14 @@ mod tests {
         };
         let fine = PlannedRegion::new(320, 128, 480, 256, 2.0, 32);
         let coarse = PlannedRegion::new(0, 0, 1242, 375, 0.5, 32);
-        let mut p = Pipeline::new(Box::new(Fixed), Config::default());
+        // The same two boxes, in tensor pixels, from each region.
+        let car = |x1, y1, x2, y2| RawDetection {
+            bbox: Box2::new(x1, y1, x2, y2),
+            score: 0.9,
+            coco: crate::class::CocoClass::CAR,
+        };
+        let two = vec![car(200.0, 80.0, 220.0, 100.0), car(10.0, 10.0, 30.0, 30.0)];
+        let mut p = Pipeline::new(Box::new(crate::detect::Canned(two)), Config::default());
         let mut t = Timings::default();
         let opts = Options::default();
         let dets = p

@@ -166,6 +166,24 @@ pub fn weighted_box_fusion(passes: &[Vec<RawDetection>], iou: f32) -> Vec<RawDet
         .collect()
 }
 
+/// A detector for tests: returns the same detections, in tensor pixels, on every tensor (none:
+/// a detector that sees nothing).
+#[cfg(test)]
+pub(crate) struct Canned(pub Vec<RawDetection>);
+
+#[cfg(test)]
+impl Detector for Canned {
+    fn name(&self) -> &str {
+        "canned"
+    }
+    fn sha256(&self) -> &str {
+        "0"
+    }
+    fn infer(&mut self, _: &[f32], _: TensorShape, _: f32) -> Result<Vec<RawDetection>> {
+        Ok(self.0.clone())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -424,25 +424,10 @@ pub fn markdown(runs: &BTreeMap<String, Explanation>) -> String {
 mod tests {
     use super::*;
     use crate::api::{Mode, Options};
-    use crate::detect::{Detector, RawDetection, TensorShape};
+    use crate::detect::Canned;
     use crate::frame::PointCloud;
     use crate::pipeline::{Config, Pipeline};
     use crate::segment::synthetic::{camera, flat, scan, SceneBox};
-
-    /// A detector that sees nothing.
-    struct Blind;
-
-    impl Detector for Blind {
-        fn name(&self) -> &str {
-            "blind"
-        }
-        fn sha256(&self) -> &str {
-            "0"
-        }
-        fn infer(&mut self, _: &[f32], _: TensorShape, _: f32) -> crate::Result<Vec<RawDetection>> {
-            Ok(Vec::new())
-        }
-    }
 
     /// A label for a box of the scene (axis-aligned: rotation_y pi/2), its 2D box from the
     /// projection of its corners (`frame` is shot with `camera()`).
@@ -494,7 +479,7 @@ mod tests {
         config.regions.pixel_budget = 0.08;
         config.regions.coarse_pixel_budget = 0.0;
         let seg_params = config.segment.clone();
-        let mut p = Pipeline::new(Box::new(Blind), config);
+        let mut p = Pipeline::new(Box::new(Canned(Vec::new())), config);
         let out = p
             .run(
                 &frame,

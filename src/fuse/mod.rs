@@ -245,7 +245,8 @@ pub struct FuseInput<'a> {
 
 impl FuseInput<'_> {
     /// Does `b` touch the image's top or bottom edge (the object is cut there, and the box's
-    /// height says nothing of its own)?
+    /// height says nothing of its own)? Strict (1 px), unlike `top_edge_px`: a box stopping a
+    /// few pixels short of an edge keeps the box-height cue, which refutes tall "cars".
     fn cut_vertically(&self, b: &Box2) -> bool {
         b.y1 <= 1.0 || b.y2 >= self.image.height as f32 - 1.0
     }

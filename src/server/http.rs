@@ -11,6 +11,7 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Json, Router};
 use base64::Engine;
+use bytes::Bytes;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -77,10 +78,10 @@ enum CalibJson {
     },
 }
 
-fn b64(field: &str, s: &str) -> Result<bytes::Bytes, ApiError> {
+fn b64(field: &str, s: &str) -> Result<Bytes, ApiError> {
     base64::engine::general_purpose::STANDARD
         .decode(s.trim())
-        .map(bytes::Bytes::from)
+        .map(Bytes::from)
         .map_err(|e| ApiError::bad(field, format!("invalid base64: {e}")))
 }
 
@@ -166,103 +167,130 @@ pub(crate) async fn bundle(
         .unwrap_or("")
         .to_ascii_lowercase();
     if ct.starts_with("multipart/form-data") {
-        let mut mp = Multipart::from_request(req, &())
-            .await
-            .map_err(|e| ApiError::bad("body", format!("bad multipart body: {e}")))?;
-        let multipart_error = |e| multipart_error(e, timeout_ms);
-        let (mut points, mut image, mut calib, mut calib_velo, mut opts) =
-            (None, None, None, None, None);
-        while let Some(field) = mp.next_field().await.map_err(multipart_error)? {
-            let name = field.name().unwrap_or("").to_string();
-            let data = field.bytes().await.map_err(multipart_error)?;
-            let slot_taken = match name.as_str() {
-                "points" => points.replace(data).is_some(),
-                "image" => image.replace(data).is_some(),
-                "calib" => calib.replace(data).is_some(),
-                "calib_velo" => calib_velo.replace(data).is_some(),
-                "options" => opts.replace(data).is_some(),
-                other => {
-                    return Err(ApiError::bad(
-                        other.to_string(),
-                        "unknown part (expected points, image, calib, calib_velo, options)",
-                    ))
-                }
-            };
-            if slot_taken {
-                return Err(ApiError::bad(name, "duplicated part"));
-            }
-        }
-        let need = |v: Option<bytes::Bytes>, name: &str| {
-            v.ok_or_else(|| ApiError::bad(name, "missing part"))
-        };
-        let text = |v: bytes::Bytes, name: &str| {
-            String::from_utf8(v.to_vec()).map_err(|_| ApiError::bad(name, "not UTF-8 text"))
-        };
-        let calib = text(need(calib, "calib")?, "calib")?;
-        let calib_velo = calib_velo.map(|v| text(v, "calib_velo")).transpose()?;
-        Ok(Bundle {
-            input: FrameInput {
-                points: need(points, "points")?,
-                image: need(image, "image")?,
-                calib: join_calib(calib, calib_velo),
-            },
-            opts: opts
-                .map(|o| parse_options(&o))
-                .transpose()?
-                .unwrap_or_default(),
-        })
+        multipart_bundle(req, timeout_ms).await
     } else if ct.starts_with("application/json") {
-        // Bounded: a chunked body with no length stops at the limit too.
-        let body = axum::body::to_bytes(req.into_body(), max_body)
-            .await
-            .map_err(|e| {
-                let too_large = ApiError::TooLarge {
-                    field: "body".into(),
-                    message: format!("{e} (limit {max_body} bytes)"),
-                };
-                body_error(&e, timeout_ms, too_large)
-            })?;
-        let j: JsonBody = from_json(&body, "body")?;
-        let calib = match j.calib {
-            CalibJson::Text(t) => t,
-            CalibJson::Matrices {
-                p2,
-                r0_rect,
-                tr_velo_to_cam,
-            } => {
-                let row = |name: &str, v: &[f64], n: usize| {
-                    if v.len() != n {
-                        return Err(ApiError::bad(
-                            format!("calib.{name}"),
-                            format!("expected {n} numbers, found {}", v.len()),
-                        ));
-                    }
-                    Ok(format!(
-                        "{name}: {}\n",
-                        v.iter()
-                            .map(|x| format!("{x:e}"))
-                            .collect::<Vec<_>>()
-                            .join(" ")
-                    ))
-                };
-                row("P2", &p2, 12)?
-                    + &row("R0_rect", &r0_rect, 9)?
-                    + &row("Tr_velo_to_cam", &tr_velo_to_cam, 12)?
-            }
-        };
-        Ok(Bundle {
-            input: FrameInput {
-                points: b64("points", &j.points)?,
-                image: b64("image", &j.image)?,
-                calib: join_calib(calib, j.calib_velo),
-            },
-            opts: j.options.unwrap_or_default(),
-        })
+        json_bundle(req, max_body, timeout_ms).await
     } else {
         Err(ApiError::UnsupportedMediaType(format!(
             "content type {ct:?}: send multipart/form-data (parts points, image, calib, calib_velo, options) or application/json"
         )))
     }
+}
+
+/// The parts of a multipart body, each at most once.
+#[derive(Default)]
+struct Parts {
+    points: Option<Bytes>,
+    image: Option<Bytes>,
+    calib: Option<Bytes>,
+    calib_velo: Option<Bytes>,
+    options: Option<Bytes>,
+}
+
+impl Parts {
+    /// Keeps part `name`; an unknown or repeated part is an error naming it.
+    fn put(&mut self, name: &str, data: Bytes) -> Result<(), ApiError> {
+        let slot = match name {
+            "points" => &mut self.points,
+            "image" => &mut self.image,
+            "calib" => &mut self.calib,
+            "calib_velo" => &mut self.calib_velo,
+            "options" => &mut self.options,
+            other => {
+                return Err(ApiError::bad(
+                    other.to_string(),
+                    "unknown part (expected points, image, calib, calib_velo, options)",
+                ))
+            }
+        };
+        if slot.replace(data).is_some() {
+            return Err(ApiError::bad(name, "duplicated part"));
+        }
+        Ok(())
+    }
+
+    fn into_bundle(self) -> Result<Bundle, ApiError> {
+        let need =
+            |v: Option<Bytes>, name: &str| v.ok_or_else(|| ApiError::bad(name, "missing part"));
+        let text = |v: Bytes, name: &str| {
+            String::from_utf8(v.to_vec()).map_err(|_| ApiError::bad(name, "not UTF-8 text"))
+        };
+        let calib = text(need(self.calib, "calib")?, "calib")?;
+        let calib_velo = self.calib_velo.map(|v| text(v, "calib_velo")).transpose()?;
+        Ok(Bundle {
+            input: FrameInput {
+                points: need(self.points, "points")?,
+                image: need(self.image, "image")?,
+                calib: join_calib(calib, calib_velo),
+            },
+            opts: self
+                .options
+                .map(|o| parse_options(&o))
+                .transpose()?
+                .unwrap_or_default(),
+        })
+    }
+}
+
+async fn multipart_bundle(req: Request, timeout_ms: u64) -> Result<Bundle, ApiError> {
+    let mut mp = Multipart::from_request(req, &())
+        .await
+        .map_err(|e| ApiError::bad("body", format!("bad multipart body: {e}")))?;
+    let multipart_error = |e| multipart_error(e, timeout_ms);
+    let mut parts = Parts::default();
+    while let Some(field) = mp.next_field().await.map_err(multipart_error)? {
+        let name = field.name().unwrap_or("").to_string();
+        let data = field.bytes().await.map_err(multipart_error)?;
+        parts.put(&name, data)?;
+    }
+    parts.into_bundle()
+}
+
+async fn json_bundle(req: Request, max_body: usize, timeout_ms: u64) -> Result<Bundle, ApiError> {
+    // Bounded: a chunked body with no length stops at the limit too.
+    let body = axum::body::to_bytes(req.into_body(), max_body)
+        .await
+        .map_err(|e| {
+            let too_large = ApiError::TooLarge {
+                field: "body".into(),
+                message: format!("{e} (limit {max_body} bytes)"),
+            };
+            body_error(&e, timeout_ms, too_large)
+        })?;
+    let j: JsonBody = from_json(&body, "body")?;
+    Ok(Bundle {
+        input: FrameInput {
+            points: b64("points", &j.points)?,
+            image: b64("image", &j.image)?,
+            calib: join_calib(calib_text(j.calib)?, j.calib_velo),
+        },
+        opts: j.options.unwrap_or_default(),
+    })
+}
+
+/// A JSON body's calibration as KITTI calib text.
+fn calib_text(calib: CalibJson) -> Result<String, ApiError> {
+    let (p2, r0_rect, tr_velo_to_cam) = match calib {
+        CalibJson::Text(t) => return Ok(t),
+        CalibJson::Matrices {
+            p2,
+            r0_rect,
+            tr_velo_to_cam,
+        } => (p2, r0_rect, tr_velo_to_cam),
+    };
+    let row = |name: &str, v: &[f64], n: usize| {
+        if v.len() != n {
+            return Err(ApiError::bad(
+                format!("calib.{name}"),
+                format!("expected {n} numbers, found {}", v.len()),
+            ));
+        }
+        let numbers: Vec<String> = v.iter().map(|x| format!("{x:e}")).collect();
+        Ok(format!("{name}: {}\n", numbers.join(" ")))
+    };
+    Ok(row("P2", &p2, 12)?
+        + &row("R0_rect", &r0_rect, 9)?
+        + &row("Tr_velo_to_cam", &tr_velo_to_cam, 12)?)
 }
 
 fn multipart_error(e: axum::extract::multipart::MultipartError, timeout_ms: u64) -> ApiError {

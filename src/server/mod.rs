@@ -126,76 +126,16 @@ pub async fn serve(
         let _ = tx.send(true);
     });
 
-    // Every request gets an `x-request-id` (the client's, or a new UUID), echoed in the
-    // response and carried by the request's log span.
-    use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
-    let app = http::router(state.clone())
-        .layer(PropagateRequestIdLayer::x_request_id())
-        .layer(
-            tower_http::trace::TraceLayer::new_for_http().make_span_with(|req: &axum::http::Request<axum::body::Body>| {
-                let id = req.headers().get("x-request-id").and_then(|v| v.to_str().ok()).unwrap_or("-");
-                tracing::info_span!("http", method = %req.method(), path = %req.uri().path(), request_id = %id)
-            }),
-        )
-        .layer(SetRequestIdLayer::x_request_id(MakeRequestUuid));
+    let app = http_app(state.clone());
     let http = acceptor(bound.http, conn::Front::Http);
     let http_task = tokio::spawn(serve_http(http, app, async move {
         let _ = rx_http.wait_for(|v| *v).await;
     }));
 
-    let (health_reporter, health_service) = tonic_health::server::health_reporter();
-    // Both reflection versions: grpcurl and older tools still ask v1alpha.
-    let reflection_builder = || {
-        tonic_reflection::server::Builder::configure()
-            .register_encoded_file_descriptor_set(crate::proto::FILE_DESCRIPTOR_SET)
-            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-    };
-    let reflection = reflection_builder().build_v1()?;
-    let reflection_alpha = reflection_builder().build_v1alpha()?;
-    let svc = crate::proto::ryolo_server::RyoloServer::new(grpc::Service {
-        state: state.clone(),
-    })
-    .max_decoding_message_size(state.config.max_body_bytes)
-    .max_encoding_message_size(64 << 20);
-    // Health follows readiness.
-    {
-        let pool = pool.clone();
-        let reporter = health_reporter.clone();
-        tokio::spawn(async move {
-            reporter
-                .set_not_serving::<crate::proto::ryolo_server::RyoloServer<grpc::Service>>()
-                .await;
-            while !pool.is_ready() {
-                tokio::time::sleep(std::time::Duration::from_millis(50)).await;
-            }
-            reporter
-                .set_serving::<crate::proto::ryolo_server::RyoloServer<grpc::Service>>()
-                .await;
-        });
-    }
-    let incoming = futures::stream::unfold(acceptor(bound.grpc, conn::Front::Grpc), |a| async {
-        let c = a.accept().await;
-        Some((Ok::<_, std::io::Error>(c), a))
-    });
-    let guard = body::Guard {
-        budget: state.body_budget.clone(),
-        read_timeout: cfg_conn.body_read_timeout(),
-    };
-    let grpc_task = tokio::spawn(async move {
-        tonic::transport::Server::builder()
-            // Connections whose peer stops answering pings are closed.
-            .http2_keepalive_interval(Some(Duration::from_secs(30)))
-            .http2_keepalive_timeout(Some(cfg_conn.header_read_timeout()))
-            .layer(guard)
-            .add_service(health_service)
-            .add_service(reflection)
-            .add_service(reflection_alpha)
-            .add_service(svc)
-            .serve_with_incoming_shutdown(incoming, async move {
-                let _ = rx_grpc.wait_for(|v| *v).await;
-            })
-            .await
-    });
+    let grpc = acceptor(bound.grpc, conn::Front::Grpc);
+    let grpc_task = tokio::spawn(serve_grpc(state.clone(), grpc, async move {
+        let _ = rx_grpc.wait_for(|v| *v).await;
+    })?);
     let served = async { tokio::join!(http_task, grpc_task) };
     let (h, g) = tokio::select! {
         r = served => r,
@@ -210,6 +150,72 @@ pub async fn serve(
     pool.close();
     tracing::info!("stopped");
     Ok(())
+}
+
+/// The HTTP routes with request ids and tracing: every request gets an `x-request-id` (the
+/// client's, or a new UUID), echoed in the response and carried by the request's log span.
+fn http_app(state: Arc<State>) -> axum::Router {
+    use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
+    http::router(state)
+        .layer(PropagateRequestIdLayer::x_request_id())
+        .layer(
+            tower_http::trace::TraceLayer::new_for_http().make_span_with(|req: &axum::http::Request<axum::body::Body>| {
+                let id = req.headers().get("x-request-id").and_then(|v| v.to_str().ok()).unwrap_or("-");
+                tracing::info_span!("http", method = %req.method(), path = %req.uri().path(), request_id = %id)
+            }),
+        )
+        .layer(SetRequestIdLayer::x_request_id(MakeRequestUuid))
+}
+
+/// The gRPC server (the service, health that follows readiness, reflection) on `acceptor`'s
+/// connections until `shutdown` resolves.
+fn serve_grpc(
+    state: Arc<State>,
+    acceptor: conn::Acceptor,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<impl std::future::Future<Output = Result<(), tonic::transport::Error>>> {
+    let (health_reporter, health_service) = tonic_health::server::health_reporter();
+    // Both reflection versions: grpcurl and older tools still ask v1alpha.
+    let reflection_builder = || {
+        tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(crate::proto::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+    };
+    let reflection = reflection_builder().build_v1()?;
+    let reflection_alpha = reflection_builder().build_v1alpha()?;
+    let svc = crate::proto::ryolo_server::RyoloServer::new(grpc::Service {
+        state: state.clone(),
+    })
+    .max_decoding_message_size(state.config.max_body_bytes)
+    .max_encoding_message_size(64 << 20);
+    let pool = state.pool.clone();
+    tokio::spawn(async move {
+        type Svc = crate::proto::ryolo_server::RyoloServer<grpc::Service>;
+        health_reporter.set_not_serving::<Svc>().await;
+        while !pool.is_ready() {
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        health_reporter.set_serving::<Svc>().await;
+    });
+    let incoming = futures::stream::unfold(acceptor, |a| async {
+        let c = a.accept().await;
+        Some((Ok::<_, std::io::Error>(c), a))
+    });
+    let conn = state.config.conn;
+    let guard = body::Guard {
+        budget: state.body_budget.clone(),
+        read_timeout: conn.body_read_timeout(),
+    };
+    Ok(tonic::transport::Server::builder()
+        // Connections whose peer stops answering pings are closed.
+        .http2_keepalive_interval(Some(Duration::from_secs(30)))
+        .http2_keepalive_timeout(Some(conn.header_read_timeout()))
+        .layer(guard)
+        .add_service(health_service)
+        .add_service(reflection)
+        .add_service(reflection_alpha)
+        .add_service(svc)
+        .serve_with_incoming_shutdown(incoming, shutdown))
 }
 
 /// The HTTP accept loop (HTTP/1 and h2c): hyper with the header read timeout, the body read

@@ -192,7 +192,7 @@ fn label_shard(a: &LabelArgs) -> anyhow::Result<ryolo::label::Shard> {
 }
 
 fn label(a: LabelArgs) -> anyhow::Result<ExitCode> {
-    use ryolo::label::{self as lb, Outcome, Status};
+    use ryolo::label as lb;
     let setup = |e: anyhow::Error| -> anyhow::Result<ExitCode> {
         eprintln!("error: {e:#}");
         Ok(ExitCode::from(2))
@@ -230,54 +230,12 @@ fn label(a: LabelArgs) -> anyhow::Result<ExitCode> {
         render_every: a.render_every,
     };
 
-    let bar = if a.quiet || a.log_json {
-        indicatif::ProgressBar::hidden()
-    } else {
-        let b = indicatif::ProgressBar::new(jobs.len() as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{bar:30} {pos}/{len} frames  {per_sec}  ETA {eta}  {msg}",
-            )
-            .expect("template"),
-        );
-        b
-    };
-    let (log_json, quiet) = (a.log_json, a.quiet);
-    let report = {
-        let bar = bar.clone();
-        move |o: &Outcome| {
-            bar.inc(1);
-            if log_json {
-                let (status, objects, ms, error) = match &o.status {
-                    Status::Done { objects, ms } => ("labelled", Some(objects), Some(ms), None),
-                    Status::Skipped => ("skipped", None, None, None),
-                    Status::Failed(e) => ("failed", None, None, Some(e)),
-                };
-                eprintln!(
-                    "{}",
-                    serde_json::json!({"frame": o.id, "status": status, "objects": objects, "ms": ms, "attempts": o.attempts, "error": error})
-                );
-            } else if let Status::Failed(e) = &o.status {
-                if quiet {
-                    eprintln!("frame {} failed: {e}", o.id);
-                } else {
-                    bar.println(format!("frame {} failed: {e}", o.id));
-                }
-            }
-        }
-    };
+    let bar = progress_bar(jobs.len(), a.quiet || a.log_json);
+    let report = outcome_reporter(bar.clone(), a.log_json, a.quiet);
     let t0 = std::time::Instant::now();
     let (todo, mut outcomes) = lb::pending(jobs, &out, a.force, &report);
-    let backend;
-    if a.servers.is_empty() {
-        backend = "in-process".to_string();
-        let cores = std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1);
-        let workers = a
-            .workers
-            .unwrap_or((cores / a.model.intra_threads.max(1)).max(1))
-            .clamp(1, todo.len().max(1));
+    let backend = if a.servers.is_empty() {
+        let workers = label_workers(&a, todo.len());
         let mut pipelines = Vec::new();
         if !todo.is_empty() {
             for _ in 0..workers {
@@ -288,8 +246,8 @@ fn label(a: LabelArgs) -> anyhow::Result<ExitCode> {
             }
         }
         outcomes.extend(lb::run_local(&todo, &out, pipelines, &run, &report));
+        "in-process".to_string()
     } else {
-        backend = a.servers.join(",");
         let cfg = lb::RemoteConfig {
             servers: a.servers.clone(),
             depth: a.depth,
@@ -299,14 +257,10 @@ fn label(a: LabelArgs) -> anyhow::Result<ExitCode> {
         };
         let rt = tokio::runtime::Runtime::new()?;
         let out = std::sync::Arc::new(out.clone());
-        outcomes.extend(rt.block_on(lb::run_remote(
-            todo,
-            out,
-            cfg,
-            run,
-            std::sync::Arc::new(report),
-        )));
-    }
+        let report = std::sync::Arc::new(report);
+        outcomes.extend(rt.block_on(lb::run_remote(todo, out, cfg, run, report)));
+        a.servers.join(",")
+    };
     bar.finish_and_clear();
     let summary = lb::Summary::new(shard, backend, &outcomes, t0.elapsed());
     let json = serde_json::to_string_pretty(&summary)?;
@@ -315,7 +269,7 @@ fn label(a: LabelArgs) -> anyhow::Result<ExitCode> {
         json.as_bytes(),
     )?;
     println!("{json}");
-    if !quiet {
+    if !a.quiet {
         eprintln!(
             "{} labelled, {} skipped, {} failed in {:.1} s ({:.2} frames/s)",
             summary.totals.labelled,
@@ -330,6 +284,61 @@ fn label(a: LabelArgs) -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// In-process pipelines for `label`: `--workers`, else one per `--intra-threads` cores, never
+/// more than frames to do.
+fn label_workers(a: &LabelArgs, todo: usize) -> usize {
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    a.workers
+        .unwrap_or((cores / a.model.intra_threads.max(1)).max(1))
+        .clamp(1, todo.max(1))
+}
+
+fn progress_bar(len: usize, hidden: bool) -> indicatif::ProgressBar {
+    if hidden {
+        return indicatif::ProgressBar::hidden();
+    }
+    let b = indicatif::ProgressBar::new(len as u64);
+    b.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} frames  {per_sec}  ETA {eta}  {msg}",
+        )
+        .expect("template"),
+    );
+    b
+}
+
+/// What `label` says of each frame as it ends: a JSON line with `--log-json`, else failures
+/// only (over the progress bar unless `--quiet`).
+fn outcome_reporter(
+    bar: indicatif::ProgressBar,
+    log_json: bool,
+    quiet: bool,
+) -> impl Fn(&ryolo::label::Outcome) + Send + Sync + 'static {
+    use ryolo::label::Status;
+    move |o| {
+        bar.inc(1);
+        if log_json {
+            let (status, objects, ms, error) = match &o.status {
+                Status::Done { objects, ms } => ("labelled", Some(objects), Some(ms), None),
+                Status::Skipped => ("skipped", None, None, None),
+                Status::Failed(e) => ("failed", None, None, Some(e)),
+            };
+            eprintln!(
+                "{}",
+                serde_json::json!({"frame": o.id, "status": status, "objects": objects, "ms": ms, "attempts": o.attempts, "error": error})
+            );
+        } else if let Status::Failed(e) = &o.status {
+            if quiet {
+                eprintln!("frame {} failed: {e}", o.id);
+            } else {
+                bar.println(format!("frame {} failed: {e}", o.id));
+            }
+        }
+    }
 }
 
 #[derive(Args)]

@@ -1,6 +1,7 @@
 //! `ryolo eval`'s protocol on the shared frames: the two folds cover every labelled frame
 //! once, AP is monotone in the score threshold (adding lower-ranked detections may only
-//! extend the precision-recall curve), and car headings agree with `label_2`.
+//! extend the precision-recall curve), car headings agree with `label_2`, and R-YOLO is not
+//! worse than the gated full-image baseline on any class or on small objects.
 
 mod common;
 
@@ -95,11 +96,26 @@ fn ap_at_a_low_threshold_is_at_least_ap_at_the_operating_one() {
         ryolo.pixels_per_frame < 0.5 * native.pixels_per_frame && ryolo.runs_per_frame >= 1.0,
         "{ryolo:?}"
     );
-    // The gated baseline is what its label says.
+    // The README's claim against the fair baseline (the whole image at native scale, gated and
+    // verified alike), on the 22 frames: no class's moderate AP lower, and at least as many
+    // small objects found at no lower precision.
+    let base = &report.modes["full-native+gate"];
+    let ours = &report.modes["ryolo"];
+    for class in ["car", "pedestrian", "cyclist"] {
+        let (b, o) = (
+            base.ap_curve[class]["moderate"],
+            ours.ap_curve[class]["moderate"],
+        );
+        assert!(
+            o + 1e-3 >= b,
+            "{class} moderate AP: ryolo {o:.1} < baseline {b:.1}"
+        );
+    }
+    let (b, o) = (&base.small_objects, &ours.small_objects);
+    assert!(o.count >= 20 && o.found >= b.found, "{o:?} vs {b:?}");
     assert!(
-        report.modes.contains_key("full-native+gate"),
-        "{:?}",
-        report.modes.keys()
+        o.tp * (b.tp + b.fp) >= b.tp * (o.tp + o.fp),
+        "small-object precision {o:?} vs {b:?}"
     );
 }
 

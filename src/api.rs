@@ -241,6 +241,24 @@ pub struct Region {
     pub scale: f32,
     /// The detector's input size for this region, `[width, height]`.
     pub input: [u32; 2],
+    /// Why the detector looked there.
+    #[serde(default)]
+    pub look: Look,
+}
+
+/// Why the detector looked at a region.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum Look {
+    /// R-YOLO: a region merged from cluster ROIs, at the scale its ROIs want.
+    #[default]
+    Rois,
+    /// R-YOLO: large ROIs the pixel budget left out, seen at `regions.downscale` or less.
+    Coarse,
+    /// `full-native`: the whole image at its own scale.
+    Whole,
+    /// `full`: the whole image letterboxed into the detector's square input.
+    Letterbox,
 }
 
 impl Box3d {

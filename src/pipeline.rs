@@ -364,6 +364,7 @@ fn region(r: &PlannedRegion) -> Region {
         box_2d: r.crop_box(),
         scale: r.scale,
         input: [r.tensor.width as u32, r.tensor.height as u32],
+        look: r.look,
     }
 }
 

@@ -7,7 +7,7 @@
 //! pixels, until at most `max_regions` remain (and while a merge saves pixels); then regions are
 //! snapped to the stride grid, and 2x is dropped where the total would exceed the pixel budget.
 
-use crate::api::Box2;
+use crate::api::{Box2, Look};
 use crate::detect::preprocess::Crop;
 use crate::detect::TensorShape;
 use crate::segment::Priority;
@@ -71,6 +71,7 @@ pub struct PlannedRegion {
     pub scale: f32,
     /// The detector input: the resized crop pasted top-left, padded up to the stride.
     pub tensor: TensorShape,
+    pub look: Look,
 }
 
 impl PlannedRegion {
@@ -107,12 +108,16 @@ impl PlannedRegion {
                 width: up((x1 - x0) as f32 * scale),
                 height: up((y1 - y0) as f32 * scale),
             },
+            look: Look::Rois,
         }
     }
 
     /// The whole image at scale 1 (the `full-native` baseline).
     pub fn whole(width: u32, height: u32, stride: u32) -> PlannedRegion {
-        PlannedRegion::new(0, 0, width, height, 1.0, stride)
+        PlannedRegion {
+            look: Look::Whole,
+            ..PlannedRegion::new(0, 0, width, height, 1.0, stride)
+        }
     }
 
     /// The whole image letterboxed into `side x side` (the `full` baseline).
@@ -125,6 +130,7 @@ impl PlannedRegion {
             y1: height,
             scale,
             tensor,
+            look: Look::Letterbox,
         }
     }
 
@@ -145,14 +151,17 @@ impl PlannedRegion {
 
     /// The same crop at `factor` times its scale.
     pub fn rescaled(&self, factor: f32, stride: u32) -> PlannedRegion {
-        PlannedRegion::new(
-            self.x0,
-            self.y0,
-            self.x1,
-            self.y1,
-            self.scale * factor,
-            stride,
-        )
+        PlannedRegion {
+            look: self.look,
+            ..PlannedRegion::new(
+                self.x0,
+                self.y0,
+                self.x1,
+                self.y1,
+                self.scale * factor,
+                stride,
+            )
+        }
     }
 
     /// What the preprocessor cuts out of the image for this region.
@@ -413,7 +422,10 @@ fn coarse(
     }
     let regions = merge(&large, max_regions, p)
         .iter()
-        .map(|it| p.snap(it, width, height))
+        .map(|it| PlannedRegion {
+            look: Look::Coarse,
+            ..p.snap(it, width, height)
+        })
         .collect();
     fit(regions, budget as u64, p.stride)
 }
@@ -588,6 +600,9 @@ mod tests {
         assert_eq!(van.len(), 1, "{on:?}");
         assert_eq!(van[0].scale, 0.5);
         assert!(!holds(&on, &inputs[2]), "{on:?}");
+        // The response tells the coarse look from the regions made for the ROIs.
+        assert_eq!(van[0].look, Look::Coarse);
+        assert!(off.iter().all(|g| g.look == Look::Rois), "{off:?}");
         // The fine regions are as they were; the coarse one costs at most its budget.
         assert!(off.iter().all(|g| on.contains(g)));
         assert!(van[0].pixels() as f32 <= 0.1 * 1242.0 * 375.0);
@@ -595,6 +610,7 @@ mod tests {
         let tight = at(0.03);
         let van: Vec<_> = tight.iter().filter(|g| g.holds(&inputs[1].ctx)).collect();
         assert!(van.len() == 1 && van[0].scale < 0.5, "{tight:?}");
+        assert_eq!(van[0].look, Look::Coarse);
         assert!(van[0].pixels() as f32 <= 0.03 * 1242.0 * 375.0);
     }
 

@@ -2,7 +2,7 @@
 
 mod common;
 
-use ryolo::api::{Box2, Class, DetectResult, Mode, Options, Source};
+use ryolo::api::{Box2, Class, DetectResult, Look, Mode, Options, Source};
 use ryolo::error::Error;
 use ryolo::frame::{KittiPaths, LabelObject, Limits};
 use ryolo::pipeline::Pipeline;
@@ -358,8 +358,11 @@ fn all_modes_share_one_path_and_ryolo_computes_less() {
             .result;
         assert_eq!(r.mode, mode);
         pixels.push(r.detector_pixels());
-        if mode != Mode::Ryolo {
-            assert_eq!(r.regions.len(), 1);
+        let looks: Vec<Look> = r.regions.iter().map(|g| g.look).collect();
+        match mode {
+            Mode::Ryolo => assert!(!looks.is_empty() && !looks.contains(&Look::Whole)),
+            Mode::Full => assert_eq!(looks, [Look::Letterbox]),
+            Mode::FullNative => assert_eq!(looks, [Look::Whole]),
         }
         if mode == Mode::FullNative {
             assert!(r.objects.iter().any(|o| o.source == Source::Fused));

@@ -1,8 +1,9 @@
 //! Pictures like the paper's figures: the camera image with the LiDAR points coloured by label,
-//! the cluster ROIs (thin, grey), the detector regions (blue) and the objects (class colour);
-//! below it a bird's-eye view of the points in view, coloured the same way, with object boxes.
+//! the cluster ROIs (thin, grey), the detector regions (blue; a coarse look thin, light blue)
+//! and the objects (class colour); below it a bird's-eye view of the points in view, coloured
+//! the same way, with object boxes.
 
-use crate::api::{Box2, Class, DetectResult};
+use crate::api::{Box2, Class, DetectResult, Look};
 use crate::frame::Frame;
 use image::{Rgb, RgbImage};
 
@@ -90,7 +91,11 @@ pub fn render(frame: &Frame, result: &DetectResult, labels: &[Class]) -> RgbImag
         rect(&mut out, r.box_2d, Rgb([160, 160, 160]), 1);
     }
     for r in &result.regions {
-        rect(&mut out, r.box_2d, Rgb([60, 120, 255]), 3);
+        let (c, thick) = match r.look {
+            Look::Coarse => (Rgb([140, 180, 255]), 1),
+            _ => (Rgb([60, 120, 255]), 3),
+        };
+        rect(&mut out, r.box_2d, c, thick);
     }
     for o in &result.objects {
         let c = color(o.class_id);

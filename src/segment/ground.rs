@@ -11,6 +11,7 @@
 
 use super::{fast_atan2, Params, ViewPoint};
 use std::f32::consts::FRAC_PI_2;
+use std::ops::Range;
 
 /// The estimated ground height over the view.
 #[derive(Debug, Clone, Default)]
@@ -72,6 +73,15 @@ impl GroundGrid {
         s as usize * self.n_bins() + self.bin_lut[k as usize] as usize
     }
 
+    /// The cells two sectors either side of sector `s`'s bin `b` (same range), within the grid.
+    fn beside(&self, s: usize, b: usize) -> impl Iterator<Item = usize> {
+        let (n_sectors, n_bins) = (self.n_sectors as i32, self.n_bins());
+        [-2i32, -1, 1, 2].into_iter().filter_map(move |ds| {
+            let t = s as i32 + ds;
+            (t >= 0 && t < n_sectors).then(|| t as usize * n_bins + b)
+        })
+    }
+
     /// Ground height (z, Velodyne frame) under the point (x, y).
     pub fn height_at(&self, x: f32, y: f32) -> f32 {
         if self.height.is_empty() || x <= 0.0 {
@@ -84,11 +94,32 @@ impl GroundGrid {
 /// Returns the ground model and, per view point, whether it is ground.
 pub fn remove_ground(view: &[ViewPoint], p: &Params) -> (GroundGrid, Vec<bool>) {
     let mut grid = GroundGrid::new(p);
-    let n_bins = grid.n_bins();
-    let n_cells = grid.n_sectors * n_bins;
-    // Lowest return per cell and its range.
-    let mut low = vec![(f32::INFINITY, 0.0f32); n_cells];
-    let cells: Vec<u32> = view
+    let (low, cells) = lowest_returns(view, &grid);
+    let face = face_heights(view, &cells, &low, p);
+    let sectors = sectors_in_view(&cells, grid.n_bins());
+    let (mut accepted, slope) = follow_the_grade(&mut grid, sectors.clone(), &low, &face, p);
+    refuse_steps(&grid, sectors.clone(), &mut accepted, p);
+    fill_from_beside(&mut grid, sectors, &accepted);
+    let ground = view
+        .iter()
+        .zip(&cells)
+        .map(|(vp, &c)| {
+            let c = c as usize;
+            let dr = if accepted[c] {
+                vp.range - low[c].1
+            } else {
+                0.0
+            };
+            vp.z <= grid.height[c] + slope[c] * dr + p.ground_thickness_m
+        })
+        .collect();
+    (grid, ground)
+}
+
+/// The lowest return of each cell, with its range, and each view point's cell.
+fn lowest_returns(view: &[ViewPoint], grid: &GroundGrid) -> (Vec<(f32, f32)>, Vec<u32>) {
+    let mut low = vec![(f32::INFINITY, 0.0f32); grid.height.len()];
+    let cells = view
         .iter()
         .map(|vp| {
             let c = grid.cell(vp.azimuth, vp.range);
@@ -98,38 +129,51 @@ pub fn remove_ground(view: &[ViewPoint], p: &Params) -> (GroundGrid, Vec<bool>) 
             c as u32
         })
         .collect();
+    (low, cells)
+}
 
-    // How far above its lowest return a cell reaches at the same range: a vertical face (wall,
-    // bumper) there means the lowest return is the face's foot, which may sit up to a ring
-    // spacing above the road.
-    let mut face = vec![0.0f32; n_cells];
-    for (vp, &c) in view.iter().zip(&cells) {
+/// How far above its lowest return a cell reaches at the same range: a vertical face (wall,
+/// bumper) there means the lowest return is the face's foot, which may sit up to a ring
+/// spacing above the road.
+fn face_heights(view: &[ViewPoint], cells: &[u32], low: &[(f32, f32)], p: &Params) -> Vec<f32> {
+    let mut face = vec![0.0f32; low.len()];
+    for (vp, &c) in view.iter().zip(cells) {
         let (z0, r0) = low[c as usize];
         if (vp.range - r0).abs() < p.ground_face_range_m {
             face[c as usize] = face[c as usize].max(vp.z - z0);
         }
     }
+    face
+}
 
-    // Only the sectors the view covers (a camera sees about half of them).
+/// Only the sectors the view covers (a camera sees about half of them).
+fn sectors_in_view(cells: &[u32], n_bins: usize) -> Range<usize> {
     let (s_lo, s_hi) = cells.iter().fold((usize::MAX, 0), |(lo, hi), &c| {
         let s = c as usize / n_bins;
         (lo.min(s), hi.max(s))
     });
-    let sectors = if s_lo <= s_hi { s_lo..s_hi + 1 } else { 0..0 };
-    // The sectors either side of a cell, at the same range, within the grid.
-    let beside = |s: usize, b: usize| {
-        [-2i32, -1, 1, 2].into_iter().filter_map(move |ds| {
-            let t = s as i32 + ds;
-            (t >= 0 && t < grid.n_sectors as i32).then(|| t as usize * n_bins + b)
-        })
-    };
+    if s_lo <= s_hi {
+        s_lo..s_hi + 1
+    } else {
+        0..0
+    }
+}
 
+/// Follows the ground outwards along each sector: which cells' lowest returns are ground, and
+/// the observed grade at each cell (from the accepted ground before it), so that points far
+/// into a cell on a slope are compared with the ground under them, not at the cell's start.
+fn follow_the_grade(
+    grid: &mut GroundGrid,
+    sectors: Range<usize>,
+    low: &[(f32, f32)],
+    face: &[f32],
+    p: &Params,
+) -> (Vec<bool>, Vec<f32>) {
+    let n_bins = grid.n_bins();
     let grade = p.max_ground_slope_deg.to_radians().tan();
-    let mut accepted = vec![false; n_cells];
-    // Observed grade at each cell (from the accepted ground before it), so that points far
-    // into a cell on a slope are compared with the ground under them, not at the cell's start.
-    let mut slope = vec![0.0f32; n_cells];
-    for s in sectors.clone() {
+    let mut accepted = vec![false; low.len()];
+    let mut slope = vec![0.0f32; low.len()];
+    for s in sectors {
         let (mut g, mut r) = (-p.sensor_height_m, 0.0f32);
         let mut last_slope = 0.0f32;
         for b in 0..n_bins {
@@ -154,11 +198,15 @@ pub fn remove_ground(view: &[ViewPoint], p: &Params) -> (GroundGrid, Vec<bool>) 
             slope[c] = last_slope;
         }
     }
-    // A cell far above its neighbours at the same range is no ground: the foot of a wall seen
-    // over an occluder's shadow, or a bumper, where the sectors beside it see the road.
-    let first = grid.height.clone();
-    let was_accepted = accepted.clone();
-    for s in sectors.clone() {
+    (accepted, slope)
+}
+
+/// A cell far above its neighbours at the same range is no ground: the foot of a wall seen
+/// over an occluder's shadow, or a bumper, where the sectors beside it see the road.
+fn refuse_steps(grid: &GroundGrid, sectors: Range<usize>, accepted: &mut [bool], p: &Params) {
+    let n_bins = grid.n_bins();
+    let was_accepted = accepted.to_vec();
+    for s in sectors {
         for b in 0..n_bins {
             let c = s * n_bins + b;
             if !was_accepted[c] {
@@ -167,17 +215,22 @@ pub fn remove_ground(view: &[ViewPoint], p: &Params) -> (GroundGrid, Vec<bool>) 
             // The lowest accepted neighbour: a shadow may span several sectors, the road
             // beside it not.
             let (mut n, mut low) = (0, f32::INFINITY);
-            for cc in beside(s, b).filter(|&cc| was_accepted[cc]) {
+            for cc in grid.beside(s, b).filter(|&cc| was_accepted[cc]) {
                 n += 1;
-                low = low.min(first[cc]);
+                low = low.min(grid.height[cc]);
             }
-            if n >= 2 && first[c] - low > p.ground_step_m {
+            if n >= 2 && grid.height[c] - low > p.ground_step_m {
                 accepted[c] = false;
             }
         }
     }
-    // Cells without accepted ground of their own take the mean of accepted neighbours at the
-    // same range (two sectors either side): beside a car the road is usually visible.
+}
+
+/// Cells without accepted ground of their own take the mean of accepted neighbours at the
+/// same range (two sectors either side): beside a car the road is usually visible. Only
+/// cells not accepted change, and only accepted ones are read.
+fn fill_from_beside(grid: &mut GroundGrid, sectors: Range<usize>, accepted: &[bool]) {
+    let n_bins = grid.n_bins();
     for s in sectors {
         for b in 0..n_bins {
             let c = s * n_bins + b;
@@ -185,8 +238,8 @@ pub fn remove_ground(view: &[ViewPoint], p: &Params) -> (GroundGrid, Vec<bool>) 
                 continue;
             }
             let (mut sum, mut n) = (0.0f32, 0);
-            for cc in beside(s, b).filter(|&cc| accepted[cc]) {
-                sum += first[cc];
+            for cc in grid.beside(s, b).filter(|&cc| accepted[cc]) {
+                sum += grid.height[cc];
                 n += 1;
             }
             if n > 0 {
@@ -194,18 +247,4 @@ pub fn remove_ground(view: &[ViewPoint], p: &Params) -> (GroundGrid, Vec<bool>) 
             }
         }
     }
-    let ground = view
-        .iter()
-        .zip(&cells)
-        .map(|(vp, &c)| {
-            let c = c as usize;
-            let dr = if accepted[c] {
-                vp.range - low[c].1
-            } else {
-                0.0
-            };
-            vp.z <= grid.height[c] + slope[c] * dr + p.ground_thickness_m
-        })
-        .collect();
-    (grid, ground)
 }

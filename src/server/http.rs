@@ -258,11 +258,12 @@ async fn json_bundle(req: Request, max_body: usize, timeout_ms: u64) -> Result<B
             body_error(&e, timeout_ms, too_large)
         })?;
     let j: JsonBody = from_json(&body, "body")?;
+    let calib = calib_text(j.calib)?;
     Ok(Bundle {
         input: FrameInput {
             points: b64("points", &j.points)?,
             image: b64("image", &j.image)?,
-            calib: join_calib(calib_text(j.calib)?, j.calib_velo),
+            calib: join_calib(calib, j.calib_velo),
         },
         opts: j.options.unwrap_or_default(),
     })

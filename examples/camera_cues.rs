@@ -31,7 +31,7 @@ fn main() {
                 continue;
             };
             let b = o.box_2d;
-            if fp.gates(&b, &seg.clusters) {
+            if fp.gates(&b, &seg.clusters) || fp.gates_by_points(&b, seg) {
                 continue;
             }
             let z_h = f * typical / b.height();

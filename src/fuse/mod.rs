@@ -39,6 +39,11 @@ crate::params! {
         pub gate_ios: f32 = 0.5,
         /// A cluster is a candidate for a detection when this share of its box is inside it.
         pub cover: f32 = 0.5,
+        /// A detection no cluster's box matches (gate, cover) takes, and passes the gate on,
+        /// a cluster with this share of its points inside its box, when no better-ranked
+        /// object took a point there (0: off). A far car merged with a neighbour into one
+        /// cluster is a strip of a few rings that only partly overlaps its box.
+        pub gate_point_share: f32 = 0.3,
         /// A view point belongs to a detection when it projects within this many pixels of
         /// the box.
         pub box_tolerance_px: f32 = 1.0,
@@ -185,6 +190,15 @@ impl FuseParams {
         clusters
             .iter()
             .any(|c| b.iou(&c.image_box) >= self.gate_iou || b.ios(&c.image_box) >= self.gate_ios)
+    }
+
+    /// ... or, failing that, the box holds `gate_point_share` of some cluster's points.
+    pub fn gates_by_points(&self, b: &Box2, seg: &Segmentation) -> bool {
+        self.gate_point_share > 0.0
+            && seg
+                .clusters
+                .iter()
+                .any(|c| points_inside(c, b, seg, self) >= self.gate_point_share)
     }
 
     /// Typical (length, width) of a class, for box completion; `None` where sizes vary too
@@ -413,7 +427,8 @@ fn candidates(input: &FuseInput, p: &FuseParams) -> Vec<Candidate> {
     join_bicycles_and_riders(&mut dets, p);
     if input.gate {
         dets.retain_mut(|d| {
-            let gated = p.gates(&d.bbox, &input.seg.clusters);
+            let gated =
+                p.gates(&d.bbox, &input.seg.clusters) || p.gates_by_points(&d.bbox, input.seg);
             d.far = !gated && p.far_camera && far::seen_by_camera_alone(d, input, p);
             gated || d.far
         });
@@ -441,6 +456,13 @@ fn claim(d: &Candidate, seg: &Segmentation, claims: &Claims, p: &FuseParams) -> 
             cands.push((i, true));
         } else if d.bbox.covered_by(b) >= p.cover {
             cands.push((i, false));
+        }
+    }
+    if cands.is_empty() && p.gate_point_share > 0.0 && !holds_claimed_points(d, seg, claims, p) {
+        for (i, c) in clusters.iter().enumerate() {
+            if !claims.whole[i] && points_inside(c, &d.bbox, seg, p) >= p.gate_point_share {
+                cands.push((i, false));
+            }
         }
     }
     let used = &claims.used;
@@ -484,6 +506,35 @@ fn claim(d: &Candidate, seg: &Segmentation, claims: &Claims, p: &FuseParams) -> 
     }
     out.members.sort_unstable();
     out
+}
+
+/// Does the detection's box hold a point a better-ranked object took (it is a duplicate or
+/// a part of that object)?
+fn holds_claimed_points(
+    d: &Candidate,
+    seg: &Segmentation,
+    claims: &Claims,
+    p: &FuseParams,
+) -> bool {
+    seg.view.iter().enumerate().any(|(k, vp)| {
+        claims.used[k] && !vp.ground && d.bbox.contains(vp.u, vp.v, p.box_tolerance_px)
+    })
+}
+
+/// The share of cluster `c`'s points that project into `b`.
+fn points_inside(c: &Cluster, b: &Box2, seg: &Segmentation, p: &FuseParams) -> f32 {
+    if c.image_box.intersection(b) <= 0.0 || c.view_points.is_empty() {
+        return 0.0;
+    }
+    let inside = c
+        .view_points
+        .iter()
+        .filter(|&&vi| {
+            let vp = seg.at(vi);
+            b.contains(vp.u, vp.v, p.box_tolerance_px)
+        })
+        .count();
+    inside as f32 / c.view_points.len() as f32
 }
 
 /// The class the LiDAR agrees with: a person long on the ground is a cyclist, unless another
@@ -1179,6 +1230,62 @@ mod tests {
         let objects = fuse_scene(b, false, 0.3, |_| one(CocoClass::PERSON, face_box(b), 0.2));
         assert_eq!(objects.len(), 1, "{objects:?}");
         assert_eq!(objects[0].class_id, Class::Obstacle);
+    }
+
+    #[test]
+    fn a_car_box_over_part_of_a_low_strip_takes_its_share_of_the_points() {
+        // A strip 6 m wide and 0.8 m tall at 20 m (what a far car merged with its neighbour
+        // returns: a few rings), and a car box over its left 2.25 m, three strip heights tall:
+        // IoU 0.21 and intersection over the smaller box 0.38 refuse it by boxes, but 3/8 of
+        // the strip's points lie inside it, over `gate_point_share` 0.3.
+        let b = SceneBox {
+            cx: 20.0,
+            cy: 0.0,
+            l: 0.5,
+            w: 6.0,
+            h: 0.8,
+            bottom: -1.73,
+        };
+        let strip = face_box(b);
+        let car = Box2::new(
+            strip.x1,
+            strip.y2 - 3.0 * strip.height(),
+            strip.x1 + 3.0 / 8.0 * strip.width(),
+            strip.y2,
+        );
+        assert!(car.iou(&strip) < 0.25 && car.ios(&strip) < 0.4);
+        let run = |share: f32, dets: Vec<RawDetection>| {
+            let p = FuseParams {
+                verify: true,
+                gate_point_share: share,
+                ..FuseParams::default()
+            };
+            fuse_scene_with(b, &[], true, 0.3, &p, |_| dets.clone())
+        };
+        let cars = |objects: &[Object]| -> Vec<Object> {
+            objects
+                .iter()
+                .filter(|o| o.class_id == Class::Car)
+                .cloned()
+                .collect()
+        };
+        let objects = run(0.3, one(CocoClass::CAR, car, 0.6));
+        let found = cars(&objects);
+        assert_eq!(found.len(), 1, "{objects:?}");
+        assert_eq!(found[0].source, Source::Fused);
+        // Only the points inside its box: the rest of the strip stays an obstacle.
+        let total: u32 = objects.iter().map(|o| o.num_points).sum();
+        let share = found[0].num_points as f32 / total as f32;
+        assert!((0.3..0.45).contains(&share), "{share} of {total}");
+        // Off, the gate refuses it.
+        assert!(cars(&run(0.0, one(CocoClass::CAR, car, 0.6))).is_empty());
+        // Under a better-ranked car box that took the whole strip, it is a duplicate: no
+        // points of its own, contradicted below the threshold.
+        let mut both = one(CocoClass::CAR, strip, 0.9);
+        both.extend(one(CocoClass::CAR, car, 0.6));
+        let found = cars(&run(0.3, both));
+        assert_eq!(found.len(), 1, "{found:?}");
+        assert_eq!(found[0].camera_score, Some(0.9));
     }
 
     #[test]

@@ -23,7 +23,7 @@ use crate::api::{Box2, Box3d, Class, ImageSize, Object, Source};
 use crate::class::CocoClass;
 use crate::detect::RawDetection;
 use crate::frame::Calib;
-use crate::segment::{Cluster, Segmentation, ViewIdx};
+use crate::segment::{Cluster, Segmentation, ViewIdx, ViewPoint};
 
 pub mod far;
 mod hidden;
@@ -194,11 +194,39 @@ impl FuseParams {
 
     /// ... or, failing that, the box holds `gate_point_share` of some cluster's points.
     pub fn gates_by_points(&self, b: &Box2, seg: &Segmentation) -> bool {
-        self.gate_point_share > 0.0
-            && seg
-                .clusters
-                .iter()
-                .any(|c| points_inside(c, b, seg, self) >= self.gate_point_share)
+        self.point_share_matches(b, seg).next().is_some()
+    }
+
+    /// The clusters with `gate_point_share` of their points inside `b` (none when it is 0).
+    fn point_share_matches<'a>(
+        &'a self,
+        b: &'a Box2,
+        seg: &'a Segmentation,
+    ) -> impl Iterator<Item = usize> + 'a {
+        let on = self.gate_point_share > 0.0;
+        seg.clusters
+            .iter()
+            .enumerate()
+            .filter(move |(_, c)| on && self.share_inside(c, b, seg) >= self.gate_point_share)
+            .map(|(i, _)| i)
+    }
+
+    /// Does view point `vp` project into `b` (within `box_tolerance_px`)?
+    fn in_box(&self, vp: &ViewPoint, b: &Box2) -> bool {
+        b.contains(vp.u, vp.v, self.box_tolerance_px)
+    }
+
+    /// The share of cluster `c`'s points that project into `b`.
+    fn share_inside(&self, c: &Cluster, b: &Box2, seg: &Segmentation) -> f32 {
+        if c.image_box.intersection(b) <= 0.0 || c.view_points.is_empty() {
+            return 0.0;
+        }
+        let inside = c
+            .view_points
+            .iter()
+            .filter(|&&vi| self.in_box(seg.at(vi), b))
+            .count();
+        inside as f32 / c.view_points.len() as f32
     }
 
     /// Typical (length, width) of a class, for box completion; `None` where sizes vary too
@@ -459,18 +487,12 @@ fn claim(d: &Candidate, seg: &Segmentation, claims: &Claims, p: &FuseParams) -> 
         }
     }
     if cands.is_empty() && p.gate_point_share > 0.0 && !holds_claimed_points(d, seg, claims, p) {
-        for (i, c) in clusters.iter().enumerate() {
-            if !claims.whole[i] && points_inside(c, &d.bbox, seg, p) >= p.gate_point_share {
-                cands.push((i, false));
-            }
-        }
+        let matches = p.point_share_matches(&d.bbox, seg);
+        cands.extend(matches.filter(|&i| !claims.whole[i]).map(|i| (i, false)));
     }
     let used = &claims.used;
     let free = |vi: &&ViewIdx| !used[vi.get()];
-    let inside = |vi: &&ViewIdx| {
-        let vp = seg.at(**vi);
-        d.bbox.contains(vp.u, vp.v, p.box_tolerance_px)
-    };
+    let inside = |vi: &&ViewIdx| p.in_box(seg.at(**vi), &d.bbox);
     let free_inside = |i: usize| clusters[i].view_points.iter().filter(free).filter(inside);
     let mut out = Claim {
         members: Vec::new(),
@@ -509,32 +531,17 @@ fn claim(d: &Candidate, seg: &Segmentation, claims: &Claims, p: &FuseParams) -> 
 }
 
 /// Does the detection's box hold a point a better-ranked object took (it is a duplicate or
-/// a part of that object)?
+/// a part of that object)? Objects take only clusters' points, so only those are looked at.
 fn holds_claimed_points(
     d: &Candidate,
     seg: &Segmentation,
     claims: &Claims,
     p: &FuseParams,
 ) -> bool {
-    seg.view.iter().enumerate().any(|(k, vp)| {
-        claims.used[k] && !vp.ground && d.bbox.contains(vp.u, vp.v, p.box_tolerance_px)
+    seg.clusters.iter().flat_map(|c| &c.view_points).any(|&vi| {
+        let vp = seg.at(vi);
+        claims.used[vi.get()] && !vp.ground && p.in_box(vp, &d.bbox)
     })
-}
-
-/// The share of cluster `c`'s points that project into `b`.
-fn points_inside(c: &Cluster, b: &Box2, seg: &Segmentation, p: &FuseParams) -> f32 {
-    if c.image_box.intersection(b) <= 0.0 || c.view_points.is_empty() {
-        return 0.0;
-    }
-    let inside = c
-        .view_points
-        .iter()
-        .filter(|&&vi| {
-            let vp = seg.at(vi);
-            b.contains(vp.u, vp.v, p.box_tolerance_px)
-        })
-        .count();
-    inside as f32 / c.view_points.len() as f32
 }
 
 /// The class the LiDAR agrees with: a person long on the ground is a cyclist, unless another

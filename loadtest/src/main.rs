@@ -190,7 +190,6 @@ struct Tally {
     hist: Option<Histogram<u64>>,
     status: BTreeMap<String, u64>,
     stages: BTreeMap<String, Vec<f64>>,
-    sent: u64,
     over_time: Vec<(f64, f64)>,
     last_error: Option<String>,
 }
@@ -309,90 +308,83 @@ fn record(t: &Mutex<Tally>, scheduled: Instant, start: Instant, o: Outcome) {
     }
 }
 
-async fn run_once(
-    args: &Args,
+/// What one run shares between its request tasks.
+#[derive(Clone)]
+struct Run {
     frames: Arc<Vec<Frame>>,
     client: Client,
-    rate: Option<f64>,
-) -> Report {
-    let tally = Arc::new(Mutex::new(Tally {
-        hist: Some(Histogram::new_with_bounds(1, 3_600_000_000, 3).unwrap()),
-        ..Default::default()
-    }));
-    let start = Instant::now();
-    let end = start + Duration::from_secs_f64(args.duration);
-    let sampling_stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let sampler = args.metrics_url.clone().map(|url| {
-        tokio::spawn(sample_memory(
-            url,
-            Duration::from_secs_f64(args.sample_every.max(0.1)),
-            sampling_stop.clone(),
-        ))
-    });
-    let max = args.max_requests.unwrap_or(u64::MAX);
+    args: Args,
+    tally: Arc<Mutex<Tally>>,
+    start: Instant,
+    end: Instant,
+    max: u64,
+}
+
+impl Run {
+    async fn send_and_record(&self, k: usize, scheduled: Instant) {
+        let o = send(
+            &self.client,
+            &self.frames[k % self.frames.len()],
+            &self.args,
+        )
+        .await;
+        record(&self.tally, scheduled, self.start, o);
+    }
+}
+
+/// Open loop: a request starts every 1/rate seconds whatever the earlier ones did; returns how
+/// many were sent, once all have ended.
+async fn open_loop(run: &Run, rate: f64) -> u64 {
+    let period = Duration::from_secs_f64(1.0 / rate.max(1e-3));
     let mut handles = Vec::new();
-    if let Some(rate) = rate {
-        let period = Duration::from_secs_f64(1.0 / rate.max(1e-3));
-        let mut i: u64 = 0;
-        loop {
-            let scheduled = start + period.mul_f64(i as f64);
-            if scheduled >= end || i >= max {
-                break;
-            }
-            tokio::time::sleep_until(scheduled.into()).await;
-            let (frames, client, tally, args2) =
-                (frames.clone(), client.clone(), tally.clone(), args.clone());
-            let k = i as usize % frames.len();
-            handles.push(tokio::spawn(async move {
-                let o = send(&client, &frames[k], &args2).await;
-                record(&tally, scheduled, start, o);
-            }));
-            i += 1;
+    let mut i: u64 = 0;
+    loop {
+        let scheduled = run.start + period.mul_f64(i as f64);
+        if scheduled >= run.end || i >= run.max {
+            break;
         }
-        tally.lock().unwrap().sent = i;
-    } else {
-        let n = args.concurrency.unwrap_or(1).max(1);
-        let sent = Arc::new(std::sync::atomic::AtomicU64::new(0));
-        for w in 0..n {
-            let (frames, client, tally, args2, sent) = (
-                frames.clone(),
-                client.clone(),
-                tally.clone(),
-                args.clone(),
-                sent.clone(),
-            );
-            handles.push(tokio::spawn(async move {
-                let mut k = w;
-                while Instant::now() < end {
-                    if sent.fetch_add(1, std::sync::atomic::Ordering::SeqCst) >= max {
-                        sent.fetch_sub(1, std::sync::atomic::Ordering::SeqCst);
-                        break;
-                    }
-                    let scheduled = Instant::now();
-                    let o = send(&client, &frames[k % frames.len()], &args2).await;
-                    record(&tally, scheduled, start, o);
-                    k += n;
-                }
-            }));
-        }
-        for h in handles.drain(..) {
-            h.await.ok();
-        }
-        tally.lock().unwrap().sent = sent.load(std::sync::atomic::Ordering::SeqCst);
+        tokio::time::sleep_until(scheduled.into()).await;
+        let run = run.clone();
+        handles.push(tokio::spawn(async move {
+            run.send_and_record(i as usize, scheduled).await
+        }));
+        i += 1;
     }
     for h in handles {
         h.await.ok();
     }
-    let elapsed = start.elapsed().as_secs_f64();
-    sampling_stop.store(true, std::sync::atomic::Ordering::SeqCst);
-    let memory = match sampler {
-        Some(h) => Some(memory_report(h.await.unwrap_or_default(), elapsed)),
-        None => None,
-    };
-    let t = tally.lock().unwrap();
-    let h = t.hist.as_ref().unwrap();
-    let completed: u64 = t.status.values().sum();
-    let ok = t.status.get("200").copied().unwrap_or(0);
+    i
+}
+
+/// Closed loop: `clients` tasks, each sending its next request when its last returned; returns
+/// how many were sent, once all have ended.
+async fn closed_loop(run: &Run, clients: usize) -> u64 {
+    use std::sync::atomic::{AtomicU64, Ordering::SeqCst};
+    let sent = Arc::new(AtomicU64::new(0));
+    let handles: Vec<_> = (0..clients)
+        .map(|w| {
+            let (run, sent) = (run.clone(), sent.clone());
+            tokio::spawn(async move {
+                let mut k = w;
+                while Instant::now() < run.end {
+                    if sent.fetch_add(1, SeqCst) >= run.max {
+                        sent.fetch_sub(1, SeqCst);
+                        break;
+                    }
+                    run.send_and_record(k, Instant::now()).await;
+                    k += clients;
+                }
+            })
+        })
+        .collect();
+    for h in handles {
+        h.await.ok();
+    }
+    sent.load(SeqCst)
+}
+
+/// Latency quantiles of the successful requests, ms (empty when there were none).
+fn latency_summary(h: &Histogram<u64>, ok: u64) -> BTreeMap<String, f64> {
     let mut latency = BTreeMap::new();
     if ok > 0 {
         for (name, q) in [("p50", 0.5), ("p90", 0.9), ("p99", 0.99), ("p99.9", 0.999)] {
@@ -401,20 +393,29 @@ async fn run_once(
         latency.insert("max".into(), h.max() as f64 / 1e3);
         latency.insert("mean".into(), h.mean() / 1e3);
     }
-    let server_stages_ms = t
-        .stages
+    latency
+}
+
+/// The server's median time per stage over the successful requests.
+fn median_stages(stages: &BTreeMap<String, Vec<f64>>) -> BTreeMap<String, f64> {
+    stages
         .iter()
         .map(|(k, v)| {
             let mut v = v.clone();
             v.sort_by(|a, b| a.total_cmp(b));
             (k.clone(), v[v.len() / 2])
         })
-        .collect();
-    let error_rate = if completed > 0 {
-        1.0 - ok as f64 / completed as f64
-    } else {
-        0.0
-    };
+        .collect()
+}
+
+/// Each budget the run broke, in words (empty: within all of them).
+fn budget_failures(
+    args: &Args,
+    latency: &BTreeMap<String, f64>,
+    error_rate: f64,
+    ok: u64,
+    memory: Option<&Memory>,
+) -> Vec<String> {
     let mut failures = Vec::new();
     if let (Some(b), Some(p99)) = (args.p99_ms, latency.get("p99")) {
         if *p99 > b {
@@ -429,7 +430,7 @@ async fn run_once(
     if ok == 0 {
         failures.push("no successful request".into());
     }
-    if let (Some(b), Some(m)) = (args.max_rss_growth_mb, &memory) {
+    if let (Some(b), Some(m)) = (args.max_rss_growth_mb, memory) {
         if m.samples.len() < 2 {
             failures.push("no memory samples from --metrics-url".into());
         } else if m.growth_mb > b {
@@ -439,6 +440,56 @@ async fn run_once(
             ));
         }
     }
+    failures
+}
+
+async fn run_once(
+    args: &Args,
+    frames: Arc<Vec<Frame>>,
+    client: Client,
+    rate: Option<f64>,
+) -> Report {
+    let start = Instant::now();
+    let run = Run {
+        frames,
+        client,
+        args: args.clone(),
+        tally: Arc::new(Mutex::new(Tally {
+            hist: Some(Histogram::new_with_bounds(1, 3_600_000_000, 3).unwrap()),
+            ..Default::default()
+        })),
+        start,
+        end: start + Duration::from_secs_f64(args.duration),
+        max: args.max_requests.unwrap_or(u64::MAX),
+    };
+    let sampling_stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let sampler = args.metrics_url.clone().map(|url| {
+        tokio::spawn(sample_memory(
+            url,
+            Duration::from_secs_f64(args.sample_every.max(0.1)),
+            sampling_stop.clone(),
+        ))
+    });
+    let sent = match rate {
+        Some(rate) => open_loop(&run, rate).await,
+        None => closed_loop(&run, args.concurrency.unwrap_or(1).max(1)).await,
+    };
+    let elapsed = start.elapsed().as_secs_f64();
+    sampling_stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    let memory = match sampler {
+        Some(h) => Some(memory_report(h.await.unwrap_or_default(), elapsed)),
+        None => None,
+    };
+    let t = run.tally.lock().unwrap();
+    let completed: u64 = t.status.values().sum();
+    let ok = t.status.get("200").copied().unwrap_or(0);
+    let latency = latency_summary(t.hist.as_ref().unwrap(), ok);
+    let error_rate = if completed > 0 {
+        1.0 - ok as f64 / completed as f64
+    } else {
+        0.0
+    };
+    let failures = budget_failures(args, &latency, error_rate, ok, memory.as_ref());
     Report {
         protocol: format!("{:?}", args.protocol).to_lowercase(),
         mode: args.mode.clone(),
@@ -449,13 +500,13 @@ async fn run_once(
             None
         },
         duration_s: elapsed,
-        sent: t.sent,
+        sent,
         completed,
         throughput_rps: ok as f64 / elapsed,
         status: t.status.clone(),
         error_rate,
         latency_ms: latency,
-        server_stages_ms,
+        server_stages_ms: median_stages(&t.stages),
         budget_ok: failures.is_empty(),
         budget_failures: failures,
         last_error: t.last_error.clone(),

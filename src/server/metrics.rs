@@ -39,118 +39,109 @@ pub fn resident_bytes() -> Option<i64> {
     Some(kb * 1024)
 }
 
+/// Each metric is made and registered in one place, so none can be declared and left out of
+/// the registry.
+fn register<C: prometheus::core::Collector + Clone + 'static>(registry: &Registry, c: C) -> C {
+    registry.register(Box::new(c.clone())).unwrap();
+    c
+}
+
+fn counters(registry: &Registry, name: &str, help: &str, labels: &[&str]) -> IntCounterVec {
+    register(
+        registry,
+        IntCounterVec::new(Opts::new(name, help), labels).unwrap(),
+    )
+}
+
+fn gauge(registry: &Registry, name: &str, help: &str) -> IntGauge {
+    register(registry, IntGauge::new(name, help).unwrap())
+}
+
+fn gauges(registry: &Registry, name: &str, help: &str, labels: &[&str]) -> IntGaugeVec {
+    register(
+        registry,
+        IntGaugeVec::new(Opts::new(name, help), labels).unwrap(),
+    )
+}
+
+fn histograms(registry: &Registry, name: &str, help: &str, labels: &[&str]) -> HistogramVec {
+    let buckets = exponential_buckets(0.002, 1.6, 20).unwrap();
+    let opts = HistogramOpts::new(name, help).buckets(buckets);
+    register(registry, HistogramVec::new(opts, labels).unwrap())
+}
+
 impl Metrics {
     pub fn new() -> Metrics {
-        let registry = Registry::new();
-        let requests = IntCounterVec::new(
-            Opts::new(
+        let r = Registry::new();
+        let m = Metrics {
+            requests: counters(
+                &r,
                 "ryolo_requests_total",
                 "Requests by front end, route, method and status",
+                &["protocol", "route", "method", "status"],
             ),
-            &["protocol", "route", "method", "status"],
-        )
-        .unwrap();
-        let buckets = exponential_buckets(0.002, 1.6, 20).unwrap();
-        let latency = HistogramVec::new(
-            HistogramOpts::new(
+            latency: histograms(
+                &r,
                 "ryolo_request_duration_seconds",
                 "End-to-end request latency",
-            )
-            .buckets(buckets.clone()),
-            &["protocol", "route"],
-        )
-        .unwrap();
-        let stage = HistogramVec::new(
-            HistogramOpts::new(
+                &["protocol", "route"],
+            ),
+            stage: histograms(
+                &r,
                 "ryolo_stage_duration_seconds",
                 "Time per pipeline stage (and queue wait)",
-            )
-            .buckets(buckets),
-            &["stage"],
-        )
-        .unwrap();
-        let queue_depth = IntGauge::new("ryolo_queue_depth", "Jobs waiting for a worker").unwrap();
-        let in_flight = IntGauge::new("ryolo_jobs_in_flight", "Jobs running on a worker").unwrap();
-        let rejections = IntCounterVec::new(
-            Opts::new(
+                &["stage"],
+            ),
+            queue_depth: gauge(&r, "ryolo_queue_depth", "Jobs waiting for a worker"),
+            in_flight: gauge(&r, "ryolo_jobs_in_flight", "Jobs running on a worker"),
+            rejections: counters(
+                &r,
                 "ryolo_rejections_total",
                 "Requests refused or failed, by reason",
+                &["reason"],
             ),
-            &["reason"],
-        )
-        .unwrap();
-        let workers = IntGauge::new("ryolo_workers", "Pipeline workers alive").unwrap();
-        let model_load = Gauge::new(
-            "ryolo_model_load_seconds",
-            "Time to load and warm up the model (all workers)",
-        )
-        .unwrap();
-        let frames = IntCounterVec::new(
-            Opts::new("ryolo_frames_total", "Frames processed, by mode"),
-            &["mode"],
-        )
-        .unwrap();
-        let build = IntGaugeVec::new(
-            Opts::new("ryolo_build_info", "Build information"),
-            &["version"],
-        )
-        .unwrap();
-        let resident = IntGauge::new(
-            "process_resident_memory_bytes",
-            "Resident memory size in bytes",
-        )
-        .unwrap();
-        let connections = IntGaugeVec::new(
-            Opts::new("ryolo_connections", "Open connections, by listener"),
-            &["front"],
-        )
-        .unwrap();
-        let connections_refused = IntCounterVec::new(
-            Opts::new(
+            workers: gauge(&r, "ryolo_workers", "Pipeline workers alive"),
+            model_load: register(
+                &r,
+                Gauge::new(
+                    "ryolo_model_load_seconds",
+                    "Time to load and warm up the model (all workers)",
+                )
+                .unwrap(),
+            ),
+            frames: counters(
+                &r,
+                "ryolo_frames_total",
+                "Frames processed, by mode",
+                &["mode"],
+            ),
+            build: gauges(&r, "ryolo_build_info", "Build information", &["version"]),
+            resident: gauge(
+                &r,
+                "process_resident_memory_bytes",
+                "Resident memory size in bytes",
+            ),
+            connections: gauges(
+                &r,
+                "ryolo_connections",
+                "Open connections, by listener",
+                &["front"],
+            ),
+            connections_refused: counters(
+                &r,
                 "ryolo_connections_refused_total",
                 "Connections closed at once because max_connections were open",
+                &["front"],
             ),
-            &["front"],
-        )
-        .unwrap();
+            registry: r,
+        };
+        // Series that exist from the start, so dashboards and rate() see zeros, not gaps.
         for front in ["http", "grpc"] {
-            connections.with_label_values(&[front]).set(0);
-            connections_refused.with_label_values(&[front]).inc_by(0);
+            m.connections.with_label_values(&[front]).set(0);
+            m.connections_refused.with_label_values(&[front]).inc_by(0);
         }
-        for c in [
-            Box::new(requests.clone()) as Box<dyn prometheus::core::Collector>,
-            Box::new(latency.clone()),
-            Box::new(stage.clone()),
-            Box::new(queue_depth.clone()),
-            Box::new(in_flight.clone()),
-            Box::new(rejections.clone()),
-            Box::new(workers.clone()),
-            Box::new(model_load.clone()),
-            Box::new(frames.clone()),
-            Box::new(build.clone()),
-            Box::new(resident.clone()),
-            Box::new(connections.clone()),
-            Box::new(connections_refused.clone()),
-        ] {
-            registry.register(c).unwrap();
-        }
-        build.with_label_values(&[crate::api::VERSION]).set(1);
-        Metrics {
-            registry,
-            requests,
-            latency,
-            stage,
-            queue_depth,
-            in_flight,
-            rejections,
-            workers,
-            model_load,
-            frames,
-            build,
-            resident,
-            connections,
-            connections_refused,
-        }
+        m.build.with_label_values(&[crate::api::VERSION]).set(1);
+        m
     }
 
     pub fn render(&self) -> String {

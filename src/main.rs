@@ -191,6 +191,40 @@ fn label_shard(a: &LabelArgs) -> anyhow::Result<ryolo::label::Shard> {
         .map_err(|e: String| anyhow::anyhow!("JOB_COMPLETION_INDEX: {e}"))
 }
 
+/// What `label` settles before any frame runs; an error here is a usage or setup error.
+struct LabelSetup {
+    jobs: Vec<ryolo::label::Job>,
+    shard: ryolo::label::Shard,
+    out: ryolo::label::OutDir,
+    config: Config,
+    run: ryolo::label::RunOptions,
+}
+
+fn label_setup(a: &LabelArgs) -> anyhow::Result<LabelSetup> {
+    let shard = label_shard(a)?;
+    let jobs = shard.select(label_jobs(a)?);
+    let out = ryolo::label::OutDir::create(&a.out)?;
+    let config = a.model.config()?;
+    let options = Options {
+        mode: a.mode,
+        score_threshold: a.score_threshold,
+        ..Options::default()
+    };
+    options.validate()?;
+    let run = ryolo::label::RunOptions {
+        options,
+        limits: config.limits,
+        render_every: a.render_every,
+    };
+    Ok(LabelSetup {
+        jobs,
+        shard,
+        out,
+        config,
+        run,
+    })
+}
+
 fn label(a: LabelArgs) -> anyhow::Result<ExitCode> {
     use ryolo::label as lb;
     let setup = |e: anyhow::Error| -> anyhow::Result<ExitCode> {
@@ -203,87 +237,83 @@ fn label(a: LabelArgs) -> anyhow::Result<ExitCode> {
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .init();
-    let (jobs, shard, out) = match (|| {
-        let shard = label_shard(&a)?;
-        let jobs = shard.select(label_jobs(&a)?);
-        let out = lb::OutDir::create(&a.out)?;
-        anyhow::Ok((jobs, shard, out))
-    })() {
-        Ok(v) => v,
+    let s = match label_setup(&a) {
+        Ok(s) => s,
         Err(e) => return setup(e),
     };
-    let config = match a.model.config() {
-        Ok(c) => c,
-        Err(e) => return setup(e),
-    };
-    let opts = Options {
-        mode: a.mode,
-        score_threshold: a.score_threshold,
-        ..Options::default()
-    };
-    if let Err(e) = opts.validate() {
-        return setup(e.into());
-    }
-    let run = lb::RunOptions {
-        options: opts,
-        limits: config.limits,
-        render_every: a.render_every,
-    };
-
-    let bar = progress_bar(jobs.len(), a.quiet || a.log_json);
+    let bar = progress_bar(s.jobs.len(), a.quiet || a.log_json);
     let report = outcome_reporter(bar.clone(), a.log_json, a.quiet);
     let t0 = std::time::Instant::now();
-    let (todo, mut outcomes) = lb::pending(jobs, &out, a.force, &report);
+    let (todo, mut outcomes) = lb::pending(s.jobs, &s.out, a.force, &report);
     let backend = if a.servers.is_empty() {
-        let workers = label_workers(&a, todo.len());
-        let mut pipelines = Vec::new();
-        if !todo.is_empty() {
-            for _ in 0..workers {
-                match Pipeline::load(&a.model.yolox(), config.clone()) {
-                    Ok(p) => pipelines.push(p),
-                    Err(e) => return setup(e.into()),
-                }
-            }
-        }
-        outcomes.extend(lb::run_local(&todo, &out, pipelines, &run, &report));
+        let pipelines = match label_pipelines(&a, &s.config, todo.len()) {
+            Ok(p) => p,
+            Err(e) => return setup(e),
+        };
+        outcomes.extend(lb::run_local(&todo, &s.out, pipelines, &s.run, &report));
         "in-process".to_string()
     } else {
-        let cfg = lb::RemoteConfig {
-            servers: a.servers.clone(),
-            depth: a.depth,
-            retries: a.retries,
-            backoff: std::time::Duration::from_millis(a.backoff_ms),
-            timeout: std::time::Duration::from_millis(a.timeout_ms),
-        };
         let rt = tokio::runtime::Runtime::new()?;
-        let out = std::sync::Arc::new(out.clone());
-        let report = std::sync::Arc::new(report);
-        outcomes.extend(rt.block_on(lb::run_remote(todo, out, cfg, run, report)));
+        let out = std::sync::Arc::new(s.out.clone());
+        let remote = lb::run_remote(
+            todo,
+            out,
+            remote_config(&a),
+            s.run,
+            std::sync::Arc::new(report),
+        );
+        outcomes.extend(rt.block_on(remote));
         a.servers.join(",")
     };
     bar.finish_and_clear();
-    let summary = lb::Summary::new(shard, backend, &outcomes, t0.elapsed());
-    let json = serde_json::to_string_pretty(&summary)?;
-    out.atomic_write(
-        &out.root.join(lb::Summary::file_name(shard)),
-        json.as_bytes(),
-    )?;
-    println!("{json}");
-    if !a.quiet {
-        eprintln!(
-            "{} labelled, {} skipped, {} failed in {:.1} s ({:.2} frames/s)",
-            summary.totals.labelled,
-            summary.totals.skipped,
-            summary.totals.failed,
-            summary.totals.elapsed_s,
-            summary.totals.frames_per_s
-        );
-    }
+    let summary = lb::Summary::new(s.shard, backend, &outcomes, t0.elapsed());
+    write_summary(&s.out, s.shard, &summary, a.quiet)?;
     Ok(if summary.totals.failed > 0 {
         ExitCode::FAILURE
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// The in-process pipelines for `label` (none when nothing is left to do).
+fn label_pipelines(a: &LabelArgs, config: &Config, todo: usize) -> anyhow::Result<Vec<Pipeline>> {
+    if todo == 0 {
+        return Ok(Vec::new());
+    }
+    (0..label_workers(a, todo))
+        .map(|_| Ok(Pipeline::load(&a.model.yolox(), config.clone())?))
+        .collect()
+}
+
+fn remote_config(a: &LabelArgs) -> ryolo::label::RemoteConfig {
+    ryolo::label::RemoteConfig {
+        servers: a.servers.clone(),
+        depth: a.depth,
+        retries: a.retries,
+        backoff: std::time::Duration::from_millis(a.backoff_ms),
+        timeout: std::time::Duration::from_millis(a.timeout_ms),
+    }
+}
+
+/// The run's summary: written beside the labels, printed as JSON, told in a line on stderr.
+fn write_summary(
+    out: &ryolo::label::OutDir,
+    shard: ryolo::label::Shard,
+    summary: &ryolo::label::Summary,
+    quiet: bool,
+) -> anyhow::Result<()> {
+    let json = serde_json::to_string_pretty(summary)?;
+    let file = out.root.join(ryolo::label::Summary::file_name(shard));
+    out.atomic_write(&file, json.as_bytes())?;
+    println!("{json}");
+    if !quiet {
+        let t = &summary.totals;
+        eprintln!(
+            "{} labelled, {} skipped, {} failed in {:.1} s ({:.2} frames/s)",
+            t.labelled, t.skipped, t.failed, t.elapsed_s, t.frames_per_s
+        );
+    }
+    Ok(())
 }
 
 /// In-process pipelines for `label`: `--workers`, else one per `--intra-threads` cores, never

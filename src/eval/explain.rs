@@ -196,20 +196,20 @@ fn owners(out: &Output) -> Vec<Option<u32>> {
     owner
 }
 
-fn labelled(
-    id: &str,
-    g: &LabelObject,
-    class: Evaluated,
-    frame: &Frame,
-    out: &Output,
-    owner: &[Option<u32>],
-    seg_params: &Params,
-) -> Labelled {
-    let seg = &out.segmentation;
+/// The view returns inside a labelled object's 3D box (above its floor), and where they went.
+struct Returns {
+    points: usize,
+    ground: usize,
+    clustered: usize,
+    /// The kept cluster holding most of them.
+    cluster: Option<u32>,
+}
+
+fn returns_in(g: &LabelObject, frame: &Frame, out: &Output, owner: &[Option<u32>]) -> Returns {
     let floor = above_floor(g);
     let (mut points, mut ground) = (0, 0);
     let mut by_cluster: BTreeMap<u32, usize> = BTreeMap::new();
-    for (k, vp) in seg.view.iter().enumerate() {
+    for (k, vp) in out.segmentation.view.iter().enumerate() {
         let p = frame.points.points[vp.idx.get()];
         if !floor.contains_cam(frame.calib.velo_to_cam([p[0], p[1], p[2]]), 0.0) {
             continue;
@@ -221,73 +221,116 @@ fn labelled(
             *by_cluster.entry(c).or_default() += 1;
         }
     }
-    let clustered = by_cluster.values().sum();
-    let cluster = by_cluster.iter().max_by_key(|(_, &n)| n).map(|(&c, _)| c);
+    Returns {
+        points,
+        ground,
+        clustered: by_cluster.values().sum(),
+        cluster: by_cluster.iter().max_by_key(|(_, &n)| n).map(|(&c, _)| c),
+    }
+}
+
+/// The first detector region holding half of the cluster's box: its index and scale.
+fn region_of(out: &Output, cluster: u32) -> Option<(usize, f32)> {
+    let b = out.segmentation.clusters[cluster as usize].image_box;
+    out.result
+        .regions
+        .iter()
+        .enumerate()
+        .find(|(_, reg)| b.covered_by(&reg.box_2d) >= 0.5)
+        .map(|(i, reg)| (i, reg.scale))
+}
+
+/// What the detector and fusion made of a labelled box.
+struct Seeing<'a> {
+    /// The detection of any class overlapping it most, with its IoU.
+    best: Option<(f32, &'a crate::api::Detection)>,
+    /// The best IoU of a detection of its class (a cyclist's: a person or a bicycle).
+    class_iou: f32,
+    /// An object of its class overlaps it by the class's KITTI overlap.
+    found: bool,
+}
+
+fn seeing<'a>(g: &LabelObject, class: Evaluated, out: &'a Output) -> Seeing<'a> {
     let r = &out.result;
-    let region = cluster.and_then(|c| {
-        let b = seg.clusters[c as usize].image_box;
-        r.regions
-            .iter()
-            .enumerate()
-            .find(|(_, reg)| b.covered_by(&reg.box_2d) >= 0.5)
-            .map(|(i, reg)| (i, reg.scale))
-    });
-    let overlap = class.min_overlap();
-    let best = r
-        .detections
-        .iter()
-        .map(|d| (d.box_2d.iou(&g.bbox), d))
-        .max_by(|a, b| a.0.total_cmp(&b.0));
     let wanted = class.class();
-    // A cyclist's detections are a person and a bicycle.
     let of_class = |c: &str| c == wanted.name() || (wanted == Class::Cyclist && c == "bicycle");
-    let class_iou = r
-        .detections
-        .iter()
-        .filter(|d| of_class(&d.class))
-        .map(|d| d.box_2d.iou(&g.bbox))
-        .fold(0.0f32, f32::max);
-    let found = r
-        .objects
-        .iter()
-        .any(|o| o.class_id == wanted && o.box_2d.iou(&g.bbox) >= overlap);
-    let stage = if found {
+    Seeing {
+        best: r
+            .detections
+            .iter()
+            .map(|d| (d.box_2d.iou(&g.bbox), d))
+            .max_by(|a, b| a.0.total_cmp(&b.0)),
+        class_iou: r
+            .detections
+            .iter()
+            .filter(|d| of_class(&d.class))
+            .map(|d| d.box_2d.iou(&g.bbox))
+            .fold(0.0f32, f32::max),
+        found: r
+            .objects
+            .iter()
+            .any(|o| o.class_id == wanted && o.box_2d.iou(&g.bbox) >= class.min_overlap()),
+    }
+}
+
+/// The first stage, in pipeline order, that lost the object.
+fn stage(n: &Returns, region: Option<(usize, f32)>, s: &Seeing, overlap: f32) -> Stage {
+    if s.found {
         Stage::Found
-    } else if points == 0 {
+    } else if n.points == 0 {
         Stage::NoPoints
-    } else if clustered == 0 && ground * 2 >= points {
+    } else if n.clustered == 0 && n.ground * 2 >= n.points {
         Stage::Ground
-    } else if clustered == 0 {
+    } else if n.clustered == 0 {
         Stage::NoCluster
     } else if region.is_none() {
         Stage::NotInRegion
-    } else if class_iou >= overlap {
+    } else if s.class_iou >= overlap {
         Stage::DroppedInFusion
-    } else if best.is_some_and(|(iou, _)| iou >= overlap) {
+    } else if s.best.is_some_and(|(iou, _)| iou >= overlap) {
         Stage::WrongClass
-    } else if class_iou >= LOOSE_IOU {
+    } else if s.class_iou >= LOOSE_IOU {
         Stage::LooseBox
     } else {
         Stage::NoDetection
-    };
-    let small = g.bbox.height() < SMALL_PX;
+    }
+}
+
+fn labelled(
+    id: &str,
+    g: &LabelObject,
+    class: Evaluated,
+    frame: &Frame,
+    out: &Output,
+    owner: &[Option<u32>],
+    seg_params: &Params,
+) -> Labelled {
+    let n = returns_in(g, frame, out, owner);
+    let region = n.cluster.and_then(|c| region_of(out, c));
+    let seen = seeing(g, class, out);
+    let clusters = &out.segmentation.clusters;
     Labelled {
         frame: id.to_string(),
         kind: g.kind.clone(),
         box_height_px: g.bbox.height(),
-        small,
-        points,
-        ground_points: ground,
-        clustered_points: clustered,
-        cluster,
-        priority: cluster.map(|c| format!("{:?}", seg.clusters[c as usize].priority(seg_params))),
+        small: g.bbox.height() < SMALL_PX,
+        points: n.points,
+        ground_points: n.ground,
+        clustered_points: n.clustered,
+        cluster: n.cluster,
+        priority: n
+            .cluster
+            .map(|c| format!("{:?}", clusters[c as usize].priority(seg_params))),
         region,
-        best_detection: best.filter(|(iou, _)| *iou > 0.0).map(|(iou, d)| Seen {
-            class: d.class.clone(),
-            score: d.score,
-            iou,
-        }),
-        stage,
+        best_detection: seen
+            .best
+            .filter(|(iou, _)| *iou > 0.0)
+            .map(|(iou, d)| Seen {
+                class: d.class.clone(),
+                score: d.score,
+                iou,
+            }),
+        stage: stage(&n, region, &seen, class.min_overlap()),
     }
 }
 

@@ -9,6 +9,7 @@
 use super::ground::GroundGrid;
 use super::{Cluster, Params, ViewIdx, ViewPoint};
 use crate::api::Box2;
+use std::ops::Range;
 
 struct UnionFind(Vec<u32>);
 
@@ -91,7 +92,7 @@ impl RingOrder {
         RingOrder { order, start }
     }
 
-    fn ring(&self, r: usize) -> std::ops::Range<usize> {
+    fn ring(&self, r: usize) -> Range<usize> {
         self.start[r]..self.start[r + 1]
     }
 
@@ -150,9 +151,8 @@ fn linked(a: &Linkable, b: &Linkable) -> bool {
 
 /// Segments each ring, merges segments across rings, returns the connected sets.
 pub fn components(view: &[ViewPoint], ro: &RingOrder, p: &Params) -> Components {
-    let order = &ro.order;
-    let n_rings = ro.n_rings();
-    let pts: Vec<Linkable> = order
+    let pts: Vec<Linkable> = ro
+        .order
         .iter()
         .map(|&i| {
             let vp = &view[i as usize];
@@ -165,10 +165,23 @@ pub fn components(view: &[ViewPoint], ro: &RingOrder, p: &Params) -> Components 
             }
         })
         .collect();
-    // Segments within each ring: `seg[k]` for `order[k]`.
-    let mut seg = vec![0u32; order.len()];
+    let (seg, n_seg) = ring_segments(&pts, ro);
+    let mut uf = UnionFind::new(n_seg as usize);
+    for r in 0..ro.n_rings() {
+        for r2 in [r + 1, r + 2] {
+            if r2 < ro.n_rings() {
+                merge_rings(&pts, &seg, ro.ring(r), ro.ring(r2), &mut uf);
+            }
+        }
+    }
+    grouped(&ro.order, &seg, n_seg, &mut uf)
+}
+
+/// Runs of linked consecutive returns within each ring: `seg[k]` for `order[k]`, and the count.
+fn ring_segments(pts: &[Linkable], ro: &RingOrder) -> (Vec<u32>, u32) {
+    let mut seg = vec![0u32; pts.len()];
     let mut n_seg = 0u32;
-    for r in 0..n_rings {
+    for r in 0..ro.n_rings() {
         let ring = ro.ring(r);
         for k in ring.clone() {
             if k == ring.start || !linked(&pts[k - 1], &pts[k]) {
@@ -177,43 +190,46 @@ pub fn components(view: &[ViewPoint], ro: &RingOrder, p: &Params) -> Components 
             seg[k] = n_seg - 1;
         }
     }
+    (seg, n_seg)
+}
 
-    // Merge across rings r -> r+1 and r+2 by nearest azimuth (two pointers over sorted rings).
-    let mut uf = UnionFind::new(n_seg as usize);
-    for r in 0..n_rings {
-        for dr in 1..=2 {
-            let r2 = r + dr;
-            if r2 >= n_rings {
+/// Joins the segments of ring `a` with those of ring `b` they link to, pairing each return of
+/// `a` with its neighbours in azimuth in `b` (two pointers over rings sorted by azimuth).
+fn merge_rings(
+    pts: &[Linkable],
+    seg: &[u32],
+    a: Range<usize>,
+    b: Range<usize>,
+    uf: &mut UnionFind,
+) {
+    if a.is_empty() || b.is_empty() {
+        return;
+    }
+    // Segments are long runs, so consecutive returns mostly test the same pair of segments:
+    // once a pair is joined, its further pairs are skipped unmeasured.
+    let mut joined = (u32::MAX, u32::MAX);
+    let mut j = b.start;
+    for k in a {
+        let pa = &pts[k];
+        while j + 1 < b.end && pts[j + 1].azimuth <= pa.azimuth {
+            j += 1;
+        }
+        // Candidates: the last return at or left of `pa` and the next one.
+        for jj in [j, j + 1] {
+            if jj >= b.end || joined == (seg[k], seg[jj]) {
                 continue;
             }
-            let (a, b) = (ro.ring(r), ro.ring(r2));
-            if a.is_empty() || b.is_empty() {
-                continue;
-            }
-            // Segments are long runs, so consecutive returns mostly test the same pair of
-            // segments: once a pair is joined, its further pairs are skipped unmeasured.
-            let mut joined = (u32::MAX, u32::MAX);
-            let mut j = b.start;
-            for k in a {
-                let pa = &pts[k];
-                while j + 1 < b.end && pts[j + 1].azimuth <= pa.azimuth {
-                    j += 1;
-                }
-                // Candidates: the last return at or left of `pa` and the next one.
-                for jj in [j, j + 1] {
-                    if jj >= b.end || joined == (seg[k], seg[jj]) {
-                        continue;
-                    }
-                    if linked(pa, &pts[jj]) {
-                        uf.union(seg[k], seg[jj]);
-                        joined = (seg[k], seg[jj]);
-                    }
-                }
+            if linked(pa, &pts[jj]) {
+                uf.union(seg[k], seg[jj]);
+                joined = (seg[k], seg[jj]);
             }
         }
     }
+}
 
-    // Components, numbered by first appearance, then a counting sort into one flat list.
+/// The joined segments' points as components, numbered by first appearance, in one flat list
+/// (a counting sort).
+fn grouped(order: &[u32], seg: &[u32], n_seg: u32, uf: &mut UnionFind) -> Components {
     let mut comp_of_root = vec![u32::MAX; n_seg as usize];
     let mut comp_of = vec![0u32; order.len()];
     let mut sizes: Vec<usize> = Vec::new();

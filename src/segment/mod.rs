@@ -381,6 +381,30 @@ mod tests {
         let pts = scan(ground, &all, 1500);
         let seg = segment(&pts, &camera(), 1242, 375, &Params::default());
         assert_eq!(seg.stats.rings, 64);
+        check_ground(&seg, &pts, ground, &all);
+        assert_eq!(
+            seg.clusters.len(),
+            objects.len(),
+            "clusters: {:?}",
+            seg.clusters
+                .iter()
+                .map(|c| (c.min, c.max))
+                .collect::<Vec<_>>()
+        );
+        for b in objects {
+            check_box_is_one_cluster(&seg, &pts, ground, b);
+        }
+        seg
+    }
+
+    /// At least 99% of the road's returns are ground; no box or wall return above the ground
+    /// band is.
+    fn check_ground(
+        seg: &Segmentation,
+        pts: &[[f32; 4]],
+        ground: fn(f32, f32) -> f32,
+        all: &[SceneBox],
+    ) {
         let p = Params::default();
         let (mut ground_ok, mut ground_n) = (0, 0);
         for vp in &seg.view {
@@ -414,50 +438,49 @@ mod tests {
             }
             panic!("ground recall {ground_ok}/{ground_n}");
         }
+    }
+
+    /// The box's returns above the ground band are all in one cluster, which holds nothing
+    /// else and stands on the road's height.
+    fn check_box_is_one_cluster(
+        seg: &Segmentation,
+        pts: &[[f32; 4]],
+        ground: fn(f32, f32) -> f32,
+        b: &SceneBox,
+    ) {
+        let p = Params::default();
+        let above: Vec<CloudIdx> = seg
+            .view
+            .iter()
+            .filter(|vp| {
+                let pt = &pts[vp.idx.get()];
+                on_box(pt, b) && pt[2] > b.bottom + p.ground_thickness_m + 0.05
+            })
+            .map(|vp| vp.idx)
+            .collect();
+        assert!(above.len() >= 10, "box {b:?} has {} returns", above.len());
+        let c = seg
+            .clusters
+            .iter()
+            .find(|c| c.points.contains(&above[0]))
+            .unwrap_or_else(|| panic!("box {b:?} not in a cluster"));
+        let held = above.iter().filter(|i| c.points.contains(i)).count();
         assert_eq!(
-            seg.clusters.len(),
-            objects.len(),
-            "clusters: {:?}",
-            seg.clusters
-                .iter()
-                .map(|c| (c.min, c.max))
-                .collect::<Vec<_>>()
+            held,
+            above.len(),
+            "box {b:?}: cluster holds {held} of {}",
+            above.len()
         );
-        for b in objects {
-            let above: Vec<CloudIdx> = seg
-                .view
-                .iter()
-                .filter(|vp| {
-                    let pt = &pts[vp.idx.get()];
-                    on_box(pt, b) && pt[2] > b.bottom + p.ground_thickness_m + 0.05
-                })
-                .map(|vp| vp.idx)
-                .collect();
-            assert!(above.len() >= 10, "box {b:?} has {} returns", above.len());
-            let c = seg
-                .clusters
-                .iter()
-                .find(|c| c.points.contains(&above[0]))
-                .unwrap_or_else(|| panic!("box {b:?} not in a cluster"));
-            let held = above.iter().filter(|i| c.points.contains(i)).count();
-            assert_eq!(
-                held,
-                above.len(),
-                "box {b:?}: cluster holds {held} of {}",
-                above.len()
-            );
-            assert!(
-                c.points.iter().all(|&i| on_box(&pts[i.get()], b)),
-                "cluster of {b:?} holds other returns"
-            );
-            let gz = ground(b.cx, b.cy);
-            assert!(
-                (c.ground_z - gz).abs() < 0.25,
-                "ground under {b:?}: {} vs {gz}",
-                c.ground_z
-            );
-        }
-        seg
+        assert!(
+            c.points.iter().all(|&i| on_box(&pts[i.get()], b)),
+            "cluster of {b:?} holds other returns"
+        );
+        let gz = ground(b.cx, b.cy);
+        assert!(
+            (c.ground_z - gz).abs() < 0.25,
+            "ground under {b:?}: {} vs {gz}",
+            c.ground_z
+        );
     }
 
     #[test]

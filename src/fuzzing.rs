@@ -149,16 +149,14 @@ pub fn pipeline(data: &[u8]) {
     let _ = run_pipeline(data);
 }
 
-/// `pipeline`, returning the result of the inputs that make a frame.
-pub fn run_pipeline(data: &[u8]) -> Option<crate::api::DetectResult> {
-    use crate::api::{Class, Mode, Options};
-    use crate::pipeline::{Config, Pipeline};
+/// The fuzz input as a frame, the stub detector's boxes and the run's options (`None`: too
+/// short, or no finite point).
+fn fuzz_frame(data: &[u8]) -> Option<(crate::frame::Frame, Vec<[u8; 6]>, crate::api::Options)> {
+    use crate::api::{Mode, Options};
     if data.len() < 5 {
         return None;
     }
     let (width, height) = (64 + data[0] as u32 * 8, 32 + data[1] as u32 * 4);
-    let mode = Mode::ALL[data[2] as usize % 3];
-    let focal = 100.0 + data[3] as f64 * 8.0;
     let n_boxes = (data[4] as usize % 32).min((data.len() - 5) / 6);
     let boxes: Vec<[u8; 6]> = data[5..5 + 6 * n_boxes]
         .chunks_exact(6)
@@ -174,44 +172,61 @@ pub fn run_pipeline(data: &[u8]) -> Option<crate::api::DetectResult> {
     if points.is_empty() {
         return None;
     }
-    // A camera looking along +x from the LiDAR, principal point at the image centre.
-    let p2 = nalgebra::Matrix3x4::new(
-        focal,
-        0.0,
-        width as f64 / 2.0,
-        0.0,
-        0.0,
-        focal,
-        height as f64 / 2.0,
-        0.0,
-        0.0,
-        0.0,
-        1.0,
-        0.0,
-    );
-    let tr = nalgebra::Matrix3x4::new(0.0, -1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0);
-    let calib = Calib::from_matrices(p2, nalgebra::Matrix3::identity(), tr).expect("a camera");
     let frame = crate::frame::Frame {
         points: PointCloud::from_points(points),
         image: image::RgbImage::new(width, height),
-        calib,
+        calib: forward_camera(100.0 + data[3] as f64 * 8.0, width, height),
     };
-    let config = Config::default();
-    let limits = config.limits;
-    let mut p = Pipeline::new(Box::new(StubDetector { boxes }), config);
     let opts = Options {
-        mode,
+        mode: Mode::ALL[data[2] as usize % 3],
         gate: Some(data[2] & 4 != 0),
         point_labels: true,
         ..Options::default()
     };
-    let out = p.run(&frame, &opts).expect("a valid frame runs");
-    let r = &out.result;
-    assert_eq!(out.labels.len(), frame.points.len(), "a label per point");
-    assert_eq!(
-        r.point_labels.as_ref().map(Vec::len),
-        Some(frame.points.len())
+    Some((frame, boxes, opts))
+}
+
+/// A camera looking along +x from the LiDAR, principal point at the image centre.
+fn forward_camera(focal: f64, width: u32, height: u32) -> Calib {
+    let (cx, cy) = (width as f64 / 2.0, height as f64 / 2.0);
+    #[rustfmt::skip]
+    let p2 = nalgebra::Matrix3x4::new(
+        focal, 0.0, cx, 0.0,
+        0.0, focal, cy, 0.0,
+        0.0, 0.0, 1.0, 0.0,
     );
+    #[rustfmt::skip]
+    let tr = nalgebra::Matrix3x4::new(
+        0.0, -1.0, 0.0, 0.0,
+        0.0, 0.0, -1.0, 0.0,
+        1.0, 0.0, 0.0, 0.0,
+    );
+    Calib::from_matrices(p2, nalgebra::Matrix3::identity(), tr).expect("a camera")
+}
+
+/// `pipeline`, returning the result of the inputs that make a frame.
+pub fn run_pipeline(data: &[u8]) -> Option<crate::api::DetectResult> {
+    use crate::pipeline::{Config, Pipeline};
+    let (frame, boxes, opts) = fuzz_frame(data)?;
+    let config = Config::default();
+    let limits = config.limits;
+    let mut p = Pipeline::new(Box::new(StubDetector { boxes }), config);
+    let out = p.run(&frame, &opts).expect("a valid frame runs");
+    assert_eq!(out.labels.len(), frame.points.len(), "a label per point");
+    check_bounded(&out.result, &limits, frame.points.len(), &frame.image);
+    Some(out.result)
+}
+
+/// What holds of every result: a label per point, the limits kept, regions inside the image,
+/// finite 3D boxes, every cluster reported.
+fn check_bounded(
+    r: &crate::api::DetectResult,
+    limits: &crate::frame::Limits,
+    n_points: usize,
+    image: &image::RgbImage,
+) {
+    use crate::api::Class;
+    assert_eq!(r.point_labels.as_ref().map(Vec::len), Some(n_points));
     assert!(r.segmentation.clusters_kept as usize <= limits.max_clusters);
     assert!(r.detections.len() <= limits.max_detections);
     let pixels = r.detector_pixels();
@@ -219,9 +234,10 @@ pub fn run_pipeline(data: &[u8]) -> Option<crate::api::DetectResult> {
         pixels <= limits.max_detector_pixels,
         "{pixels} detector pixels"
     );
+    let (width, height) = (image.width() as f32, image.height() as f32);
     for g in &r.regions {
         let b = g.box_2d;
-        assert!(b.x1 >= 0.0 && b.y1 >= 0.0 && b.x2 <= width as f32 && b.y2 <= height as f32);
+        assert!(b.x1 >= 0.0 && b.y1 >= 0.0 && b.x2 <= width && b.y2 <= height);
     }
     // Every cluster is reported, in an object or as an obstacle; objects cite real clusters.
     let mut covered = vec![false; r.rois.len()];
@@ -235,7 +251,6 @@ pub fn run_pipeline(data: &[u8]) -> Option<crate::api::DetectResult> {
         }
     }
     assert!(covered.iter().all(|c| *c), "a cluster was dropped");
-    Some(out.result)
 }
 
 /// A fuzz target's body.

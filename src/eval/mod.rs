@@ -552,34 +552,7 @@ fn mode_report(g: Gathered) -> ModeReport {
         ..
     } = g;
     let mut m = ModeReport::default();
-    for class in Evaluated::ALL {
-        for diff in Difficulty::ALL {
-            let put = |t: &mut Table, v: f32| {
-                t.entry(class.key().into())
-                    .or_default()
-                    .insert(diff.key().into(), v);
-            };
-            let r = average_precision(&ap, class, diff);
-            put(&mut m.ap, r.ap40);
-            put(&mut m.ap11, r.ap11);
-            put(&mut m.ap_curve, r.ap_curve);
-            put(
-                &mut m.ap_curve_operating,
-                average_precision(&operating, class, diff).ap_curve,
-            );
-            m.n_gt
-                .entry(class.key().into())
-                .or_default()
-                .insert(diff.key().into(), r.n_gt);
-        }
-    }
-    let ratio = |a: usize, b: usize| {
-        if b == 0 {
-            f32::NAN
-        } else {
-            a as f32 / b as f32
-        }
-    };
+    ap_tables(&mut m, &ap, &operating);
     m.small_objects = SmallObjects {
         recall: 100.0 * ratio(acc.small_found, acc.small_gt),
         precision: 100.0 * ratio(acc.small_tp, acc.small_tp + acc.small_fp),
@@ -593,20 +566,7 @@ fn mode_report(g: Gathered) -> ModeReport {
         p90: quantile(&mut acc.center_err, 0.9),
         count: acc.center_err.len(),
     };
-    for class in Evaluated::ALL {
-        let (matched, bev, mut heading) = acc.boxes.remove(class.key()).unwrap_or_default();
-        let within = heading.iter().filter(|&&e| e <= HEADING_OK_DEG).count();
-        m.boxes_3d.insert(
-            class.key().into(),
-            Boxes3d {
-                matched,
-                bev_iou_50: bev,
-                heading_count: heading.len(),
-                heading_median_deg: quantile(&mut heading, 0.5),
-                heading_within_30: 100.0 * ratio(within, heading.len()),
-            },
-        );
-    }
+    m.boxes_3d = boxes_3d_report(&mut acc);
     m.visibility = Visibility {
         truncation_error_median: quantile(&mut acc.truncation_errors, 0.5),
         ..acc.visibility.clone()
@@ -625,6 +585,62 @@ fn mode_report(g: Gathered) -> ModeReport {
         m.timings_ms.insert(k, median_f64(&mut v));
     }
     m
+}
+
+/// `a / b`, NaN when `b` is 0 (a rate of nothing is not 0%).
+fn ratio(a: usize, b: usize) -> f32 {
+    if b == 0 {
+        f32::NAN
+    } else {
+        a as f32 / b as f32
+    }
+}
+
+/// The AP tables (R40, R11, whole curve; the curve at the operating threshold) and the
+/// labelled counts, per class and difficulty.
+fn ap_tables(m: &mut ModeReport, ap: &[EvalFrame], operating: &[EvalFrame]) {
+    for class in Evaluated::ALL {
+        for diff in Difficulty::ALL {
+            let put = |t: &mut Table, v: f32| {
+                t.entry(class.key().into())
+                    .or_default()
+                    .insert(diff.key().into(), v);
+            };
+            let r = average_precision(ap, class, diff);
+            put(&mut m.ap, r.ap40);
+            put(&mut m.ap11, r.ap11);
+            put(&mut m.ap_curve, r.ap_curve);
+            put(
+                &mut m.ap_curve_operating,
+                average_precision(operating, class, diff).ap_curve,
+            );
+            m.n_gt
+                .entry(class.key().into())
+                .or_default()
+                .insert(diff.key().into(), r.n_gt);
+        }
+    }
+}
+
+/// Per class: 3D matches, bird's-eye IoU >= 0.5, and the heading errors' median and share
+/// within `HEADING_OK_DEG`.
+fn boxes_3d_report(acc: &mut Acc) -> BTreeMap<String, Boxes3d> {
+    let mut out = BTreeMap::new();
+    for class in Evaluated::ALL {
+        let (matched, bev, mut heading) = acc.boxes.remove(class.key()).unwrap_or_default();
+        let within = heading.iter().filter(|&&e| e <= HEADING_OK_DEG).count();
+        out.insert(
+            class.key().into(),
+            Boxes3d {
+                matched,
+                bev_iou_50: bev,
+                heading_count: heading.len(),
+                heading_median_deg: quantile(&mut heading, 0.5),
+                heading_within_30: 100.0 * ratio(within, heading.len()),
+            },
+        );
+    }
+    out
 }
 
 /// The report as markdown tables, modes side by side.

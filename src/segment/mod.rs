@@ -225,37 +225,8 @@ pub fn segment(
     let t_ground = ms(t);
 
     let t = Instant::now();
-    let ring_order = cluster::RingOrder::new(&view, &ground, n_rings);
-    let found = cluster::components(&view, &ring_order, p);
-    let mut n_found = found.len();
-    let image = (width, height);
-    let cluster::Filtered {
-        kept: mut clusters,
-        mut background,
-        oversized,
-    } = cluster::filter(&found, &view, &ground_model, image, p);
-    // A person against a wall, or a car against a hedge, is joined to it and the whole is too
-    // big. Cut what was too big again with half the link distance: the gap between a road user
-    // and a wall is wider than the spacing of returns on either, so they part and the wall
-    // stays whole (and is dropped again).
-    if !oversized.is_empty() {
-        let mut keep = vec![false; view.len()];
-        for &i in &oversized {
-            keep[i.get()] = true;
-        }
-        let tight = Params {
-            link_distance_m: p.link_distance_m * p.resplit_factor,
-            link_distance_per_m: p.link_distance_per_m * p.resplit_factor,
-            ..p.clone()
-        };
-        let again = cluster::components(&view, &ring_order.subset(&keep), &tight);
-        n_found += again.len();
-        let more = cluster::filter(&again, &view, &ground_model, image, p);
-        clusters.extend(more.kept);
-        background.extend(more.background);
-        background.extend(more.oversized);
-        clusters.sort_by(|a, b| a.distance.total_cmp(&b.distance));
-    }
+    let (clusters, background, n_found) =
+        clusters(&view, &ground, &ground_model, n_rings, (width, height), p);
     let t_clusters = ms(t);
 
     let stats = SegmentStats {
@@ -281,6 +252,49 @@ pub fn segment(
         },
         ground_model,
     }
+}
+
+/// The kept clusters (nearest first), the background's points and how many components were
+/// found, the oversized ones cut again included.
+fn clusters(
+    view: &[ViewPoint],
+    ground: &[bool],
+    ground_model: &ground::GroundGrid,
+    n_rings: usize,
+    image: (u32, u32),
+    p: &Params,
+) -> (Vec<Cluster>, Vec<ViewIdx>, usize) {
+    let ring_order = cluster::RingOrder::new(view, ground, n_rings);
+    let found = cluster::components(view, &ring_order, p);
+    let mut n_found = found.len();
+    let cluster::Filtered {
+        kept: mut clusters,
+        mut background,
+        oversized,
+    } = cluster::filter(&found, view, ground_model, image, p);
+    // A person against a wall, or a car against a hedge, is joined to it and the whole is too
+    // big. Cut what was too big again with half the link distance: the gap between a road user
+    // and a wall is wider than the spacing of returns on either, so they part and the wall
+    // stays whole (and is dropped again).
+    if !oversized.is_empty() {
+        let mut keep = vec![false; view.len()];
+        for &i in &oversized {
+            keep[i.get()] = true;
+        }
+        let tight = Params {
+            link_distance_m: p.link_distance_m * p.resplit_factor,
+            link_distance_per_m: p.link_distance_per_m * p.resplit_factor,
+            ..p.clone()
+        };
+        let again = cluster::components(view, &ring_order.subset(&keep), &tight);
+        n_found += again.len();
+        let more = cluster::filter(&again, view, ground_model, image, p);
+        clusters.extend(more.kept);
+        background.extend(more.background);
+        background.extend(more.oversized);
+        clusters.sort_by(|a, b| a.distance.total_cmp(&b.distance));
+    }
+    (clusters, background, n_found)
 }
 
 impl Segmentation {

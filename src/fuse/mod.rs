@@ -370,6 +370,19 @@ struct Claim {
     points: Vec<ViewIdx>,
 }
 
+impl Claims {
+    /// Marks the claim's points and whole clusters taken, and labels its points `class`.
+    fn take(&mut self, claim: &Claim, class: Class, seg: &Segmentation, labels: &mut [Class]) {
+        for &vi in &claim.points {
+            self.used[vi.get()] = true;
+            labels[seg.at(vi).idx.get()] = class;
+        }
+        for &i in &claim.whole {
+            self.whole[i as usize] = true;
+        }
+    }
+}
+
 pub fn fuse(input: &FuseInput, p: &FuseParams) -> Fused {
     let dets = candidates(input, p);
     let seg = input.seg;
@@ -383,17 +396,7 @@ pub fn fuse(input: &FuseInput, p: &FuseParams) -> Fused {
     for d in &dets {
         let claim = claim(d, seg, &claims, p);
         if claim.points.is_empty() {
-            // Gated, yet every point under it went to objects ranked above it: the LiDAR sees
-            // no object of its own there (a duplicate, or a part of a neighbour).
-            let unseen = verify && !d.far && p.typical_height(d.class).is_some();
-            let score = if unseen {
-                shift_logit(d.score, -p.contradict_logit)
-            } else {
-                d.score
-            };
-            if score >= input.score_threshold {
-                objects.push(camera_object(d, score));
-            }
+            objects.extend(without_points(d, verify, input.score_threshold, p));
             continue;
         }
         let clusters = claim.members.iter().map(|&i| &seg.clusters[i as usize]);
@@ -407,35 +410,8 @@ pub fn fuse(input: &FuseInput, p: &FuseParams) -> Fused {
         if score < input.score_threshold {
             continue;
         }
-        for &vi in &claim.points {
-            claims.used[vi.get()] = true;
-        }
-        for &i in &claim.whole {
-            claims.whole[i as usize] = true;
-        }
-        for &vi in &claim.points {
-            labels[seg.at(vi).idx.get()] = class;
-        }
-        let name = if class == d.class {
-            d.name()
-        } else {
-            class.name()
-        };
-        objects.push(Object {
-            id: 0,
-            class: name.to_string(),
-            class_id: class,
-            score: Some(score),
-            camera_score: Some(d.score),
-            source: Source::Fused,
-            box_2d: d.bbox,
-            clusters: claim.members,
-            num_points: claim.points.len() as u32,
-            box_3d: Some(geom.box3d(class, input.calib, p, p.complete_boxes)),
-            distance_m: Some(geom.distance),
-            truncation: None,
-            occlusion: None,
-        });
+        claims.take(&claim, class, seg, &mut labels);
+        objects.push(fused_object(d, class, score, claim, &geom, input, p));
     }
     if p.hidden_sides && p.complete_boxes {
         hidden::extend_hidden_sides(&mut objects, seg, input.calib, p);
@@ -446,6 +422,51 @@ pub fn fuse(input: &FuseInput, p: &FuseParams) -> Fused {
         o.id = k as u32;
     }
     Fused { objects, labels }
+}
+
+/// A detection left with no points of its own: every point under it went to objects ranked
+/// above it. Verified, the LiDAR sees no object of its own there (a duplicate, or a part of
+/// a neighbour), which contradicts it; else it keeps the camera's score.
+fn without_points(d: &Candidate, verify: bool, threshold: f32, p: &FuseParams) -> Option<Object> {
+    let unseen = verify && !d.far && p.typical_height(d.class).is_some();
+    let score = if unseen {
+        shift_logit(d.score, -p.contradict_logit)
+    } else {
+        d.score
+    };
+    (score >= threshold).then(|| camera_object(d, score))
+}
+
+/// The object a detection makes with the points it claimed.
+fn fused_object(
+    d: &Candidate,
+    class: Class,
+    score: f32,
+    claim: Claim,
+    geom: &Geometry,
+    input: &FuseInput,
+    p: &FuseParams,
+) -> Object {
+    let name = if class == d.class {
+        d.name()
+    } else {
+        class.name()
+    };
+    Object {
+        id: 0,
+        class: name.to_string(),
+        class_id: class,
+        score: Some(score),
+        camera_score: Some(d.score),
+        source: Source::Fused,
+        box_2d: d.bbox,
+        num_points: claim.points.len() as u32,
+        clusters: claim.members,
+        box_3d: Some(geom.box3d(class, input.calib, p, p.complete_boxes)),
+        distance_m: Some(geom.distance),
+        truncation: None,
+        occlusion: None,
+    }
 }
 
 /// The detections fusion considers, best first: bicycles joined with their riders, and

@@ -353,40 +353,10 @@ pub fn plan(
         let regions: Vec<PlannedRegion> =
             items.iter().map(|it| p.snap(it, width, height)).collect();
         let total: usize = regions.iter().map(|r| r.pixels()).sum();
-        if total as f32 <= budget || steps > 64 {
+        let fits = total as f32 <= budget;
+        if fits || steps > 64 || !cut_once(&mut rois, &mut left_out, &items, &regions, p) {
             break regions;
         }
-        let lowest = rois.iter().map(|r| r.roi.priority).min();
-        if let Some(lowest) = lowest.filter(|&l| rois.iter().any(|r| r.roi.priority > l)) {
-            let (kept, out): (Vec<Wanted>, Vec<Wanted>) =
-                rois.into_iter().partition(|r| r.roi.priority > lowest);
-            rois = kept;
-            left_out.extend(out.into_iter().map(|w| w.roi));
-            continue;
-        }
-        let costliest = |pred: &dyn Fn(&Item) -> bool| {
-            (0..items.len())
-                .filter(|&k| pred(&items[k]))
-                .max_by_key(|&k| regions[k].pixels())
-        };
-        if let Some(k) = costliest(&|it: &Item| it.scale > 1.0 && it.scale > p.downscale) {
-            items[k].members.iter().for_each(|&m| rois[m].scale = 1.0);
-            continue;
-        }
-        if let Some(k) = costliest(&|it: &Item| {
-            it.scale > p.downscale
-                && it
-                    .members
-                    .iter()
-                    .all(|&m| rois[m].roi.height >= p.large_height_px / 2.0)
-        }) {
-            items[k]
-                .members
-                .iter()
-                .for_each(|&m| rois[m].scale = p.downscale);
-            continue;
-        }
-        break regions;
     };
     left_out.retain(|r| {
         !regions
@@ -396,6 +366,49 @@ pub fn plan(
     regions.extend(coarse(&left_out, width, height, max_regions, p));
     regions.sort_by_key(|r| (r.y0, r.x0));
     regions
+}
+
+/// One step toward the pixel budget (see `plan`); false when no step is left.
+fn cut_once(
+    rois: &mut Vec<Wanted>,
+    left_out: &mut Vec<RoiInput>,
+    items: &[Item],
+    regions: &[PlannedRegion],
+    p: &RegionParams,
+) -> bool {
+    let lowest = rois.iter().map(|r| r.roi.priority).min();
+    if let Some(lowest) = lowest.filter(|&l| rois.iter().any(|r| r.roi.priority > l)) {
+        let (kept, out): (Vec<Wanted>, Vec<Wanted>) = std::mem::take(rois)
+            .into_iter()
+            .partition(|r| r.roi.priority > lowest);
+        *rois = kept;
+        left_out.extend(out.into_iter().map(|w| w.roi));
+        return true;
+    }
+    let costliest = |pred: &dyn Fn(&Item) -> bool| {
+        (0..items.len())
+            .filter(|&k| pred(&items[k]))
+            .max_by_key(|&k| regions[k].pixels())
+    };
+    if let Some(k) = costliest(&|it: &Item| it.scale > 1.0 && it.scale > p.downscale) {
+        items[k].members.iter().for_each(|&m| rois[m].scale = 1.0);
+        return true;
+    }
+    let only_tall = |it: &Item| {
+        it.scale > p.downscale
+            && it
+                .members
+                .iter()
+                .all(|&m| rois[m].roi.height >= p.large_height_px / 2.0)
+    };
+    if let Some(k) = costliest(&only_tall) {
+        items[k]
+            .members
+            .iter()
+            .for_each(|&m| rois[m].scale = p.downscale);
+        return true;
+    }
+    false
 }
 
 /// The regions for the large ROIs the budget left out: at `downscale`, merged like the others,

@@ -466,6 +466,32 @@ struct Gathered {
     explained: explain::Explanation,
 }
 
+impl Gathered {
+    /// Adds one frame's run at the operating threshold; `low`: its detections from the AP
+    /// threshold, when that is another.
+    fn add(&mut self, gt: &[LabelObject], frame: &Frame, out: &Output, low: Option<Vec<EvalDet>>) {
+        let dets = eval_dets(&out.result);
+        let acc = &mut self.acc;
+        small_objects(acc, gt, &dets);
+        boxes_3d(acc, gt, &out.result);
+        point_labels(acc, gt, frame, &out.labels);
+        for (k, v) in out.result.timings_ms.stages() {
+            acc.timings.entry(k.to_string()).or_default().push(v);
+        }
+        acc.frames += 1;
+        acc.detector_pixels += out.result.detector_pixels();
+        acc.detector_runs += out.result.regions.len();
+        self.ap.push(EvalFrame {
+            gt: gt.to_vec(),
+            dets: low.unwrap_or_else(|| dets.clone()),
+        });
+        self.operating.push(EvalFrame {
+            gt: gt.to_vec(),
+            dets,
+        });
+    }
+}
+
 /// Evaluates `runs` over the given frames of a KITTI folder (every frame with a label file).
 #[allow(clippy::too_many_arguments)]
 pub fn evaluate(
@@ -499,34 +525,20 @@ pub fn evaluate(
             };
             let out = pipeline.run(&frame, &opts(thresholds.operating))?;
             progress(id, run, &out);
+            // AP is ranked from a lower threshold; at the same one the run is reused.
+            let low = if thresholds.ap == thresholds.operating {
+                None
+            } else {
+                Some(eval_dets(
+                    &pipeline.run(&frame, &opts(thresholds.ap))?.result,
+                ))
+            };
             let g = evals.entry(*run).or_default();
-            let dets = eval_dets(&out.result);
-            small_objects(&mut g.acc, &gt, &dets);
-            boxes_3d(&mut g.acc, &gt, &out.result);
-            point_labels(&mut g.acc, &gt, &frame, &out.labels);
+            g.add(&gt, &frame, &out, low);
             if explain {
                 g.explained
                     .add(id, &gt, &frame, &out, &seg_params, thresholds.operating);
             }
-            for (k, v) in out.result.timings_ms.stages() {
-                g.acc.timings.entry(k.to_string()).or_default().push(v);
-            }
-            g.acc.frames += 1;
-            g.acc.detector_pixels += out.result.detector_pixels();
-            g.acc.detector_runs += out.result.regions.len();
-            let low = if thresholds.ap == thresholds.operating {
-                dets.clone()
-            } else {
-                eval_dets(&pipeline.run(&frame, &opts(thresholds.ap))?.result)
-            };
-            g.ap.push(EvalFrame {
-                gt: gt.clone(),
-                dets: low,
-            });
-            g.operating.push(EvalFrame {
-                gt: gt.clone(),
-                dets,
-            });
         }
     }
     let mut report = Report {

@@ -143,6 +143,9 @@ fn tracking_root(dir: &Path) -> Option<PathBuf> {
         })
 }
 
+/// A layout's reading of a folder (`None`: the folder is not in that layout).
+type LayoutReader = fn(&Path) -> Option<Result<Vec<Drive>>>;
+
 /// What `dir` holds, as drives (see the module docs).
 pub fn discover(dir: &Path) -> Result<Vec<Drive>> {
     if !dir.is_dir() {
@@ -151,75 +154,109 @@ pub fn discover(dir: &Path) -> Result<Vec<Drive>> {
             format!("{} is not a folder", dir.display()),
         ));
     }
-    if let Some(calib) = raw_calib_in(dir) {
-        let drives: Vec<PathBuf> = subdirs(dir)?
-            .into_iter()
-            .filter(|d| is_raw_drive(d))
-            .collect();
-        if !drives.is_empty() {
-            return drives
-                .iter()
-                .map(|d| {
-                    let mut drive = raw_drive(d, calib.clone())?;
-                    drive.layout = Layout::RawDate;
-                    Ok(drive)
+    let layouts: [LayoutReader; 4] = [
+        raw_date_drives,
+        one_raw_drive,
+        tracking_drives,
+        object_drive,
+    ];
+    layouts.iter().find_map(|l| l(dir)).unwrap_or_else(|| {
+        Err(Error::invalid(
+            "input",
+            format!(
+                "{} holds no KITTI layout: expected velodyne/ + image_2/ + calib/ (object), \
+                 {CAM_TO_CAM} + {VELO_TO_CAM} with *_sync/velodyne_points/data (raw), \
+                 velodyne_points/data + image_02/data (a raw drive) or velodyne/SSSS/ + \
+                 image_02/SSSS/ + calib/SSSS.txt (tracking)",
+                dir.display()
+            ),
+        ))
+    })
+}
+
+/// A raw date folder: the day's calibration beside its `*_sync` drives.
+fn raw_date_drives(dir: &Path) -> Option<Result<Vec<Drive>>> {
+    let calib = raw_calib_in(dir)?;
+    let drives: Vec<PathBuf> = match subdirs(dir) {
+        Ok(d) => d.into_iter().filter(|d| is_raw_drive(d)).collect(),
+        Err(e) => return Some(Err(e)),
+    };
+    if drives.is_empty() {
+        return None;
+    }
+    Some(
+        drives
+            .iter()
+            .map(|d| {
+                let mut drive = raw_drive(d, calib.clone())?;
+                drive.layout = Layout::RawDate;
+                Ok(drive)
+            })
+            .collect(),
+    )
+}
+
+/// One raw drive, its calibration in it or in its parent (the date folder).
+fn one_raw_drive(dir: &Path) -> Option<Result<Vec<Drive>>> {
+    if !is_raw_drive(dir) {
+        return None;
+    }
+    let calib = dir
+        .parent()
+        .and_then(raw_calib_in)
+        .or_else(|| raw_calib_in(dir))
+        .ok_or_else(|| {
+            Error::invalid(
+                "input",
+                format!(
+                    "{} is a KITTI raw drive, but neither it nor its parent holds \
+                     {CAM_TO_CAM} and {VELO_TO_CAM}",
+                    dir.display()
+                ),
+            )
+        });
+    Some(calib.and_then(|calib| Ok(vec![raw_drive(dir, calib)?])))
+}
+
+/// The tracking layout: a drive per sequence.
+fn tracking_drives(dir: &Path) -> Option<Result<Vec<Drive>>> {
+    let root = tracking_root(dir)?;
+    let sequences = match subdirs(&root.join("velodyne")) {
+        Ok(s) => s,
+        Err(e) => return Some(Err(e)),
+    };
+    Some(
+        sequences
+            .iter()
+            .map(|seq| {
+                let name = name_of(seq);
+                let images = root.join("image_02").join(&name);
+                let calib = [root.join("calib").join(format!("{name}.txt"))];
+                Ok(Drive {
+                    frames: frames_in(seq, &images, &calib)?,
+                    name,
+                    layout: Layout::Tracking,
                 })
-                .collect();
-        }
-    }
-    if is_raw_drive(dir) {
-        let calib = dir
-            .parent()
-            .and_then(raw_calib_in)
-            .or_else(|| raw_calib_in(dir))
-            .ok_or_else(|| {
-                Error::invalid(
-                    "input",
-                    format!(
-                        "{} is a KITTI raw drive, but neither it nor its parent holds \
-                         {CAM_TO_CAM} and {VELO_TO_CAM}",
-                        dir.display()
-                    ),
-                )
-            })?;
-        return Ok(vec![raw_drive(dir, calib)?]);
-    }
-    if let Some(root) = tracking_root(dir) {
-        let mut drives = Vec::new();
-        for seq in subdirs(&root.join("velodyne"))? {
-            let name = name_of(&seq);
-            let images = root.join("image_02").join(&name);
-            let calib = [root.join("calib").join(format!("{name}.txt"))];
-            let frames = frames_in(&seq, &images, &calib)?;
-            drives.push(Drive {
-                name,
-                layout: Layout::Tracking,
-                frames,
-            });
-        }
-        return Ok(drives);
-    }
-    if let Ok(root) = kitti_root(dir) {
-        let frames = kitti_frame_ids(&root)?
-            .into_iter()
+            })
+            .collect(),
+    )
+}
+
+/// The object layout: one drive of its frames.
+fn object_drive(dir: &Path) -> Option<Result<Vec<Drive>>> {
+    let root = kitti_root(dir).ok()?;
+    let frames = kitti_frame_ids(&root).and_then(|ids| {
+        ids.into_iter()
             .map(|id| Ok(super::KittiPaths::new(&root, &id)?.files(&id)))
-            .collect::<Result<_>>()?;
-        return Ok(vec![Drive {
+            .collect::<Result<_>>()
+    });
+    Some(frames.map(|frames| {
+        vec![Drive {
             name: name_of(dir),
             layout: Layout::Object,
             frames,
-        }]);
-    }
-    Err(Error::invalid(
-        "input",
-        format!(
-            "{} holds no KITTI layout: expected velodyne/ + image_2/ + calib/ (object), \
-             {CAM_TO_CAM} + {VELO_TO_CAM} with *_sync/velodyne_points/data (raw), \
-             velodyne_points/data + image_02/data (a raw drive) or velodyne/SSSS/ + \
-             image_02/SSSS/ + calib/SSSS.txt (tracking)",
-            dir.display()
-        ),
-    ))
+        }]
+    }))
 }
 
 /// Frame `name` of the drives: `DRIVE/FRAME`, or `FRAME` alone when one drive holds it.

@@ -119,53 +119,69 @@ fn sha256_hex(bytes: &[u8]) -> String {
         .collect()
 }
 
+/// The model file's bytes as an ORT-loadable graph with symbolic input and output sizes, and
+/// the file's SHA-256.
+fn read_model(cfg: &YoloxConfig) -> Result<(Vec<u8>, String)> {
+    let bytes = std::fs::read(&cfg.model).map_err(|e| {
+        Error::setup_from(
+            format!(
+                "cannot read model {} (run scripts/setup.sh, or set RYOLO_MODEL)",
+                cfg.model.display()
+            ),
+            e,
+        )
+    })?;
+    let edited = onnx_edit::make_dims_symbolic(
+        &bytes,
+        &[(INPUT, &[(2, "height"), (3, "width")])],
+        &[(OUTPUT, &[(1, "cells")])],
+    )
+    .map_err(|e| {
+        Error::setup(format!(
+            "model {} is not a YOLOX ONNX export with input `{INPUT}` and output `{OUTPUT}`: {}",
+            cfg.model.display(),
+            e.0
+        ))
+    })?;
+    Ok((edited, sha256_hex(&bytes)))
+}
+
+fn session(
+    env: &'static ort::environment::Environment,
+    cfg: &YoloxConfig,
+    graph: &[u8],
+) -> Result<Session> {
+    let model = cfg.model.display().to_string();
+    let setup = |e: ort::Error| Error::setup_from(format!("model {model}"), e);
+    Session::builder(env)
+        .map_err(setup)?
+        .with_optimization_level(GraphOptimizationLevel::Level3)
+        .map_err(|e| setup(e.into()))?
+        .with_intra_threads(cfg.intra_threads.max(1))
+        .map_err(|e| setup(e.into()))?
+        // The declared output shape stays 3549 cells; ORT would warn on every other size.
+        .with_log_level(ort::logging::LogLevel::Error)
+        .map_err(|e| setup(e.into()))?
+        // Workers share the cores: a spinning thread pool would steal them from each other.
+        .with_intra_op_spinning(false)
+        .map_err(|e| setup(e.into()))?
+        .with_memory_pattern(cfg.arena != Arena::Off)
+        .map_err(|e| setup(e.into()))?
+        .with_execution_providers([ort::ep::CPU::default()
+            .with_arena_allocator(cfg.arena != Arena::Off)
+            .build()])
+        .map_err(|e| setup(e.into()))?
+        .commit_from_memory(graph)
+        .map_err(setup)
+}
+
 impl Yolox {
     pub fn load(cfg: &YoloxConfig) -> Result<Yolox> {
         let env = environment(&cfg.ort_lib)?;
-        let bytes = std::fs::read(&cfg.model).map_err(|e| {
-            Error::setup_from(
-                format!(
-                    "cannot read model {} (run scripts/setup.sh, or set RYOLO_MODEL)",
-                    cfg.model.display()
-                ),
-                e,
-            )
-        })?;
-        let sha256 = sha256_hex(&bytes);
-        let edited = onnx_edit::make_dims_symbolic(
-            &bytes,
-            &[(INPUT, &[(2, "height"), (3, "width")])],
-            &[(OUTPUT, &[(1, "cells")])],
-        )
-        .map_err(|e| {
-            Error::setup(format!(
-                "model {} is not a YOLOX ONNX export with input `{INPUT}` and output `{OUTPUT}`: {}",
-                cfg.model.display(),
-                e.0
-            ))
-        })?;
+        let (graph, sha256) = read_model(cfg)?;
+        let session = session(env, cfg, &graph)?;
         let model = cfg.model.display().to_string();
         let setup = |e: ort::Error| Error::setup_from(format!("model {model}"), e);
-        let session = Session::builder(env)
-            .map_err(setup)?
-            .with_optimization_level(GraphOptimizationLevel::Level3)
-            .map_err(|e| setup(e.into()))?
-            .with_intra_threads(cfg.intra_threads.max(1))
-            .map_err(|e| setup(e.into()))?
-            // The declared output shape stays 3549 cells; ORT would warn on every other size.
-            .with_log_level(ort::logging::LogLevel::Error)
-            .map_err(|e| setup(e.into()))?
-            // Workers share the cores: a spinning thread pool would steal them from each other.
-            .with_intra_op_spinning(false)
-            .map_err(|e| setup(e.into()))?
-            .with_memory_pattern(cfg.arena != Arena::Off)
-            .map_err(|e| setup(e.into()))?
-            .with_execution_providers([ort::ep::CPU::default()
-                .with_arena_allocator(cfg.arena != Arena::Off)
-                .build()])
-            .map_err(|e| setup(e.into()))?
-            .commit_from_memory(&edited)
-            .map_err(setup)?;
         let name = cfg
             .model
             .file_stem()

@@ -122,33 +122,10 @@ pub fn crop_with_rings(
     // returns wait here and follow the right-hand ones when the ring ends, which puts the
     // ring in azimuth order without a sort.
     let mut left: Vec<ViewPoint> = Vec::with_capacity(512);
-    // Groups of 8 returns: the per-return tests run branch-free over a group (the compiler
-    // puts them in SIMD lanes), skipping the projection when the whole group is behind the
-    // sensor; only a group holding a return in view or a possible ring change is walked one
-    // return at a time. A sweep crosses the view and its seam in runs, so most groups are not.
-    const LANES: usize = 8;
     for (g, group) in points.chunks(LANES).enumerate() {
-        let mut seen = [false; LANES];
-        if let Ok(group) = <&[[f32; 4]; LANES]>::try_from(group) {
-            let (mut x, mut y, mut z) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
-            for (k, pt) in group.iter().enumerate() {
-                (x[k], y[k], z[k]) = (pt[0], pt[1], pt[2]);
-            }
-            let mut any_seen = false;
-            if x.iter().fold(false, |f, &x| f | (x > 0.0)) {
-                for k in 0..LANES {
-                    seen[k] = proj.in_view(x[k], y[k], z[k]);
-                    any_seen |= seen[k];
-                }
-            }
-            if !any_seen && tracker.pass_quiet(&x, &y) {
-                continue;
-            }
-        } else {
-            for (v, pt) in seen.iter_mut().zip(group) {
-                *v = proj.in_view(pt[0], pt[1], pt[2]);
-            }
-        }
+        let Some(seen) = lanes_in_view(group, &proj, &mut tracker) else {
+            continue;
+        };
         for (k, pt) in group.iter().enumerate() {
             let i = g * LANES + k;
             let ring = tracker.step(i, pt[0], pt[1]);
@@ -178,6 +155,56 @@ pub fn crop_with_rings(
     if (8..=256).contains(&count) {
         return (out, count);
     }
+    two_pass(points, calib, width, height, p)
+}
+
+/// Returns per group in `crop_with_rings`.
+const LANES: usize = 8;
+
+/// Which returns of a group of `LANES` are in view; `None` when the group can be passed over
+/// whole (none in view, no ring change in it). The per-return tests run branch-free over a
+/// group (the compiler puts them in SIMD lanes), skipping the projection when the whole group
+/// is behind the sensor; only a group holding a return in view or a possible ring change is
+/// walked one return at a time. A sweep crosses the view and its seam in runs, so most groups
+/// are not.
+#[inline]
+fn lanes_in_view(
+    group: &[[f32; 4]],
+    proj: &Projector,
+    tracker: &mut RingTracker,
+) -> Option<[bool; LANES]> {
+    let mut seen = [false; LANES];
+    if let Ok(group) = <&[[f32; 4]; LANES]>::try_from(group) {
+        let (mut x, mut y, mut z) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
+        for (k, pt) in group.iter().enumerate() {
+            (x[k], y[k], z[k]) = (pt[0], pt[1], pt[2]);
+        }
+        let mut any_seen = false;
+        if x.iter().fold(false, |f, &x| f | (x > 0.0)) {
+            for k in 0..LANES {
+                seen[k] = proj.in_view(x[k], y[k], z[k]);
+                any_seen |= seen[k];
+            }
+        }
+        if !any_seen && tracker.pass_quiet(&x, &y) {
+            return None;
+        }
+    } else {
+        for (v, pt) in seen.iter_mut().zip(group) {
+            *v = proj.in_view(pt[0], pt[1], pt[2]);
+        }
+    }
+    Some(seen)
+}
+
+/// Rings by elevation, then the crop, then a sort: for scans not in sweep order.
+fn two_pass(
+    points: &[[f32; 4]],
+    calib: &Calib,
+    width: u32,
+    height: u32,
+    p: &Params,
+) -> (Vec<ViewPoint>, usize) {
     let r = rings::recover_rings(points);
     let mut view = crop(points, &r.ring, calib, width, height, p);
     view.sort_by(|a, b| a.ring.cmp(&b.ring).then(a.azimuth.total_cmp(&b.azimuth)));

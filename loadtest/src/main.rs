@@ -615,6 +615,60 @@ fn is_loopback(url: &str) -> bool {
             .unwrap_or(false)
 }
 
+/// The client for the target: HTTP without retries (a 429 is a result to count, not
+/// something to hide), or a gRPC channel.
+async fn connect(args: &Args) -> anyhow::Result<Client> {
+    Ok(match args.protocol {
+        Protocol::Http => {
+            let mut c = ryolo::client::HttpClient::new(&args.url);
+            c.retries = 0;
+            c.timeout = Duration::from_millis(args.timeout_ms);
+            Client::Http(c)
+        }
+        Protocol::Grpc => Client::Grpc(
+            RyoloClient::connect(args.url.clone())
+                .await?
+                .max_decoding_message_size(64 << 20),
+        ),
+    })
+}
+
+/// `--find-capacity`: open-loop runs at rates 1.25x apart until one breaks a budget; true when
+/// some rate kept them all.
+async fn find_capacity(
+    args: &Args,
+    frames: Arc<Vec<Frame>>,
+    client: Client,
+) -> anyhow::Result<bool> {
+    let mut rate = args.rate.unwrap_or(1.0);
+    let mut best: Option<Report> = None;
+    let mut steps = Vec::new();
+    for _ in 0..20 {
+        let r = run_once(args, frames.clone(), client.clone(), Some(rate)).await;
+        if !args.json {
+            print!("{}", table(&r));
+        }
+        steps.push(r.clone());
+        if !r.budget_ok {
+            break;
+        }
+        best = Some(r);
+        rate *= 1.25;
+    }
+    let cap = best.as_ref().and_then(|b| b.target_rate);
+    if args.json {
+        let report = serde_json::json!({"capacity_rps": cap, "steps": steps});
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!(
+            "capacity: {}",
+            cap.map(|c| format!("{c:.2} req/s within the budget"))
+                .unwrap_or("none".into())
+        );
+    }
+    Ok(cap.is_some())
+}
+
 async fn main_async(args: Args) -> anyhow::Result<bool> {
     if !args.allow_remote && !is_loopback(&args.url) {
         anyhow::bail!(
@@ -629,52 +683,9 @@ async fn main_async(args: Args) -> anyhow::Result<bool> {
         anyhow::bail!("give --rate R (open loop) or --concurrency N (closed loop)");
     }
     let frames = Arc::new(load_frames(&args.kitti, args.frames)?);
-    let client = match args.protocol {
-        Protocol::Http => {
-            // No retries: a 429 is a result to count, not something to hide.
-            let mut c = ryolo::client::HttpClient::new(&args.url);
-            c.retries = 0;
-            c.timeout = Duration::from_millis(args.timeout_ms);
-            Client::Http(c)
-        }
-        Protocol::Grpc => Client::Grpc(
-            RyoloClient::connect(args.url.clone())
-                .await?
-                .max_decoding_message_size(64 << 20),
-        ),
-    };
+    let client = connect(&args).await?;
     if args.find_capacity {
-        let mut rate = args.rate.unwrap_or(1.0);
-        let mut best: Option<Report> = None;
-        let mut steps = Vec::new();
-        for _ in 0..20 {
-            let r = run_once(&args, frames.clone(), client.clone(), Some(rate)).await;
-            if !args.json {
-                print!("{}", table(&r));
-            }
-            steps.push(r.clone());
-            if !r.budget_ok {
-                break;
-            }
-            best = Some(r);
-            rate *= 1.25;
-        }
-        let cap = best.as_ref().and_then(|b| b.target_rate);
-        if args.json {
-            println!(
-                "{}",
-                serde_json::to_string_pretty(
-                    &serde_json::json!({"capacity_rps": cap, "steps": steps})
-                )?
-            );
-        } else {
-            println!(
-                "capacity: {}",
-                cap.map(|c| format!("{c:.2} req/s within the budget"))
-                    .unwrap_or("none".into())
-            );
-        }
-        return Ok(cap.is_some());
+        return find_capacity(&args, frames, client).await;
     }
     let r = run_once(&args, frames, client, args.rate).await;
     if let Some(p) = &args.plot {

@@ -106,12 +106,11 @@ impl Pool {
         let loaded = Arc::new(AtomicUsize::new(0));
         let t0 = Instant::now();
         for k in 0..workers {
-            let (rx, model, detector, config, metrics, pool2, loaded, fatal) = (
+            let (rx, model, detector, config, pool, loaded, fatal) = (
                 rx.clone(),
                 model.clone(),
                 detector.clone(),
                 config.clone(),
-                metrics.clone(),
                 pool.clone(),
                 loaded.clone(),
                 fatal_tx.clone(),
@@ -130,25 +129,31 @@ impl Pool {
                             return;
                         }
                     };
-                    *pool2.model.lock().unwrap() = Some(pipeline.model_info());
-                    pool2.alive.fetch_add(1, Ordering::SeqCst);
-                    metrics.workers.inc();
-                    if loaded.fetch_add(1, Ordering::SeqCst) + 1 == pool2.workers {
-                        metrics.model_load.set(t0.elapsed().as_secs_f64());
-                        pool2.ready.store(true, Ordering::SeqCst);
-                        tracing::info!(
-                            workers = pool2.workers,
-                            seconds = t0.elapsed().as_secs_f64(),
-                            "model loaded, ready"
-                        );
-                    }
-                    worker(&mut pipeline, &rx, &metrics);
-                    pool2.alive.fetch_sub(1, Ordering::SeqCst);
-                    metrics.workers.dec();
+                    pool.worker_loaded(&pipeline, &loaded, t0);
+                    worker(&mut pipeline, &rx, &pool.metrics);
+                    pool.alive.fetch_sub(1, Ordering::SeqCst);
+                    pool.metrics.workers.dec();
                 })
                 .expect("spawn worker thread");
         }
         (pool, fatal_rx)
+    }
+
+    /// A worker's pipeline is up: it counts as alive, and the last of them makes the pool
+    /// ready.
+    fn worker_loaded(&self, pipeline: &Pipeline, loaded: &AtomicUsize, t0: Instant) {
+        *self.model.lock().unwrap() = Some(pipeline.model_info());
+        self.alive.fetch_add(1, Ordering::SeqCst);
+        self.metrics.workers.inc();
+        if loaded.fetch_add(1, Ordering::SeqCst) + 1 == self.workers {
+            self.metrics.model_load.set(t0.elapsed().as_secs_f64());
+            self.ready.store(true, Ordering::SeqCst);
+            tracing::info!(
+                workers = self.workers,
+                seconds = t0.elapsed().as_secs_f64(),
+                "model loaded, ready"
+            );
+        }
     }
 
     pub fn is_ready(&self) -> bool {

@@ -440,3 +440,69 @@ fn streams_that_end_after_each_frame_are_reconnected() {
     rt.block_on(server.stop());
     std::fs::remove_dir_all(out).unwrap();
 }
+
+/// A gRPC peer that answers every frame of a stream under another frame's id.
+struct WrongFrameIds;
+
+#[tonic::async_trait]
+impl ryolo::proto::ryolo_server::Ryolo for WrongFrameIds {
+    async fn detect(
+        &self,
+        _: tonic::Request<ryolo::proto::DetectRequest>,
+    ) -> Result<tonic::Response<ryolo::proto::DetectResponse>, tonic::Status> {
+        Err(tonic::Status::unimplemented("streams only"))
+    }
+
+    type DetectStreamStream = Answers;
+
+    async fn detect_stream(
+        &self,
+        r: tonic::Request<tonic::Streaming<ryolo::proto::DetectRequest>>,
+    ) -> Result<tonic::Response<Answers>, tonic::Status> {
+        use futures::StreamExt;
+        let answers = r.into_inner().map(|m| {
+            m.map(|req| ryolo::proto::DetectResponse {
+                frame_id: format!("{}-not", req.frame_id),
+                ..Default::default()
+            })
+        });
+        Ok(tonic::Response::new(Box::pin(answers)))
+    }
+}
+
+/// A server that answers out of order is given up after `--retries` broken streams, and every
+/// frame it held fails with why: none is lost and the run ends (exit 1, not a hang).
+#[test]
+fn a_server_answering_for_the_wrong_frame_fails_its_frames_not_hangs() {
+    let Some(a) = common::assets() else { return };
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let listener = rt
+        .block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))
+        .unwrap();
+    let url = format!("http://{}", listener.local_addr().unwrap());
+    rt.spawn(
+        tonic::transport::Server::builder()
+            .add_service(ryolo::proto::ryolo_server::RyoloServer::new(WrongFrameIds))
+            .serve_with_incoming(tonic::transport::server::TcpIncoming::from(listener)),
+    );
+    let out = tmp("wrong-ids");
+    let (o, s) = run_within(
+        bin(&a)
+            .args(["label", "--quiet", "--retries", "1", "--backoff-ms", "10"])
+            .args(["--depth", "2", "--frames", "000001,000008,000142"])
+            .args(["--server", &url])
+            .arg("--kitti")
+            .arg(&a.kitti)
+            .arg("--out")
+            .arg(&out),
+        Duration::from_secs(60),
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert_eq!(
+        (&s["labelled"], &s["failed"]),
+        (&0.into(), &3.into()),
+        "{s}"
+    );
+    assert!(stderr(&o).contains("while"), "{}", stderr(&o));
+    std::fs::remove_dir_all(out).unwrap();
+}

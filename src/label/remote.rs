@@ -37,6 +37,9 @@ struct Pending {
     last_error: String,
 }
 
+/// The frames sent on a stream and not yet answered, oldest first, with when each was sent.
+type InFlight = VecDeque<(Pending, Instant)>;
+
 /// The work the lanes share: frames waiting (some until a backoff ends) and frames not yet
 /// finished, so an idle lane knows whether a retry may still come.
 struct Queue {
@@ -194,22 +197,10 @@ impl Lane {
             .map_err(|e| e.to_string())?;
         let depth = self.cfg.depth.max(1);
         let (tx, mut rx) = client.stream(depth).await.map_err(|e| e.to_string())?;
-        let mut inflight: VecDeque<(Pending, Instant)> = VecDeque::new();
-        let result = 'stream: loop {
-            while inflight.len() < depth {
-                let Some(p) = self.queue.pop_due() else { break };
-                match read_request(&p.job, &self.run.options).await {
-                    Ok(req) => {
-                        if tx.send(req).await.is_err() {
-                            // The server ended the stream: reconnect, do not spin on it.
-                            self.queue.push(p);
-                            break 'stream Err("the server closed the stream".into());
-                        }
-                        inflight.push_back((p, Instant::now()));
-                    }
-                    // A missing or unreadable input file: the frame's own fault.
-                    Err(e) => self.finish(failed(&p.job, p.attempts + 1, e)),
-                }
+        let mut inflight: InFlight = VecDeque::new();
+        let result = loop {
+            if let Err(e) = self.top_up(&tx, &mut inflight, depth).await {
+                break Err(e);
             }
             if inflight.is_empty() {
                 if self.queue.unfinished.load(Ordering::SeqCst) == 0 {
@@ -219,34 +210,10 @@ impl Lane {
                 tokio::time::sleep(Duration::from_millis(20)).await;
                 continue;
             }
-            let next = match tokio::time::timeout(self.cfg.timeout, rx.message()).await {
-                Ok(m) => m,
-                Err(_) => {
-                    break Err(format!(
-                        "no answer within {} ms",
-                        self.cfg.timeout.as_millis()
-                    ))
-                }
-            };
-            match next {
-                Ok(Some(resp)) => {
-                    *answered += 1;
-                    let (p, t0) = inflight.pop_front().expect("a frame in flight");
-                    if resp.frame_id != p.job.key() {
-                        break Err(format!(
-                            "answer for frame {:?} while {:?} was next",
-                            resp.frame_id,
-                            p.job.key()
-                        ));
-                    }
-                    match self.reply(&p, resp, t0).await {
-                        Reply::Final(o) => self.finish(o),
-                        Reply::Retry(why) => self.requeue(p, why),
-                    }
-                }
-                Ok(None) => break Err("the server closed the stream".into()),
-                Err(s) => break Err(ClientError::from(s).to_string()),
+            if let Err(e) = self.take_answer(&mut rx, &mut inflight).await {
+                break Err(e);
             }
+            *answered += 1;
         };
         // Frames sent on a broken stream may or may not have been labelled there: run them
         // again (outputs are written atomically, so a second write is harmless).
@@ -255,6 +222,64 @@ impl Lane {
         }
         drop(tx);
         result
+    }
+
+    /// Sends frames due from the queue until `depth` are in flight or none is due.
+    async fn top_up(
+        &self,
+        tx: &tokio::sync::mpsc::Sender<proto::DetectRequest>,
+        inflight: &mut InFlight,
+        depth: usize,
+    ) -> std::result::Result<(), String> {
+        while inflight.len() < depth {
+            let Some(p) = self.queue.pop_due() else { break };
+            match read_request(&p.job, &self.run.options).await {
+                Ok(req) => {
+                    if tx.send(req).await.is_err() {
+                        // The server ended the stream: reconnect, do not spin on it.
+                        self.queue.push(p);
+                        return Err("the server closed the stream".into());
+                    }
+                    inflight.push_back((p, Instant::now()));
+                }
+                // A missing or unreadable input file: the frame's own fault.
+                Err(e) => self.finish(failed(&p.job, p.attempts + 1, e)),
+            }
+        }
+        Ok(())
+    }
+
+    /// Waits for the answer to the oldest frame in flight and finishes or requeues it; an
+    /// error when the stream broke, fell silent or answered out of order.
+    async fn take_answer(
+        &self,
+        rx: &mut tonic::Streaming<proto::DetectResponse>,
+        inflight: &mut InFlight,
+    ) -> std::result::Result<(), String> {
+        let next = tokio::time::timeout(self.cfg.timeout, rx.message())
+            .await
+            .map_err(|_| format!("no answer within {} ms", self.cfg.timeout.as_millis()))?;
+        let resp = match next {
+            Ok(Some(resp)) => resp,
+            Ok(None) => return Err("the server closed the stream".into()),
+            Err(s) => return Err(ClientError::from(s).to_string()),
+        };
+        let (p, t0) = inflight.pop_front().expect("a frame in flight");
+        if resp.frame_id != p.job.key() {
+            let e = format!(
+                "answer for frame {:?} while {:?} was next",
+                resp.frame_id,
+                p.job.key()
+            );
+            // It stays in flight, to be run again with the others.
+            inflight.push_front((p, t0));
+            return Err(e);
+        }
+        match self.reply(&p, resp, t0).await {
+            Reply::Final(o) => self.finish(o),
+            Reply::Retry(why) => self.requeue(p, why),
+        }
+        Ok(())
     }
 
     async fn reply(&self, p: &Pending, resp: proto::DetectResponse, t0: Instant) -> Reply {

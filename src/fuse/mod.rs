@@ -920,27 +920,8 @@ impl Geometry {
     fn box3d(&self, class: Class, calib: &Calib, p: &FuseParams, complete: bool) -> Box3d {
         let (mut center, ext, th) = self.rectangle();
         let (s, c) = th.sin_cos();
-        let axis_a = [c, s];
-        let axis_b = [-s, c];
-        // Which side is the object's length? The longer one when it is longer than the
-        // class's width can be. Else no seen side shows the length (a car seen from behind, its
-        // side foreshortened): the one nearer the line of sight is it, since the face across
-        // the line of sight is the back or front. Without a prior, the longer one unless it
-        // is a thin face across the line of sight.
-        let (long, short) = if ext[0] >= ext[1] { (0, 1) } else { (1, 0) };
-        let axes = [axis_a, axis_b];
-        let r = (center[0].hypot(center[1])).max(1e-3);
-        let ray = [center[0] / r, center[1] / r];
-        let along_ray = |k: usize| (axes[k][0] * ray[0] + axes[k][1] * ray[1]).abs();
-        let nearer_ray = if along_ray(0) >= along_ray(1) { 0 } else { 1 };
-        let guessed =
-            matches!(p.prior(class), Some((_, width)) if ext[long] < width + p.length_margin_m);
-        let len_axis = match p.prior(class) {
-            _ if guessed => nearer_ray,
-            Some(_) => long,
-            None if ext[short] < p.thin_face_m && along_ray(long) < p.across_ray_cos => short,
-            None => long,
-        };
+        let axes = [[c, s], [-s, c]];
+        let (len_axis, guessed) = length_axis(center, ext, axes, p.prior(class), p);
         let wid_axis = 1 - len_axis;
         let mut size = [ext[len_axis], ext[wid_axis]];
         if let (true, Some((pl, pw))) = (complete, p.prior(class)) {
@@ -962,27 +943,57 @@ impl Geometry {
             }
         }
         let la = axes[len_axis];
-        let yaw = la[1].atan2(la[0]);
         let h = (self.z_max - self.ground_z).max(0.1);
-        let center3 = [center[0], center[1], self.ground_z + h / 2.0];
-        let location_cam = calib.velo_to_cam([center[0], center[1], self.ground_z]);
-        // KITTI rotation_y is about the camera's y (down) axis, 0 along the camera's x (right).
-        let d = calib.velo_dir_to_cam([la[0], la[1], 0.0]);
-        let mut ry = -d[2].atan2(d[0]);
-        // The length axis has no front/back from the LiDAR alone; keep ry in (-pi/2, pi/2].
-        if ry > std::f32::consts::FRAC_PI_2 {
-            ry -= std::f32::consts::PI;
-        } else if ry <= -std::f32::consts::FRAC_PI_2 {
-            ry += std::f32::consts::PI;
-        }
         Box3d {
-            center: center3,
+            center: [center[0], center[1], self.ground_z + h / 2.0],
             size: [size[0], size[1], h],
-            yaw,
-            location_cam,
-            rotation_y: ry,
+            yaw: la[1].atan2(la[0]),
+            location_cam: calib.velo_to_cam([center[0], center[1], self.ground_z]),
+            rotation_y: rotation_y(calib, la),
             heading_ambiguous: guessed,
         }
+    }
+}
+
+/// Which of the footprint rectangle's two axes is the object's length, and whether that was
+/// guessed. The longer side when it is longer than the class's width can be. Else no seen side
+/// shows the length (a car seen from behind, its side foreshortened): the one nearer the line
+/// of sight is it, since the face across the line of sight is the back or front. Without a
+/// prior, the longer one unless it is a thin face across the line of sight.
+fn length_axis(
+    center: [f32; 2],
+    ext: [f32; 2],
+    axes: [[f32; 2]; 2],
+    prior: Option<(f32, f32)>,
+    p: &FuseParams,
+) -> (usize, bool) {
+    let (long, short) = if ext[0] >= ext[1] { (0, 1) } else { (1, 0) };
+    let r = (center[0].hypot(center[1])).max(1e-3);
+    let ray = [center[0] / r, center[1] / r];
+    let along_ray = |k: usize| (axes[k][0] * ray[0] + axes[k][1] * ray[1]).abs();
+    let nearer_ray = if along_ray(0) >= along_ray(1) { 0 } else { 1 };
+    let guessed = matches!(prior, Some((_, width)) if ext[long] < width + p.length_margin_m);
+    let axis = match prior {
+        _ if guessed => nearer_ray,
+        Some(_) => long,
+        None if ext[short] < p.thin_face_m && along_ray(long) < p.across_ray_cos => short,
+        None => long,
+    };
+    (axis, guessed)
+}
+
+/// KITTI's rotation_y of a length axis (Velodyne x, y): about the camera's y (down) axis, 0
+/// along the camera's x (right). The axis has no front or back from the LiDAR alone, so it is
+/// kept in (-pi/2, pi/2].
+fn rotation_y(calib: &Calib, axis: [f32; 2]) -> f32 {
+    let d = calib.velo_dir_to_cam([axis[0], axis[1], 0.0]);
+    let ry = -d[2].atan2(d[0]);
+    if ry > std::f32::consts::FRAC_PI_2 {
+        ry - std::f32::consts::PI
+    } else if ry <= -std::f32::consts::FRAC_PI_2 {
+        ry + std::f32::consts::PI
+    } else {
+        ry
     }
 }
 

@@ -98,18 +98,7 @@ pub async fn serve(
         },
         metrics.clone(),
     );
-    let cfg_conn = cfg.conn;
-    let budget_kib = cfg
-        .max_inflight_body_bytes
-        .max(cfg.max_body_bytes)
-        .div_ceil(1024);
-    let state = Arc::new(State {
-        pool: pool.clone(),
-        metrics,
-        config: cfg,
-        body_budget: Arc::new(tokio::sync::Semaphore::new(budget_kib)),
-        connection_slots: Arc::new(tokio::sync::Semaphore::new(cfg_conn.max_connections.max(1))),
-    });
+    let state = State::new(cfg, pool.clone(), metrics);
     let acceptor = |listener, front| conn::Acceptor {
         listener,
         front,
@@ -117,25 +106,17 @@ pub async fn serve(
         limits: state.config.conn,
         metrics: state.metrics.clone(),
     };
-    let (tx, rx) = tokio::sync::watch::channel(false);
-    let mut rx_http = rx.clone();
-    let mut rx_grpc = rx;
-    tokio::spawn(async move {
-        shutdown.await;
-        tracing::info!("shutting down: draining in-flight requests");
-        let _ = tx.send(true);
-    });
+    let stop = broadcast(shutdown);
+    let stopped = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
+        let _ = rx.wait_for(|v| *v).await;
+    };
 
     let app = http_app(state.clone());
     let http = acceptor(bound.http, conn::Front::Http);
-    let http_task = tokio::spawn(serve_http(http, app, async move {
-        let _ = rx_http.wait_for(|v| *v).await;
-    }));
+    let http_task = tokio::spawn(serve_http(http, app, stopped(stop.clone())));
 
     let grpc = acceptor(bound.grpc, conn::Front::Grpc);
-    let grpc_task = tokio::spawn(serve_grpc(state.clone(), grpc, async move {
-        let _ = rx_grpc.wait_for(|v| *v).await;
-    })?);
+    let grpc_task = tokio::spawn(serve_grpc(state.clone(), grpc, stopped(stop))?);
     let served = async { tokio::join!(http_task, grpc_task) };
     let (h, g) = tokio::select! {
         r = served => r,
@@ -150,6 +131,36 @@ pub async fn serve(
     pool.close();
     tracing::info!("stopped");
     Ok(())
+}
+
+impl State {
+    fn new(cfg: ServerConfig, pool: Arc<pool::Pool>, metrics: Arc<metrics::Metrics>) -> Arc<State> {
+        let budget_kib = cfg
+            .max_inflight_body_bytes
+            .max(cfg.max_body_bytes)
+            .div_ceil(1024);
+        let slots = cfg.conn.max_connections.max(1);
+        Arc::new(State {
+            pool,
+            metrics,
+            config: cfg,
+            body_budget: Arc::new(tokio::sync::Semaphore::new(budget_kib)),
+            connection_slots: Arc::new(tokio::sync::Semaphore::new(slots)),
+        })
+    }
+}
+
+/// A flag that turns true when `shutdown` resolves, for both front ends to watch.
+fn broadcast(
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> tokio::sync::watch::Receiver<bool> {
+    let (tx, rx) = tokio::sync::watch::channel(false);
+    tokio::spawn(async move {
+        shutdown.await;
+        tracing::info!("shutting down: draining in-flight requests");
+        let _ = tx.send(true);
+    });
+    rx
 }
 
 /// The HTTP routes with request ids and tracing: every request gets an `x-request-id` (the

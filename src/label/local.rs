@@ -6,6 +6,7 @@ use crate::class::label_bytes;
 use crate::error::Result;
 use crate::pipeline::Pipeline;
 use crate::render::render;
+use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
@@ -27,7 +28,9 @@ pub fn run_local(
                 let i = next.fetch_add(1, Ordering::Relaxed);
                 let Some(job) = jobs.get(i) else { break };
                 let t0 = Instant::now();
-                let r = (|| -> Result<Outcome> {
+                // A panic in one frame's pipeline fails that frame, as in the server's pool; the
+                // thread and its pipeline go on with the next.
+                let r = catch_unwind(AssertUnwindSafe(|| -> Result<Outcome> {
                     let frame = job.frame.load(&run.limits)?;
                     let o = p.run(&frame, &run.options)?;
                     if run.renders(job) {
@@ -35,12 +38,114 @@ pub fn run_local(
                     }
                     out.write(job, &o.result, &label_bytes(&o.labels))?;
                     Ok(done(job, &o.result, 1, t0))
-                })();
-                let o = r.unwrap_or_else(|e| failed(job, 1, e));
+                }));
+                let o = match r {
+                    Ok(r) => r.unwrap_or_else(|e| failed(job, 1, e)),
+                    Err(panic) => failed(
+                        job,
+                        1,
+                        format!(
+                            "the pipeline failed on this frame: {}",
+                            crate::error::panic_message(&*panic)
+                        ),
+                    ),
+                };
                 on(&o);
                 results.lock().unwrap().push(o);
             });
         }
     });
     results.into_inner().unwrap()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::api::{Mode, Options};
+    use crate::detect::{Detector, RawDetection, TensorShape};
+    use crate::frame::FrameFiles;
+    use crate::label::Status;
+    use crate::pipeline::Config;
+    use crate::segment::synthetic::{camera, flat, scan, CAR};
+    use std::path::Path;
+
+    /// Panics on its first inference, then sees nothing.
+    struct PanicsOnce(bool);
+
+    impl Detector for PanicsOnce {
+        fn name(&self) -> &str {
+            "panics-once"
+        }
+        fn sha256(&self) -> &str {
+            "0"
+        }
+        fn infer(&mut self, _: &[f32], _: TensorShape, _: f32) -> Result<Vec<RawDetection>> {
+            if !std::mem::replace(&mut self.0, true) {
+                panic!("injected panic");
+            }
+            Ok(vec![])
+        }
+    }
+
+    /// A synthetic frame (a car on flat ground, a grey image) written as KITTI files.
+    fn write_frame(dir: &Path, name: &str) -> FrameFiles {
+        let f = |ext: &str| dir.join(format!("{name}.{ext}"));
+        let points: Vec<u8> = scan(flat, &[CAR], 720)
+            .iter()
+            .flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes()))
+            .collect();
+        std::fs::write(f("bin"), points).unwrap();
+        image::RgbImage::from_pixel(1242, 375, image::Rgb([90, 90, 90]))
+            .save(f("png"))
+            .unwrap();
+        std::fs::write(f("txt"), camera().to_kitti_text()).unwrap();
+        FrameFiles {
+            name: name.into(),
+            points: f("bin"),
+            image: f("png"),
+            calib: vec![f("txt")],
+        }
+    }
+
+    #[test]
+    fn a_frame_whose_pipeline_panics_fails_and_the_next_is_labelled() {
+        let dir = std::env::temp_dir().join(format!("ryolo-local-panic-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let jobs: Vec<Job> = ["000000", "000001"]
+            .iter()
+            .enumerate()
+            .map(|(index, name)| Job {
+                drive: String::new(),
+                index,
+                frame: write_frame(&dir, name),
+            })
+            .collect();
+        let out = OutDir::create(&dir.join("out")).unwrap();
+        let config = Config::default();
+        let run = RunOptions {
+            options: Options {
+                mode: Mode::FullNative,
+                ..Options::default()
+            },
+            limits: config.limits,
+            render_every: 0,
+        };
+        let pipeline = Pipeline::new(Box::new(PanicsOnce(false)), config);
+        let outcomes = run_local(&jobs, &out, vec![pipeline], &run, &|_| {});
+        let status: Vec<_> = outcomes
+            .iter()
+            .map(|o| (o.id.as_str(), &o.status))
+            .collect();
+        assert_eq!(outcomes.len(), 2, "{status:?}");
+        assert!(
+            matches!(&outcomes[0].status, Status::Failed(e) if e.contains("injected panic")),
+            "{status:?}"
+        );
+        assert!(
+            matches!(outcomes[1].status, Status::Done { .. }),
+            "{status:?}"
+        );
+        assert!(out.is_done(&jobs[1]) && !out.is_done(&jobs[0]));
+        std::fs::remove_dir_all(dir).unwrap();
+    }
 }

@@ -264,11 +264,7 @@ fn worker(pipeline: &mut Pipeline, rx: &Mutex<Receiver<Job>>, metrics: &Metrics)
         }));
         metrics.in_flight.dec();
         let outcome = outcome.unwrap_or_else(|panic| {
-            let msg = panic
-                .downcast_ref::<String>()
-                .cloned()
-                .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
-                .unwrap_or_else(|| "unknown panic".into());
+            let msg = crate::error::panic_message(&*panic);
             tracing::error!(%msg, "a job panicked; the worker goes on");
             Err(ApiError::Internal(format!(
                 "the pipeline failed on this frame: {msg}"

@@ -506,3 +506,87 @@ fn a_server_answering_for_the_wrong_frame_fails_its_frames_not_hangs() {
     assert!(stderr(&o).contains("while"), "{}", stderr(&o));
     std::fs::remove_dir_all(out).unwrap();
 }
+
+/// A gRPC peer that forwards each stream's frames to a real server and drops the last point
+/// label of each answer.
+struct ShortLabels {
+    upstream: String,
+}
+
+#[tonic::async_trait]
+impl ryolo::proto::ryolo_server::Ryolo for ShortLabels {
+    async fn detect(
+        &self,
+        _: tonic::Request<ryolo::proto::DetectRequest>,
+    ) -> Result<tonic::Response<ryolo::proto::DetectResponse>, tonic::Status> {
+        Err(tonic::Status::unimplemented("streams only"))
+    }
+
+    type DetectStreamStream = Answers;
+
+    async fn detect_stream(
+        &self,
+        r: tonic::Request<tonic::Streaming<ryolo::proto::DetectRequest>>,
+    ) -> Result<tonic::Response<Answers>, tonic::Status> {
+        use futures::StreamExt;
+        let upstream = self.upstream.clone();
+        let answers = r.into_inner().then(move |m| {
+            let upstream = upstream.clone();
+            async move {
+                let mut a = forward(upstream, m?).await?;
+                a.point_labels
+                    .truncate(a.point_labels.len().saturating_sub(1));
+                Ok(a)
+            }
+        });
+        Ok(tonic::Response::new(Box::pin(answers)))
+    }
+}
+
+/// Point labels that do not line up with the scan sent fail the frame, naming the counts; no
+/// label file is written for it.
+#[test]
+fn an_answer_with_a_label_short_fails_the_frame() {
+    let Some(a) = common::assets() else { return };
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let server = rt.block_on(srv::start(&a, 1, 4, 32 << 20));
+    let listener = rt
+        .block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))
+        .unwrap();
+    let url = format!("http://{}", listener.local_addr().unwrap());
+    let svc = ryolo::proto::ryolo_server::RyoloServer::new(ShortLabels {
+        upstream: server.grpc.clone(),
+    })
+    .max_decoding_message_size(64 << 20)
+    .max_encoding_message_size(64 << 20);
+    rt.spawn(
+        tonic::transport::Server::builder()
+            .add_service(svc)
+            .serve_with_incoming(tonic::transport::server::TcpIncoming::from(listener)),
+    );
+    let out = tmp("short-labels");
+    let (o, s) = run_within(
+        bin(&a)
+            .args(["label", "--quiet", "--frames", "000008", "--server", &url])
+            .arg("--kitti")
+            .arg(&a.kitti)
+            .arg("--out")
+            .arg(&out),
+        Duration::from_secs(60),
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert_eq!(
+        (&s["labelled"], &s["failed"]),
+        (&0.into(), &1.into()),
+        "{s}"
+    );
+    let points = std::fs::metadata(a.kitti.join("training/velodyne/000008.bin"))
+        .unwrap()
+        .len()
+        / 16;
+    let why = format!("{} point labels for a scan of {points} points", points - 1);
+    assert!(stderr(&o).contains(&why), "{}", stderr(&o));
+    assert!(!out.join("label_2/000008.txt").exists());
+    rt.block_on(server.stop());
+    std::fs::remove_dir_all(out).unwrap();
+}

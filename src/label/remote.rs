@@ -289,6 +289,7 @@ impl Lane {
                 let labels = r.point_labels.take().unwrap_or_default();
                 let (out, job, run) = (self.out.clone(), p.job.clone(), self.run.clone());
                 let written = tokio::task::spawn_blocking(move || {
+                    check_label_count(&job, labels.len())?;
                     if run.renders(&job) {
                         render_here(&out, &job, &run, &r, &labels)?;
                     }
@@ -307,6 +308,22 @@ impl Lane {
             Err(e) => Reply::Final(failed(&p.job, attempts, e)),
         }
     }
+}
+
+/// A label per point of the scan sent, or the label file would not line up with the scan.
+fn check_label_count(job: &Job, labels: usize) -> Result<()> {
+    let path = &job.frame.points;
+    let bytes = std::fs::metadata(path)
+        .map_err(|e| Error::io(path.display().to_string(), e))?
+        .len();
+    let points = (bytes / 16) as usize;
+    if labels != points {
+        return Err(Error::invalid(
+            "point_labels",
+            format!("the server sent {labels} point labels for a scan of {points} points"),
+        ));
+    }
+    Ok(())
 }
 
 /// The rendered view of a frame labelled on a server: the frame is decoded here, the labels

@@ -590,3 +590,42 @@ fn an_answer_with_a_label_short_fails_the_frame() {
     rt.block_on(server.stop());
     std::fs::remove_dir_all(out).unwrap();
 }
+
+/// A stray huge file where a scan should be (sparse, 100 GiB) is refused from its size: the
+/// frame fails at once naming the limit, nothing is read or allocated, and the next frame is
+/// labelled.
+#[test]
+fn a_huge_scan_file_fails_its_frame_from_its_size() {
+    let Some(a) = common::assets() else { return };
+    let dir = tmp("huge-scan");
+    std::fs::create_dir_all(&dir).unwrap();
+    let t = a.kitti.join("training");
+    let huge = dir.join("huge.bin");
+    std::fs::File::create(&huge)
+        .unwrap()
+        .set_len(100 << 30)
+        .unwrap();
+    let (image, calib) = (t.join("image_2/000008.png"), t.join("calib/000008.txt"));
+    let list = dir.join("frames.txt");
+    let line = |p: &Path| format!("{} {} {}\n", p.display(), image.display(), calib.display());
+    std::fs::write(&list, line(&huge) + &line(&t.join("velodyne/000008.bin"))).unwrap();
+    let out = dir.join("out");
+    let (o, s) = run_within(
+        bin(&a)
+            .args(["label", "--quiet", "--workers", "1"])
+            .arg("--frames-file")
+            .arg(&list)
+            .arg("--out")
+            .arg(&out),
+        Duration::from_secs(60),
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert_eq!(
+        (&s["labelled"], &s["failed"]),
+        (&1.into(), &1.into()),
+        "{s}"
+    );
+    let why = format!("is {} bytes (limit {})", 100u64 << 30, 1_000_000 * 16);
+    assert!(stderr(&o).contains(&why), "{}", stderr(&o));
+    std::fs::remove_dir_all(dir).unwrap();
+}

@@ -8,7 +8,10 @@
 //! - KITTI tracking: `DIR[/training]/{velodyne,image_02}/SSSS/NNNNNN.*` and `calib/SSSS.txt`,
 //!   a drive per sequence.
 
-use super::{image_file, join_calib, kitti_frame_ids, kitti_root, read_text, Frame, Limits};
+use super::{
+    image_file, join_calib, kitti_frame_ids, kitti_root, read_bounded, Frame, Limits,
+    MAX_CALIB_FILE_BYTES,
+};
 use crate::error::{Error, Result};
 use std::path::{Path, PathBuf};
 
@@ -36,7 +39,10 @@ impl FrameFiles {
     /// The calibration text: the files one after the other (`join_calib`).
     pub fn calib_text(&self) -> Result<String> {
         self.calib.iter().try_fold(String::new(), |text, p| {
-            let part = read_text(p)?;
+            let bytes = read_bounded(p, MAX_CALIB_FILE_BYTES, "calib")?;
+            let part = String::from_utf8(bytes).map_err(|_| {
+                Error::invalid("calib", format!("{} is not UTF-8 text", p.display()))
+            })?;
             Ok(if text.is_empty() {
                 part
             } else {
@@ -45,13 +51,18 @@ impl FrameFiles {
         })
     }
 
+    /// The three files, each refused from its size past its limit.
+    pub fn read(&self, limits: &Limits) -> Result<(Vec<u8>, Vec<u8>, String)> {
+        Ok((
+            read_bounded(&self.points, limits.max_scan_file_bytes(), "points")?,
+            read_bounded(&self.image, limits.max_image_file_bytes(), "image")?,
+            self.calib_text()?,
+        ))
+    }
+
     pub fn load(&self, limits: &Limits) -> Result<Frame> {
-        Frame::from_bytes(
-            &super::read_bytes(&self.points)?,
-            &super::read_bytes(&self.image)?,
-            &self.calib_text()?,
-            limits,
-        )
+        let (points, image, calib) = self.read(limits)?;
+        Frame::from_bytes(&points, &image, &calib, limits)
     }
 }
 

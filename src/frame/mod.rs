@@ -46,6 +46,17 @@ crate::params! {
 }
 
 impl Limits {
+    /// Most bytes of a scan file: 16 a point.
+    pub fn max_scan_file_bytes(&self) -> u64 {
+        self.max_points as u64 * 16
+    }
+
+    /// Most bytes of an encoded image file: 4 per allowed pixel and 1 MiB of headers (PNG's
+    /// worst case, stored blocks, is about 3 per RGB pixel; JPEG's is less).
+    pub fn max_image_file_bytes(&self) -> u64 {
+        self.max_image_pixels * 4 + (1 << 20)
+    }
+
     /// The request options within these limits (`Options::validate` checks their ranges).
     pub fn check_options(&self, opts: &crate::api::Options) -> Result<()> {
         if opts.score_threshold < self.min_score_threshold {
@@ -174,6 +185,29 @@ pub fn kitti_frame_ids(dir: &Path) -> Result<Vec<String>> {
 
 pub fn read_bytes(path: &Path) -> Result<Vec<u8>> {
     std::fs::read(path).map_err(|e| Error::io(path.display().to_string(), e))
+}
+
+/// Most bytes of a calibration file (KITTI's largest, calib_cam_to_cam.txt, is ~5 KB).
+pub const MAX_CALIB_FILE_BYTES: u64 = 1 << 20;
+
+/// A file of at most `max` bytes, refused from its size before it is read (a stray huge file
+/// in a drive folder costs nothing), and read no further than `max` should it grow meanwhile.
+pub fn read_bounded(path: &Path, max: u64, field: &str) -> Result<Vec<u8>> {
+    use std::io::Read;
+    let io = |e| Error::io(path.display().to_string(), e);
+    let file = std::fs::File::open(path).map_err(io)?;
+    let len = file.metadata().map_err(io)?.len();
+    let too_large =
+        |len: u64| Error::too_large(field, format!("{} is {len} bytes", path.display()), max);
+    if len > max {
+        return Err(too_large(len));
+    }
+    let mut buf = Vec::with_capacity(len as usize);
+    file.take(max + 1).read_to_end(&mut buf).map_err(io)?;
+    if buf.len() as u64 > max {
+        return Err(too_large(buf.len() as u64));
+    }
+    Ok(buf)
 }
 
 pub fn read_text(path: &Path) -> Result<String> {

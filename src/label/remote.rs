@@ -6,7 +6,6 @@ use super::{Job, OutDir, Outcome, RunOptions};
 use crate::api::{Class, Options};
 use crate::client::{from_response, to_proto_options, ClientError, GrpcClient};
 use crate::error::{Error, Result};
-use crate::frame::read_bytes;
 use crate::proto;
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -233,7 +232,7 @@ impl Lane {
     ) -> std::result::Result<(), String> {
         while inflight.len() < depth {
             let Some(p) = self.queue.pop_due() else { break };
-            match read_request(&p.job, &self.run.options).await {
+            match read_request(&p.job, &self.run).await {
                 Ok(req) => {
                     if tx.send(req).await.is_err() {
                         // The server ended the stream: reconnect, do not spin on it.
@@ -343,15 +342,16 @@ fn render_here(
     out.write_render(job, &crate::render::render(&frame, r, &labels))
 }
 
-async fn read_request(job: &Job, opts: &Options) -> Result<proto::DetectRequest> {
+async fn read_request(job: &Job, run: &RunOptions) -> Result<proto::DetectRequest> {
     let job = job.clone();
-    let opts = to_proto_options(opts);
+    let (opts, limits) = (to_proto_options(&run.options), run.limits);
     tokio::task::spawn_blocking(move || {
+        let (points, image, calib) = job.frame.read(&limits)?;
         Ok(proto::DetectRequest {
             frame_id: job.key(),
-            points: read_bytes(&job.frame.points)?,
-            image: read_bytes(&job.frame.image)?,
-            calib: job.frame.calib_text()?,
+            points,
+            image,
+            calib,
             calib_velo: String::new(),
             options: Some(opts),
         })

@@ -183,10 +183,6 @@ pub fn kitti_frame_ids(dir: &Path) -> Result<Vec<String>> {
     Ok(ids)
 }
 
-pub fn read_bytes(path: &Path) -> Result<Vec<u8>> {
-    std::fs::read(path).map_err(|e| Error::io(path.display().to_string(), e))
-}
-
 /// Most bytes of a calibration file (KITTI's largest, calib_cam_to_cam.txt, is ~5 KB).
 pub const MAX_CALIB_FILE_BYTES: u64 = 1 << 20;
 

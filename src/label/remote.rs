@@ -36,8 +36,16 @@ struct Pending {
     last_error: String,
 }
 
-/// The frames sent on a stream and not yet answered, oldest first, with when each was sent.
-type InFlight = VecDeque<(Pending, Instant)>;
+/// A frame sent on a stream and not yet answered.
+struct Sent {
+    p: Pending,
+    at: Instant,
+    /// Points in the scan sent: the answer must label each.
+    points: usize,
+}
+
+/// The frames sent on a stream and not yet answered, oldest first.
+type InFlight = VecDeque<Sent>;
 
 /// The work the lanes share: frames waiting (some until a backoff ends) and frames not yet
 /// finished, so an idle lane knows whether a retry may still come.
@@ -216,8 +224,8 @@ impl Lane {
         };
         // Frames sent on a broken stream may or may not have been labelled there: run them
         // again (outputs are written atomically, so a second write is harmless).
-        for (p, _) in inflight {
-            self.requeue(p, "stream broken".into());
+        for sent in inflight {
+            self.requeue(sent.p, "stream broken".into());
         }
         drop(tx);
         result
@@ -234,12 +242,17 @@ impl Lane {
             let Some(p) = self.queue.pop_due() else { break };
             match read_request(&p.job, &self.run).await {
                 Ok(req) => {
+                    let points = req.points.len() / 16;
                     if tx.send(req).await.is_err() {
                         // The server ended the stream: reconnect, do not spin on it.
                         self.queue.push(p);
                         return Err("the server closed the stream".into());
                     }
-                    inflight.push_back((p, Instant::now()));
+                    inflight.push_back(Sent {
+                        p,
+                        at: Instant::now(),
+                        points,
+                    });
                 }
                 // A missing or unreadable input file: the frame's own fault.
                 Err(e) => self.finish(failed(&p.job, p.attempts + 1, e)),
@@ -263,32 +276,32 @@ impl Lane {
             Ok(None) => return Err("the server closed the stream".into()),
             Err(s) => return Err(ClientError::from(s).to_string()),
         };
-        let (p, t0) = inflight.pop_front().expect("a frame in flight");
-        if resp.frame_id != p.job.key() {
-            let e = format!(
+        let next = inflight.front().expect("a frame in flight");
+        if resp.frame_id != next.p.job.key() {
+            // It stays in flight, to be run again with the others.
+            return Err(format!(
                 "answer for frame {:?} while {:?} was next",
                 resp.frame_id,
-                p.job.key()
-            );
-            // It stays in flight, to be run again with the others.
-            inflight.push_front((p, t0));
-            return Err(e);
+                next.p.job.key()
+            ));
         }
-        match self.reply(&p, resp, t0).await {
+        let sent = inflight.pop_front().expect("a frame in flight");
+        match self.reply(&sent, resp).await {
             Reply::Final(o) => self.finish(o),
-            Reply::Retry(why) => self.requeue(p, why),
+            Reply::Retry(why) => self.requeue(sent.p, why),
         }
         Ok(())
     }
 
-    async fn reply(&self, p: &Pending, resp: proto::DetectResponse, t0: Instant) -> Reply {
+    async fn reply(&self, sent: &Sent, resp: proto::DetectResponse) -> Reply {
+        let (p, t0, points) = (&sent.p, sent.at, sent.points);
         let attempts = p.attempts + 1;
         match from_response(resp) {
             Ok(mut r) => {
                 let labels = r.point_labels.take().unwrap_or_default();
                 let (out, job, run) = (self.out.clone(), p.job.clone(), self.run.clone());
                 let written = tokio::task::spawn_blocking(move || {
-                    check_label_count(&job, labels.len())?;
+                    check_label_count(labels.len(), points)?;
                     if run.renders(&job) {
                         render_here(&out, &job, &run, &r, &labels)?;
                     }
@@ -310,12 +323,7 @@ impl Lane {
 }
 
 /// A label per point of the scan sent, or the label file would not line up with the scan.
-fn check_label_count(job: &Job, labels: usize) -> Result<()> {
-    let path = &job.frame.points;
-    let bytes = std::fs::metadata(path)
-        .map_err(|e| Error::io(path.display().to_string(), e))?
-        .len();
-    let points = (bytes / 16) as usize;
+fn check_label_count(labels: usize, points: usize) -> Result<()> {
     if labels != points {
         return Err(Error::invalid(
             "point_labels",

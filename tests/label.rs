@@ -353,6 +353,26 @@ fn labels_on_servers_over_grpc_streams() {
     }
 }
 
+/// Serves a fake gRPC peer on a loopback port of `rt` (frames up to 64 MiB each way); its URL.
+fn serve_peer(
+    rt: &tokio::runtime::Runtime,
+    peer: impl ryolo::proto::ryolo_server::Ryolo,
+) -> String {
+    let listener = rt
+        .block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))
+        .unwrap();
+    let url = format!("http://{}", listener.local_addr().unwrap());
+    let svc = ryolo::proto::ryolo_server::RyoloServer::new(peer)
+        .max_decoding_message_size(64 << 20)
+        .max_encoding_message_size(64 << 20);
+    rt.spawn(
+        tonic::transport::Server::builder()
+            .add_service(svc)
+            .serve_with_incoming(tonic::transport::server::TcpIncoming::from(listener)),
+    );
+    url
+}
+
 /// A gRPC peer that answers each stream's first frame (from a real server) and then ends the
 /// stream, as a proxy that closes streams does.
 struct OneFramePerStream {
@@ -409,18 +429,11 @@ fn streams_that_end_after_each_frame_are_reconnected() {
     let Some(a) = common::assets() else { return };
     let rt = tokio::runtime::Runtime::new().unwrap();
     let server = rt.block_on(srv::start(&a, 2, 4, 32 << 20));
-    let listener = rt
-        .block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))
-        .unwrap();
-    let proxy = format!("http://{}", listener.local_addr().unwrap());
-    let svc = ryolo::proto::ryolo_server::RyoloServer::new(OneFramePerStream {
-        upstream: server.grpc.clone(),
-    })
-    .max_decoding_message_size(64 << 20);
-    rt.spawn(
-        tonic::transport::Server::builder()
-            .add_service(svc)
-            .serve_with_incoming(tonic::transport::server::TcpIncoming::from(listener)),
+    let proxy = serve_peer(
+        &rt,
+        OneFramePerStream {
+            upstream: server.grpc.clone(),
+        },
     );
     let out = tmp("one-frame-streams");
     let (o, s) = run_within(
@@ -476,15 +489,7 @@ impl ryolo::proto::ryolo_server::Ryolo for WrongFrameIds {
 fn a_server_answering_for_the_wrong_frame_fails_its_frames_not_hangs() {
     let Some(a) = common::assets() else { return };
     let rt = tokio::runtime::Runtime::new().unwrap();
-    let listener = rt
-        .block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))
-        .unwrap();
-    let url = format!("http://{}", listener.local_addr().unwrap());
-    rt.spawn(
-        tonic::transport::Server::builder()
-            .add_service(ryolo::proto::ryolo_server::RyoloServer::new(WrongFrameIds))
-            .serve_with_incoming(tonic::transport::server::TcpIncoming::from(listener)),
-    );
+    let url = serve_peer(&rt, WrongFrameIds);
     let out = tmp("wrong-ids");
     let (o, s) = run_within(
         bin(&a)
@@ -550,19 +555,11 @@ fn an_answer_with_a_label_short_fails_the_frame() {
     let Some(a) = common::assets() else { return };
     let rt = tokio::runtime::Runtime::new().unwrap();
     let server = rt.block_on(srv::start(&a, 1, 4, 32 << 20));
-    let listener = rt
-        .block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))
-        .unwrap();
-    let url = format!("http://{}", listener.local_addr().unwrap());
-    let svc = ryolo::proto::ryolo_server::RyoloServer::new(ShortLabels {
-        upstream: server.grpc.clone(),
-    })
-    .max_decoding_message_size(64 << 20)
-    .max_encoding_message_size(64 << 20);
-    rt.spawn(
-        tonic::transport::Server::builder()
-            .add_service(svc)
-            .serve_with_incoming(tonic::transport::server::TcpIncoming::from(listener)),
+    let url = serve_peer(
+        &rt,
+        ShortLabels {
+            upstream: server.grpc.clone(),
+        },
     );
     let out = tmp("short-labels");
     let (o, s) = run_within(

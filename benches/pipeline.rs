@@ -38,13 +38,13 @@ fn bench(c: &mut Criterion) {
         b.iter(|| segment::fov::crop_with_rings(black_box(pts), &frame.calib, w, h, &p))
     });
     // The view as the pipeline has it: sorted by ring and azimuth.
-    let (view, n_rings) = segment::fov::crop_with_rings(pts, &frame.calib, w, h, &p);
+    let (mut view, n_rings) = segment::fov::crop_with_rings(pts, &frame.calib, w, h, &p);
     g.bench_function("ground", |b| {
-        b.iter(|| ground::remove_ground(black_box(&view), &p))
+        b.iter(|| ground::remove_ground(black_box(&mut view), &p))
     });
-    let (_, gmask) = ground::remove_ground(&view, &p);
+    ground::remove_ground(&mut view, &p);
     g.bench_function("clusters", |b| {
-        b.iter(|| segment::cluster::cluster(black_box(&view), &gmask, n_rings, &p))
+        b.iter(|| segment::cluster::cluster(black_box(&view), n_rings, &p))
     });
     g.bench_function("whole_segmentation", |b| {
         b.iter(|| segment::segment(black_box(pts), &frame.calib, w, h, &p))

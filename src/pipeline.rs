@@ -5,12 +5,12 @@ use crate::api::{
 };
 use crate::detect::preprocess::Preprocessor;
 use crate::detect::yolox::{Yolox, YoloxConfig};
-use crate::detect::{nms, pool_vehicles, Detector, RawDetection};
+use crate::detect::{nms, pool_vehicles, DetectParams, Detector, RawDetection};
 use crate::error::{Error, Result};
 use crate::frame::{Frame, Limits};
 use crate::fuse::{fuse, FuseInput, FuseParams};
 use crate::project::{with_margin, RoiParams};
-use crate::roi::{plan, PlannedRegion, RegionParams, RoiInput};
+use crate::roi::{plan, Canvas, PlannedRegion, RegionParams, RoiInput};
 use crate::segment::{self, Segmentation};
 use std::time::Instant;
 
@@ -21,6 +21,7 @@ pub struct Config {
     pub segment: segment::Params,
     pub roi: RoiParams,
     pub regions: RegionParams,
+    pub detect: DetectParams,
     pub fuse: FuseParams,
     pub limits: Limits,
 }
@@ -239,21 +240,15 @@ impl Pipeline {
                         priority: c.priority(sp),
                     })
                     .collect();
-                plan(&inputs, w, h, opts.max_regions, &self.config.regions)
+                let canvas = Canvas {
+                    width: w,
+                    height: h,
+                    stride: self.detector.stride() as u32,
+                };
+                plan(&inputs, &canvas, opts.max_regions, &self.config.regions)
             }
             Mode::Full => vec![PlannedRegion::letterbox(w, h, self.detector.native_input())],
             Mode::FullNative => vec![PlannedRegion::whole(w, h, self.detector.stride() as u32)],
-        }
-    }
-
-    /// The lowest detector score fusion may see: the request's threshold, or below it the
-    /// verification floor when the LiDAR may lift a detection over it.
-    fn detector_floor(&self, opts: &Options) -> f32 {
-        let f = &self.config.fuse;
-        if opts.gate_enabled() && f.verify {
-            opts.score_threshold.min(f.verify_floor)
-        } else {
-            opts.score_threshold
         }
     }
 
@@ -285,7 +280,7 @@ impl Pipeline {
                 nms(found, opts.nms_threshold),
                 nms(unmirrored, opts.nms_threshold),
             ];
-            crate::detect::weighted_box_fusion(&passes, self.config.regions.wbf_iou)
+            crate::detect::weighted_box_fusion(&passes, self.config.detect.wbf_iou)
         }))
     }
 
@@ -300,9 +295,12 @@ impl Pipeline {
         t: &mut Timings,
     ) -> Result<Vec<RawDetection>> {
         let (w, h) = frame.image.dimensions();
-        let rp = self.config.regions.clone();
+        let rp = self.config.detect.clone();
         let limits = self.config.limits;
-        let floor = self.detector_floor(opts);
+        let floor = self
+            .config
+            .fuse
+            .detector_floor(opts.gate_enabled(), opts.score_threshold);
         let mut raw: Vec<RawDetection> = Vec::new();
         for r in regions {
             deadline.check("detection")?;
@@ -386,12 +384,13 @@ fn show(v: &serde_json::Value) -> String {
 
 impl Config {
     /// The sections of `Config` with their fields' docs, in declaration order.
-    fn sections() -> [(&'static str, &'static [(&'static str, &'static str)]); 5] {
+    fn sections() -> [(&'static str, &'static [(&'static str, &'static str)]); 6] {
         use crate::params::Documented;
         [
             ("segment", segment::Params::DOCS),
             ("roi", RoiParams::DOCS),
             ("regions", RegionParams::DOCS),
+            ("detect", DetectParams::DOCS),
             ("fuse", FuseParams::DOCS),
             ("limits", Limits::DOCS),
         ]
@@ -439,6 +438,9 @@ impl Config {
     /// (an error names the parameter).
     pub fn set(&mut self, key: &str, value: &str) -> Result<()> {
         let mut tree = self.tree();
+        if let Some(moved) = Config::moved(key) {
+            return Err(Error::invalid("set", moved));
+        }
         let unknown = || {
             let known: Vec<String> = Config::params().into_iter().map(|p| p.key).collect();
             Error::invalid(
@@ -462,6 +464,21 @@ impl Config {
             .map_err(|e| Error::invalid(e.path().to_string(), e.inner().to_string()))?;
         *self = config;
         Ok(())
+    }
+
+    /// Why a parameter name of an earlier release is refused, naming what replaced it.
+    fn moved(key: &str) -> Option<String> {
+        use crate::params::Documented;
+        let field = key.strip_prefix("regions.")?;
+        if field == "stride" {
+            return Some(
+                "regions.stride is gone: regions follow the detector's own stride".to_string(),
+            );
+        }
+        DetectParams::DOCS
+            .iter()
+            .any(|(f, _)| *f == field)
+            .then(|| format!("regions.{field} is now detect.{field}"))
     }
 
     /// Applies `NAME=VALUE` settings in order.
@@ -543,6 +560,18 @@ mod tests {
         // A fraction for an integer: the deserialiser names the path.
         assert!(err("segment.min_points", "2.5").starts_with("segment.min_points:"));
         assert!(err("fuse.complete_boxes", "1").starts_with("fuse.complete_boxes:"));
+        // Detection's knobs moved out of `regions`: the old names say where to.
+        c.set("detect.flip", "true").unwrap();
+        assert!(c.detect.flip);
+        assert_eq!(
+            err("regions.flip", "true"),
+            "set: regions.flip is now detect.flip"
+        );
+        assert_eq!(
+            err("regions.cut_score_factor", "1"),
+            "set: regions.cut_score_factor is now detect.cut_score_factor"
+        );
+        assert!(err("regions.stride", "16").contains("detector's own stride"));
     }
 
     #[test]

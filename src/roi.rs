@@ -15,9 +15,6 @@ use crate::segment::Priority;
 crate::params! {
     /// Region planning parameters.
     pub struct RegionParams {
-        /// The detector's largest stride (32 for YOLOX): crop origins and tensor sides are
-        /// multiples of it.
-        pub stride: u32 = 32,
         /// ROIs whose cluster box is shorter than this (pixels) are far objects, upscaled.
         pub small_height_px: f32 = 40.0,
         /// The upscale for small ROIs.
@@ -40,25 +37,16 @@ crate::params! {
         pub min_side_px: f32 = 96.0,
         /// Fixed cost of one more detector run, in pixels (so near ROIs share a region).
         pub run_overhead_px: f32 = 8192.0,
-        /// A detection reaching within this many pixels of a crop edge that lies inside the
-        /// image may be an object the crop cut ...
-        pub cut_edge_px: f32 = 2.0,
-        /// ... and its score is multiplied by this (8 of 9 such detections on the 22 KITTI
-        /// frames were false positives).
-        pub cut_score_factor: f32 = 0.5,
-        /// A second detector pass on the mirror image of each region at `flip_min_scale` or
-        /// more, the two passes merged by weighted box fusion (off: it helped one fold and hurt
-        /// the other, at 1.7x the detector time; README).
-        pub flip: bool = false,
-        /// The smallest region scale the flip pass runs at (2: only the upscaled far regions).
-        pub flip_min_scale: f32 = 0.0,
-        /// Boxes of the two passes overlapping by more than this IoU are one.
-        pub wbf_iou: f32 = 0.55,
-        /// A car, truck or bus box overlapping a better-scored box of another of these classes
-        /// by at least this IoU is the same vehicle, named twice by the detector: it joins that
-        /// box, whose score becomes the chance that either is right (more than 1: off).
-        pub vehicle_pool_iou: f32 = 0.7,
     }
+}
+
+/// The image regions are cut from, and the detector's stride grid they are snapped to (the
+/// detector's own: `Detector::stride`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Canvas {
+    pub width: u32,
+    pub height: u32,
+    pub stride: u32,
 }
 
 /// A crop of the image and how it is fed to the detector.
@@ -276,8 +264,9 @@ impl RegionParams {
 
     /// The crop of a merged item: grown to `min_side_px` for context, snapped to the stride
     /// grid at its scale, inside the image.
-    fn snap(&self, it: &Item, width: u32, height: u32) -> PlannedRegion {
-        let g = (self.stride as f32 / it.scale).max(1.0);
+    fn snap(&self, it: &Item, canvas: &Canvas) -> PlannedRegion {
+        let (width, height) = (canvas.width, canvas.height);
+        let g = (canvas.stride as f32 / it.scale).max(1.0);
         let mut b = it.b;
         let grow = |lo: &mut f32, hi: &mut f32, max: f32| {
             if *hi - *lo < self.min_side_px {
@@ -298,7 +287,7 @@ impl RegionParams {
             x1.max(x0 + 1),
             y1.max(y0 + 1),
             it.scale,
-            self.stride,
+            canvas.stride,
         )
     }
 }
@@ -325,11 +314,11 @@ pub fn fit(regions: Vec<PlannedRegion>, max_pixels: u64, stride: u32) -> Vec<Pla
 /// Plans the regions for `rois`.
 pub fn plan(
     rois: &[RoiInput],
-    width: u32,
-    height: u32,
+    canvas: &Canvas,
     max_regions: usize,
     p: &RegionParams,
 ) -> Vec<PlannedRegion> {
+    let (width, height) = (canvas.width, canvas.height);
     let mut rois: Vec<Wanted> = rois
         .iter()
         .filter(|r| r.ctx.is_proper())
@@ -350,8 +339,7 @@ pub fn plan(
     let mut regions = loop {
         steps += 1;
         let items = merge(&rois, max_regions, p);
-        let regions: Vec<PlannedRegion> =
-            items.iter().map(|it| p.snap(it, width, height)).collect();
+        let regions: Vec<PlannedRegion> = items.iter().map(|it| p.snap(it, canvas)).collect();
         let total: usize = regions.iter().map(|r| r.pixels()).sum();
         let fits = total as f32 <= budget;
         if fits || steps > 64 || !cut_once(&mut rois, &mut left_out, &items, &regions, p) {
@@ -363,7 +351,7 @@ pub fn plan(
             .iter()
             .any(|g| r.ctx.covered_by(&g.crop_box()) >= p.seen_share)
     });
-    regions.extend(coarse(&left_out, width, height, max_regions, p));
+    regions.extend(coarse(&left_out, canvas, max_regions, p));
     regions.sort_by_key(|r| (r.y0, r.x0));
     regions
 }
@@ -416,11 +404,11 @@ fn cut_once(
 /// look finds it at a small share of what the fine regions cost.
 fn coarse(
     left_out: &[RoiInput],
-    width: u32,
-    height: u32,
+    canvas: &Canvas,
     max_regions: usize,
     p: &RegionParams,
 ) -> Vec<PlannedRegion> {
+    let (width, height) = (canvas.width, canvas.height);
     let large: Vec<Wanted> = left_out
         .iter()
         .filter(|r| r.height >= p.large_height_px / 2.0)
@@ -437,15 +425,22 @@ fn coarse(
         .iter()
         .map(|it| PlannedRegion {
             look: Look::Coarse,
-            ..p.snap(it, width, height)
+            ..p.snap(it, canvas)
         })
         .collect();
-    fit(regions, budget as u64, p.stride)
+    fit(regions, budget as u64, canvas.stride)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A KITTI image under YOLOX's stride.
+    const KITTI: Canvas = Canvas {
+        width: 1242,
+        height: 375,
+        stride: 32,
+    };
 
     #[test]
     fn merges_to_at_most_n_on_the_stride_grid() {
@@ -467,7 +462,7 @@ mod tests {
                 priority: Priority::RoadUser,
             })
             .collect();
-        let r = plan(&inputs, 1242, 375, 2, &p);
+        let r = plan(&inputs, &KITTI, 2, &p);
         assert_eq!(r.len(), 2);
         for reg in &r {
             let g = (32.0 / reg.scale) as u32;
@@ -492,8 +487,8 @@ mod tests {
         assert_eq!(far.scale, 2.0);
         let total: usize = r.iter().map(|g| g.pixels()).sum();
         assert!(total as f32 <= 0.4 * 1242.0 * 375.0, "{total}");
-        assert!(plan(&[], 1242, 375, 2, &p).is_empty());
-        assert_eq!(plan(&inputs, 1242, 375, 1, &p).len(), 1);
+        assert!(plan(&[], &KITTI, 2, &p).is_empty());
+        assert_eq!(plan(&inputs, &KITTI, 1, &p).len(), 1);
     }
 
     #[test]
@@ -515,7 +510,7 @@ mod tests {
                 priority: Priority::RoadUser,
             })
             .collect();
-        let r = plan(&inputs, 1242, 375, 1, &p);
+        let r = plan(&inputs, &KITTI, 1, &p);
         assert_eq!(r.len(), 1);
         assert_eq!(r[0].scale, 1.0);
         let r = PlannedRegion::new(32, 64, 96, 128, 2.0, 32);
@@ -558,7 +553,7 @@ mod tests {
                 coarse_pixel_budget: 0.0,
                 ..Default::default()
             };
-            plan(&inputs, 1242, 375, 2, &p)
+            plan(&inputs, &KITTI, 2, &p)
         };
         // Enough pixels: all three are looked at.
         let r = plan_at(1.0);
@@ -600,7 +595,7 @@ mod tests {
                 coarse_pixel_budget: coarse,
                 ..Default::default()
             };
-            plan(&inputs, 1242, 375, 2, &p)
+            plan(&inputs, &KITTI, 2, &p)
         };
         let holds = |r: &[PlannedRegion], b: &RoiInput| r.iter().any(|g| g.holds(&b.ctx));
         let off = at(0.0);

@@ -2,11 +2,14 @@
 //! wants, class-aware NMS (the COCO -> service class mapping is `crate::class`).
 
 pub mod onnx_edit;
+mod params;
 pub mod preprocess;
 pub mod yolox;
 
 use crate::api::{self, Box2, Class, CocoClass};
 use crate::error::Result;
+
+pub use params::DetectParams;
 
 /// One detector output: in the coordinates of the tensor it was given, then (after
 /// `PlannedRegion::to_image`) in full-image pixels.

@@ -76,3 +76,79 @@ pub fn foot_depth(seg: &Segmentation, calib: &Calib, u: f32, v: f32) -> Option<f
     }
     None
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::api::{Box2, Class, Object, Source};
+    use crate::class::CocoClass;
+    use crate::fuse::fixtures::{face_box, fuse_scene_with, one, person_at};
+    use crate::fuse::FuseParams;
+    use crate::segment::synthetic::SceneBox;
+
+    /// A car box as the camera would see a 1.53 m car (the typical height) whose bottom is
+    /// `foot_m` ahead on the flat ground 1.73 m under `camera()`, were it `depth_m` away by its
+    /// height: top at 187 + 700 (1.73 - 1.53) / depth, bottom at 187 + 700 1.73 / foot.
+    fn far_car_box(depth_m: f32, foot_m: f32) -> Box2 {
+        let bottom = 187.0 + 700.0 * 1.73 / foot_m;
+        Box2::new(800.0, bottom - 700.0 * 1.53 / depth_m, 840.0, bottom)
+    }
+
+    /// Gated, a person at 12 m (its cluster), the `background` boxes, and a car detection at
+    /// 0.6 in `car_box`, clear of the cluster: the car objects that come out.
+    fn far_cars(car_box: Box2, background: &[SceneBox], far_camera: bool) -> Vec<Object> {
+        let p = FuseParams {
+            far_camera,
+            ..FuseParams::default()
+        };
+        let b = person_at(12.0, 1.75);
+        let objects = fuse_scene_with(b, background, true, 0.3, &p, |_| {
+            let mut d = one(CocoClass::PERSON, face_box(b), 0.9);
+            d.extend(one(CocoClass::CAR, car_box, 0.6));
+            d
+        });
+        assert!(objects.iter().any(|o| o.class_id == Class::Pedestrian));
+        objects
+            .into_iter()
+            .filter(|o| o.class_id == Class::Car)
+            .collect()
+    }
+
+    #[test]
+    fn a_far_car_on_the_ground_passes_without_a_cluster() {
+        // 60 m by its height and by its foot: the rays in its box reach the ground and the
+        // buildings at 75 m, nothing nearer.
+        let cars = far_cars(far_car_box(60.0, 60.0), &[], true);
+        assert_eq!(cars.len(), 1, "{cars:?}");
+        assert_eq!(cars[0].source, Source::Camera);
+        assert_eq!(cars[0].score, Some(0.6));
+        assert_eq!(cars[0].num_points, 0);
+        // Off, the gate refuses it.
+        assert!(far_cars(far_car_box(60.0, 60.0), &[], false).is_empty());
+    }
+
+    #[test]
+    fn a_far_car_box_off_the_ground_or_near_is_refused() {
+        // Its bottom row meets the ground at 30 m: half the depth its height says.
+        assert!(far_cars(far_car_box(60.0, 30.0), &[], true).is_empty());
+        // Its bottom is above the horizon: no ground under it.
+        let floating = Box2::new(800.0, 160.0, 840.0, 178.0);
+        assert!(far_cars(floating, &[], true).is_empty());
+        // 30 m by height and foot: a car that near leaves a cluster, and there is none.
+        assert!(far_cars(far_car_box(30.0, 30.0), &[], true).is_empty());
+        // Behind a sign 15 m away, 1.4-2.6 m above the road (background: it floats), over the
+        // box's columns u 800-840 (y -3.8 to -4.7 m) and its rows above v 202: most of the
+        // returns in the box are the sign's.
+        let sign = SceneBox {
+            cx: 15.0,
+            cy: -4.27,
+            l: 0.3,
+            w: 1.6,
+            h: 1.2,
+            bottom: -0.33,
+        };
+        assert!(far_cars(far_car_box(60.0, 60.0), &[sign], true).is_empty());
+        // The same sign beside the box's columns leaves the car.
+        let aside = SceneBox { cy: -2.0, ..sign };
+        assert_eq!(far_cars(far_car_box(60.0, 60.0), &[aside], true).len(), 1);
+    }
+}

@@ -4,8 +4,7 @@
 //! occlusion edge, and the object's completed 3D box, projected, says how far the object goes
 //! on behind the occluder.
 
-use super::FuseParams;
-use crate::api::Object;
+use super::{Found, FuseParams};
 use crate::class::Class;
 use crate::frame::Calib;
 use crate::geom::Box2;
@@ -15,7 +14,7 @@ use crate::segment::Segmentation;
 /// Moves each side of a fused car's image box that a nearer cluster hides out to where the
 /// projection of its 3D box ends, no further than the occluder reaches.
 pub(super) fn extend_hidden_sides(
-    objects: &mut [Object],
+    objects: &mut [Found],
     seg: &Segmentation,
     calib: &Calib,
     p: &FuseParams,
@@ -34,8 +33,8 @@ pub(super) fn extend_hidden_sides(
             continue;
         };
         let b = o.box_2d;
-        let nearer = seg.clusters.iter().enumerate().filter(|(i, c)| {
-            !o.clusters.contains(&(*i as u32))
+        let nearer = seg.clusters_by_id().filter(|(i, c)| {
+            !o.clusters.contains(i)
                 && c.distance + p.occluder_margin_m <= distance
                 && c.image_box.y1 < b.y2
                 && c.image_box.y2 > b.y1
@@ -61,6 +60,7 @@ mod tests {
     use crate::api::ImageSize;
     use crate::class::CocoClass;
     use crate::detect::RawDetection;
+    use crate::fuse::fixtures::fused;
     use crate::fuse::{fuse, FuseInput};
     use crate::segment::synthetic::{camera, flat, scan, SceneBox, CAR};
     use crate::segment::{segment, Params};
@@ -157,7 +157,7 @@ mod tests {
             ..truth
         };
         let moved = |class: Class, heading_ambiguous: bool| {
-            let mut o = [CAR.fused(class, cut)];
+            let mut o = [fused(&CAR, class, cut)];
             o[0].box_3d.as_mut().unwrap().heading_ambiguous = heading_ambiguous;
             extend_hidden_sides(&mut o, &seg, &calib, &FuseParams::default());
             o[0].box_2d

@@ -2,34 +2,53 @@
 //! outside the image) from its 3D box, and `occluded` from the LiDAR, which sees what stands
 //! in front of it.
 
-use super::FuseParams;
-use crate::api::{ImageSize, Object, Occlusion};
+use super::{Found, FuseParams};
+use crate::api::{ImageSize, Occlusion};
 use crate::frame::Calib;
 use crate::geom::Box2;
 use crate::project::image_box_of;
 use crate::segment::Segmentation;
 
-/// Fills in `truncation` and `occlusion` of every object with LiDAR geometry.
-pub(super) fn estimate(
-    objects: &mut [Object],
-    seg: &Segmentation,
-    calib: &Calib,
-    image: &ImageSize,
-    p: &FuseParams,
-) {
-    let rows = calib.image_rows();
-    let frame = Box2::new(0.0, 0.0, image.width as f32, image.height as f32);
-    let returns = Returns::of(seg, image.width);
-    for o in objects.iter_mut() {
+/// How much of one object the image shows (`None`: no LiDAR geometry to tell).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub(super) struct Seen {
+    pub truncation: Option<f32>,
+    pub occlusion: Option<Occlusion>,
+}
+
+/// What the estimate of every object of a frame shares: the camera, the image's frame and
+/// the returns bucketed by column.
+pub(super) struct Estimator<'a> {
+    rows: [[f32; 4]; 3],
+    frame: Box2,
+    returns: Returns,
+    p: &'a FuseParams,
+}
+
+impl<'a> Estimator<'a> {
+    pub fn new(seg: &Segmentation, calib: &Calib, image: &ImageSize, p: &'a FuseParams) -> Self {
+        Estimator {
+            rows: calib.image_rows(),
+            frame: Box2::new(0.0, 0.0, image.width as f32, image.height as f32),
+            returns: Returns::of(seg, image.width),
+            p,
+        }
+    }
+
+    /// KITTI's truncation and occlusion of an object with LiDAR geometry.
+    pub fn of(&self, o: &Found) -> Seen {
         let (Some(b3), Some(distance)) = (&o.box_3d, o.distance_m) else {
-            continue;
+            return Seen::default();
         };
-        o.truncation = image_box_of(&rows, b3)
-            .filter(|whole| whole.area() > 0.0)
-            .map(|whole| (1.0 - whole.covered_by(&frame)).clamp(0.0, 1.0));
-        o.occlusion = returns
-            .nearer_share(&o.box_2d, distance - p.occluder_margin_m)
-            .map(|share| p.occlusion(share));
+        Seen {
+            truncation: image_box_of(&self.rows, b3)
+                .filter(|whole| whole.area() > 0.0)
+                .map(|whole| (1.0 - whole.covered_by(&self.frame)).clamp(0.0, 1.0)),
+            occlusion: self
+                .returns
+                .nearer_share(&o.box_2d, distance - self.p.occluder_margin_m)
+                .map(|share| self.p.occlusion(share)),
+        }
     }
 }
 
@@ -96,6 +115,7 @@ impl Returns {
 mod tests {
     use super::*;
     use crate::class::Class;
+    use crate::fuse::fixtures::fused;
     use crate::segment::synthetic::{camera, flat, scan, SceneBox, CAR};
     use crate::segment::{segment, Params};
 
@@ -105,7 +125,7 @@ mod tests {
     };
 
     /// A fused car on `car`'s own 3D box and image box, estimated against a scan of `scene`.
-    fn estimated(car: SceneBox, scene: &[SceneBox]) -> Object {
+    fn estimated(car: SceneBox, scene: &[SceneBox]) -> Seen {
         let calib = camera();
         let seg = segment(
             &scan(flat, scene, 2000),
@@ -114,10 +134,9 @@ mod tests {
             375,
             &Params::default(),
         );
-        let mut o = [car.fused(Class::Car, car.image_box().clip(1242, 375))];
-        estimate(&mut o, &seg, &calib, &IMAGE, &FuseParams::default());
-        let [o] = o;
-        o
+        let o = fused(&car, Class::Car, car.image_box().clip(1242, 375));
+        let p = FuseParams::default();
+        Estimator::new(&seg, &calib, &IMAGE, &p).of(&o)
     }
 
     #[test]

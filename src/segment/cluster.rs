@@ -45,15 +45,15 @@ pub struct RingOrder {
 }
 
 impl RingOrder {
-    /// The view returns not flagged in `skip` (e.g. ground). `crop_with_rings` gives a view
-    /// sorted by ring and azimuth, so the counting sort keeps each ring in order and the
-    /// per-ring check finds nothing to do; any other view is sorted here.
-    pub fn new(view: &[ViewPoint], skip: &[bool], n_rings: usize) -> RingOrder {
+    /// The view's non-ground returns. `crop_with_rings` gives a view sorted by ring and
+    /// azimuth, so the counting sort keeps each ring in order and the per-ring check finds
+    /// nothing to do; any other view is sorted here.
+    pub fn non_ground(view: &[ViewPoint], n_rings: usize) -> RingOrder {
         let n_rings = n_rings.max(1);
         let ring_of = |vp: &ViewPoint| (vp.ring as usize).min(n_rings - 1);
         let mut start = vec![0usize; n_rings + 1];
-        for (vp, s) in view.iter().zip(skip) {
-            if !s {
+        for vp in view {
+            if !vp.ground {
                 start[ring_of(vp) + 1] += 1;
             }
         }
@@ -62,8 +62,8 @@ impl RingOrder {
         }
         let mut fill = start.clone();
         let mut order = vec![0u32; start[n_rings]];
-        for (i, (vp, s)) in view.iter().zip(skip).enumerate() {
-            if !s {
+        for (i, vp) in view.iter().enumerate() {
+            if !vp.ground {
                 let r = ring_of(vp);
                 order[fill[r]] = i as u32;
                 fill[r] += 1;
@@ -124,9 +124,9 @@ impl Components {
     }
 }
 
-/// Clusters the non-ground returns (`ground[i]` false) of the view.
-pub fn cluster(view: &[ViewPoint], ground: &[bool], n_rings: usize, p: &Params) -> Components {
-    components(view, &RingOrder::new(view, ground, n_rings), p)
+/// Clusters the non-ground returns of the view.
+pub fn cluster(view: &[ViewPoint], n_rings: usize, p: &Params) -> Components {
+    components(view, &RingOrder::non_ground(view, n_rings), p)
 }
 
 /// What the link test needs of a return, packed in walk order so the walks read memory

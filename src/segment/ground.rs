@@ -91,8 +91,8 @@ impl GroundGrid {
     }
 }
 
-/// Returns the ground model and, per view point, whether it is ground.
-pub fn remove_ground(view: &[ViewPoint], p: &Params) -> (GroundGrid, Vec<bool>) {
+/// Flags each view point that is ground (`ViewPoint::ground`) and returns the ground model.
+pub fn remove_ground(view: &mut [ViewPoint], p: &Params) -> GroundGrid {
     let mut grid = GroundGrid::new(p);
     let (low, cells) = lowest_returns(view, &grid);
     let face = face_heights(view, &cells, &low, p);
@@ -100,20 +100,16 @@ pub fn remove_ground(view: &[ViewPoint], p: &Params) -> (GroundGrid, Vec<bool>) 
     let (mut accepted, slope) = follow_the_grade(&mut grid, sectors.clone(), &low, &face, p);
     refuse_steps(&grid, sectors.clone(), &mut accepted, p);
     fill_from_beside(&mut grid, sectors, &accepted);
-    let ground = view
-        .iter()
-        .zip(&cells)
-        .map(|(vp, &c)| {
-            let c = c as usize;
-            let dr = if accepted[c] {
-                vp.range - low[c].1
-            } else {
-                0.0
-            };
-            vp.z <= grid.height[c] + slope[c] * dr + p.ground_thickness_m
-        })
-        .collect();
-    (grid, ground)
+    for (vp, &c) in view.iter_mut().zip(&cells) {
+        let c = c as usize;
+        let dr = if accepted[c] {
+            vp.range - low[c].1
+        } else {
+            0.0
+        };
+        vp.ground = vp.z <= grid.height[c] + slope[c] * dr + p.ground_thickness_m;
+    }
+    grid
 }
 
 /// The lowest return of each cell, with its range, and each view point's cell.

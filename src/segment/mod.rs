@@ -92,6 +92,12 @@ pub struct CloudIdx(pub u32);
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default)]
 pub struct ViewIdx(pub u32);
 
+/// Index of a kept cluster in `Segmentation::clusters` (an object's `clusters`, a ROI's
+/// `cluster` on the wire).
+#[repr(transparent)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default)]
+pub struct ClusterId(pub u32);
+
 impl CloudIdx {
     pub fn get(self) -> usize {
         self.0 as usize
@@ -99,6 +105,12 @@ impl CloudIdx {
 }
 
 impl ViewIdx {
+    pub fn get(self) -> usize {
+        self.0 as usize
+    }
+}
+
+impl ClusterId {
     pub fn get(self) -> usize {
         self.0 as usize
     }
@@ -218,15 +230,12 @@ pub fn segment(
 
     let t = Instant::now();
     let mut view = view;
-    let (ground_model, ground) = ground::remove_ground(&view, p);
-    for (vp, &g) in view.iter_mut().zip(&ground) {
-        vp.ground = g;
-    }
+    let ground_model = ground::remove_ground(&mut view, p);
     let t_ground = ms(t);
 
     let t = Instant::now();
     let (clusters, background, n_found) =
-        clusters(&view, &ground, &ground_model, n_rings, (width, height), p);
+        clusters(&view, &ground_model, n_rings, (width, height), p);
     let t_clusters = ms(t);
 
     let stats = SegmentStats {
@@ -258,13 +267,12 @@ pub fn segment(
 /// found, the oversized ones cut again included.
 fn clusters(
     view: &[ViewPoint],
-    ground: &[bool],
     ground_model: &ground::GroundGrid,
     n_rings: usize,
     image: (u32, u32),
     p: &Params,
 ) -> (Vec<Cluster>, Vec<ViewIdx>, usize) {
-    let ring_order = cluster::RingOrder::new(view, ground, n_rings);
+    let ring_order = cluster::RingOrder::non_ground(view, n_rings);
     let found = cluster::components(view, &ring_order, p);
     let mut n_found = found.len();
     let cluster::Filtered {
@@ -312,6 +320,19 @@ impl Segmentation {
     /// The view point `i`.
     pub fn at(&self, i: ViewIdx) -> &ViewPoint {
         &self.view[i.get()]
+    }
+
+    /// The kept cluster `id`.
+    pub fn cluster(&self, id: ClusterId) -> &Cluster {
+        &self.clusters[id.get()]
+    }
+
+    /// The kept clusters with their ids.
+    pub fn clusters_by_id(&self) -> impl Iterator<Item = (ClusterId, &Cluster)> {
+        self.clusters
+            .iter()
+            .enumerate()
+            .map(|(i, c)| (ClusterId(i as u32), c))
     }
 
     /// Per-point labels for the whole cloud from segmentation alone: ground, background,

@@ -1,8 +1,7 @@
 //! Synthetic HDL-64E scans of known scenes, ray-cast exactly: sloped and curbed ground, boxes
 //! at known places. The segmentation tests assert on them.
 
-use crate::api::{Box3d, Object, Source};
-use crate::class::Class;
+use crate::api::Box3d;
 use crate::frame::Calib;
 use crate::geom::Box2;
 
@@ -45,26 +44,6 @@ impl SceneBox {
             }
         }
         Box2::new(u[0], v[0], u[1], v[1])
-    }
-
-    /// A fused object of `class` on this box's 3D box, with the image box `box_2d`: what the
-    /// fusion stages after matching work on.
-    pub fn fused(&self, class: Class, box_2d: Box2) -> Object {
-        Object {
-            id: 0,
-            class: class.name().to_string(),
-            class_id: class,
-            score: Some(0.9),
-            camera_score: Some(0.9),
-            source: Source::Fused,
-            box_2d,
-            clusters: vec![],
-            num_points: 100,
-            box_3d: Some(self.box3d()),
-            distance_m: Some(self.cx - self.l / 2.0),
-            truncation: None,
-            occlusion: None,
-        }
     }
 }
 

@@ -1,0 +1,201 @@
+//! Fusion's parameters, declared once with their defaults and docs (`--set fuse.NAME=V`),
+//! grouped by the room that reads them; and the per-class priors they give.
+
+use crate::api::Class;
+
+crate::params! {
+    /// Fusion parameters: the gate, matching, the LiDAR's class rules and the class priors
+    /// used to complete partly seen boxes (KITTI means).
+    pub struct FuseParams {
+        // The gate (gate.rs, far.rs for `far_*`).
+        /// A detection passes the gate when its IoU with some cluster's box reaches this ...
+        pub gate_iou: f32 = 0.5,
+        /// ... or its intersection over the smaller of the two boxes does.
+        pub gate_ios: f32 = 0.5,
+        /// A cluster is a candidate for a detection when this share of its box is inside it.
+        pub cover: f32 = 0.5,
+        /// A detection no cluster's box matches (gate, cover) takes, and passes the gate on,
+        /// a cluster with this share of its points inside its box, when no better-ranked
+        /// object took a point there (0: off). A far car merged with a neighbour into one
+        /// cluster is a strip of a few rings that only partly overlaps its box.
+        pub gate_point_share: f32 = 0.3,
+        // Claiming points (claim.rs).
+        /// A view point belongs to a detection when it projects within this many pixels of
+        /// the box.
+        pub box_tolerance_px: f32 = 1.0,
+        /// Points this far nearer than the object's nearest point still join it (beam
+        /// noise, a mirror).
+        pub depth_slack_m: f32 = 0.5,
+        /// How far behind its nearest point a pedestrian's points may lie.
+        pub pedestrian_depth_m: f32 = 1.0,
+        /// How far behind its nearest point a cyclist's points may lie.
+        pub cyclist_depth_m: f32 = 2.0,
+        /// How far behind its nearest point a car's points may lie.
+        pub car_depth_m: f32 = 4.5,
+        /// How far behind its nearest point a truck's or bus's points may lie.
+        pub truck_depth_m: f32 = 10.0,
+        /// How far behind its nearest point any other object's points may lie.
+        pub other_depth_m: f32 = 2.5,
+        // Class rules (classify.rs).
+        /// A person box covering this share of a bicycle box (intersection over the smaller)
+        /// is its rider ...
+        pub rider_ios: f32 = 0.3,
+        /// ... when it is centred over the bicycle (a rider sits between the wheels) and its
+        /// top stands above the bicycle box's by at least this share of the bicycle box's
+        /// height (a rider's head is 0.4 m or more over a ~1.1 m bicycle; a lower "person" is
+        /// a part of the bicycle or something parked beside it).
+        pub rider_above_share: f32 = 0.35,
+        /// A bicycle detection with no person box on it is a cyclist only when its points
+        /// reach this high above the ground (a bicycle stands ~1.1 m, a rider's head ~1.6 m);
+        /// else it is a bicycle.
+        pub rider_min_height_m: f32 = 1.35,
+        /// A person whose footprint is at least this long (metres) rides a bicycle ...
+        pub cyclist_min_length_m: f32 = 1.1,
+        /// ... and at most this long (a bicycle is 1.6-1.9 m; longer is two people, one
+        /// behind the other) ...
+        pub cyclist_max_length_m: f32 = 2.2,
+        /// ... when the long side runs within acos(this) of the line of sight ...
+        pub cyclist_radial_cos: f32 = 0.7,
+        /// ... or the image box is at least this wide for its height (seen from the side).
+        pub cyclist_min_aspect: f32 = 0.9,
+        // Footprint, heading and 3D box (shape.rs), with the class sizes.
+        /// A footprint thinner than this is one face seen: if it runs across the line of sight
+        /// it is the object's back or front, not its side (classes without a size prior).
+        pub thin_face_m: f32 = 0.4,
+        /// A seen side longer than the class's typical width by this much is its length; when
+        /// neither is, the side nearer the line of sight is.
+        pub length_margin_m: f32 = 0.4,
+        /// A face runs across the line of sight when its direction's cosine with the ray is
+        /// under this.
+        pub across_ray_cos: f32 = 0.5,
+        /// Complete partially seen objects to the class's typical size, away from the sensor.
+        pub complete_boxes: bool = true,
+        /// Typical car length ...
+        pub car_length_m: f32 = 3.9,
+        /// ... and width.
+        pub car_width_m: f32 = 1.6,
+        /// Typical pedestrian length (along the heading) ...
+        pub pedestrian_length_m: f32 = 0.8,
+        /// ... and width.
+        pub pedestrian_width_m: f32 = 0.6,
+        /// Typical cyclist length ...
+        pub cyclist_length_m: f32 = 1.76,
+        /// ... and width.
+        pub cyclist_width_m: f32 = 0.6,
+        // LiDAR verification of scores (verify.rs), with the class heights.
+        /// Weigh each detection by the LiDAR's agreement with its class (gated runs): the
+        /// object's score is the camera's moved in log-odds, up where its points and box agree
+        /// with the class, down where they contradict it.
+        pub verify: bool = true,
+        /// When verifying, the detector reports down to this score, so that a detection the
+        /// LiDAR supports can rise above the request's threshold.
+        pub verify_floor: f32 = 0.05,
+        /// Log-odds added to a detection the LiDAR supports ...
+        pub support_logit: f32 = 1.0,
+        /// ... and taken from one it contradicts.
+        pub contradict_logit: f32 = 3.0,
+        /// Typical car height (KITTI mean) ...
+        pub car_height_m: f32 = 1.53,
+        /// ... pedestrian height ...
+        pub pedestrian_height_m: f32 = 1.76,
+        /// ... and cyclist height, rider included.
+        pub cyclist_height_m: f32 = 1.74,
+        /// The image box's height at the points' depth (pixels x depth / focal length) below
+        /// this share of the class's typical height contradicts it (a 20 px "car" at 8 m) ...
+        pub min_box_height_ratio: f32 = 0.6,
+        /// ... and above this share too (a "car" box over a building's points).
+        pub max_box_height_ratio: f32 = 1.7,
+        /// Points whose top stands less than this above the ground contradict a pedestrian or
+        /// cyclist (a walking child's head is higher).
+        pub person_min_height_m: f32 = 1.0,
+        /// Points whose median reflectance is above this contradict a pedestrian or cyclist:
+        /// skin and clothes reflect diffusely, while the retroreflectors of road posts, signs
+        /// and plates return near full scale (KITTI reflectance runs 0-1; off: above 1; a scan
+        /// with a return outside 0-1 is on another scale, and the cue is skipped).
+        pub person_max_reflectance: f32 = 0.5,
+        /// Points reaching higher than this above the ground contradict a car, pedestrian or
+        /// cyclist (vans, trucks, poles, trees), as does a box reaching the image's top row
+        /// where that row lies higher at the points' depth.
+        pub road_user_max_height_m: f32 = 2.3,
+        /// A box whose top is within this many pixels of the image's top row reaches it
+        /// (detector boxes land a few pixels off an edge).
+        pub top_edge_px: f32 = 4.0,
+        /// The LiDAR supports a class when the box height at the points' depth and the points'
+        /// top are both within this factor of the class's typical height.
+        pub support_height_factor: f32 = 1.33,
+        /// ... and, for a car, when the box is at least this share of the car's typical width
+        /// at the points' depth (1.28 m: a car is narrowest from behind, 1.4 m or more, less a
+        /// small box's ~10%); a narrower box is a part of a car, or not one, and is not lifted.
+        pub support_min_car_width_ratio: f32 = 0.8,
+        // Far road users the camera alone sees (far.rs).
+        /// Keep a car, pedestrian or cyclist detection the gate refuses when it is a far road
+        /// user the camera alone sees (gated runs): far by its box height, standing on the
+        /// LiDAR's ground at that depth, not on a nearer return. It keeps the camera's score
+        /// (off: one more small object found on fold b, one more false one on fold a; README).
+        pub far_camera: bool = false,
+        /// Nearer than this (the depth the box height gives for the class's typical height),
+        /// a road user leaves a cluster: objects 25 px and taller have 13 returns or more.
+        pub far_min_depth_m: f32 = 40.0,
+        /// The depth by box height and the depth where the ray through the box's bottom meets
+        /// the ground agree within this factor (class heights vary ~10%, a far box's height
+        /// and bottom row ~10% each) ...
+        pub far_depth_ratio: f32 = 1.25,
+        /// ... and at most this share of the returns inside the box lie nearer than that depth
+        /// (divided by the factor): more, and the box is on a nearer thing.
+        pub far_occluded_share: f32 = 0.5,
+        // Sides of cars hidden by nearer clusters (hidden.rs).
+        /// Move a side of a car's image box that a nearer cluster covers out to where its
+        /// completed 3D box's projection ends, within the occluder: the detector boxes what it
+        /// sees, a labeller the whole car.
+        pub hidden_sides: bool = true,
+        /// A cluster occludes an object when its nearest point is at least this much nearer
+        /// than the object's ...
+        pub occluder_margin_m: f32 = 1.0,
+        /// ... and its image box reaches within this many pixels of the side (a LiDAR cluster's
+        /// box is tight on its returns, 1-3 px apart across the image).
+        pub occluder_tolerance_px: f32 = 4.0,
+        // KITTI occlusion from the LiDAR (visibility.rs).
+        /// An object is partly occluded (KITTI 1) when at least this share of the non-ground
+        /// returns inside its image box lie `occluder_margin_m` or more nearer than its
+        /// nearest point (below it, a few returns at a neighbour's edge: visible, 0) ...
+        pub partly_occluded_share: f32 = 0.03,
+        /// ... and largely occluded (KITTI 2) when at least this share does: most of what
+        /// the box holds is in front of the object.
+        pub largely_occluded_share: f32 = 0.5,
+    }
+}
+
+impl FuseParams {
+    /// Typical (length, width) of a class, for box completion; `None` where sizes vary too
+    /// much to complete.
+    pub(super) fn prior(&self, class: Class) -> Option<(f32, f32)> {
+        match class {
+            Class::Car => Some((self.car_length_m, self.car_width_m)),
+            Class::Pedestrian => Some((self.pedestrian_length_m, self.pedestrian_width_m)),
+            Class::Cyclist => Some((self.cyclist_length_m, self.cyclist_width_m)),
+            _ => None,
+        }
+    }
+
+    /// Typical height of a class the LiDAR verifies; `None` for the others.
+    pub fn typical_height(&self, class: Class) -> Option<f32> {
+        match class {
+            Class::Car => Some(self.car_height_m),
+            Class::Pedestrian => Some(self.pedestrian_height_m),
+            Class::Cyclist => Some(self.cyclist_height_m),
+            _ => None,
+        }
+    }
+
+    /// How far behind the nearest matched point another may lie and still be the same
+    /// object.
+    pub(super) fn depth_tolerance(&self, class: Class) -> f32 {
+        match class {
+            Class::Pedestrian => self.pedestrian_depth_m,
+            Class::Cyclist => self.cyclist_depth_m,
+            Class::Car => self.car_depth_m,
+            Class::Truck => self.truck_depth_m,
+            _ => self.other_depth_m,
+        }
+    }
+}

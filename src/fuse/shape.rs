@@ -1,0 +1,297 @@
+//! The 3D shape of what a detection claimed: the footprint's rectangle (an L-shape fit), which
+//! side is the length, the heading, and the 3D box completed to the class's size away from the
+//! sensor.
+
+use super::FuseParams;
+use crate::api::{Box3d, Class};
+use crate::frame::Calib;
+use crate::segment::{Segmentation, ViewIdx};
+
+/// Headings tried over a quarter turn by the L-shape search (3 degrees apart) ...
+const L_SHAPE_STEPS: usize = 30;
+/// ... then in steps this many times finer either side of the best (0.5 degrees).
+const L_SHAPE_REFINE: usize = 6;
+/// Points nearer an edge than this count as on it (beam noise), in the closeness criterion.
+const L_SHAPE_MIN_DIST_M: f32 = 0.01;
+
+/// Zhang et al.'s closeness of points (in a rectangle's axes) to the rectangle: on each axis
+/// the nearer of its two edges for the set as a whole, then per point the nearer of those
+/// two edges; the sum of inverse distances.
+fn closeness(pts: &[[f32; 2]]) -> f32 {
+    let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
+    for p in pts {
+        lo = [lo[0].min(p[0]), lo[1].min(p[1])];
+        hi = [hi[0].max(p[0]), hi[1].max(p[1])];
+    }
+    let (mut to_lo, mut to_hi) = ([0.0f32; 2], [0.0f32; 2]);
+    for p in pts {
+        for k in 0..2 {
+            to_lo[k] += (p[k] - lo[k]).powi(2);
+            to_hi[k] += (hi[k] - p[k]).powi(2);
+        }
+    }
+    // Per axis: the edge the points lie along (its coordinate and which way is inside).
+    let edge = |k: usize| {
+        if to_lo[k] <= to_hi[k] {
+            (lo[k], 1.0)
+        } else {
+            (hi[k], -1.0)
+        }
+    };
+    let (e0, e1) = (edge(0), edge(1));
+    pts.iter()
+        .map(|p| {
+            let d0 = (p[0] - e0.0) * e0.1;
+            let d1 = (p[1] - e1.0) * e1.1;
+            1.0 / d0.min(d1).max(L_SHAPE_MIN_DIST_M)
+        })
+        .sum()
+}
+
+/// The 3D extent of a set of clusters.
+pub(super) struct Geometry {
+    pub xy: Vec<[f32; 2]>,
+    pub z_max: f32,
+    /// Sum of the points' heights (for their mean).
+    pub z_sum: f32,
+    pub ground_z: f32,
+    pub distance: f32,
+    /// The points' median reflectance.
+    pub median_reflectance: f32,
+}
+
+impl Geometry {
+    pub fn of(points: &[ViewIdx], seg: &Segmentation, ground_z: f32) -> Geometry {
+        let mut g = Geometry {
+            xy: Vec::with_capacity(points.len()),
+            z_max: f32::NEG_INFINITY,
+            z_sum: 0.0,
+            ground_z,
+            distance: f32::INFINITY,
+            median_reflectance: 0.0,
+        };
+        let mut reflectance = Vec::with_capacity(points.len());
+        for &vi in points {
+            let vp = seg.at(vi);
+            reflectance.push(vp.reflectance);
+            g.xy.push([vp.x, vp.y]);
+            g.z_max = g.z_max.max(vp.z);
+            g.z_sum += vp.z;
+            g.distance = g.distance.min(vp.range);
+        }
+        if !reflectance.is_empty() {
+            let mid = reflectance.len() / 2;
+            g.median_reflectance = *reflectance.select_nth_unstable_by(mid, f32::total_cmp).1;
+        }
+        g
+    }
+
+    /// Height of the highest point above the ground.
+    pub fn height(&self) -> f32 {
+        self.z_max - self.ground_z
+    }
+
+    /// The points' mean (Velodyne frame).
+    pub fn mean(&self) -> [f32; 3] {
+        let n = self.xy.len().max(1) as f32;
+        let (sx, sy) = self
+            .xy
+            .iter()
+            .fold((0.0, 0.0), |a, q| (a.0 + q[0], a.1 + q[1]));
+        [sx / n, sy / n, self.z_sum / n]
+    }
+
+    /// The footprint's rectangle: (centre, (a, b) side lengths, angle of a). The heading is
+    /// the L-shape search of Zhang et al. (2017), closeness criterion: a LiDAR sees the one
+    /// or two faces that look at it, so the right rectangle is the one whose nearer edges the
+    /// points hug, not the one of least area (partly seen cars come out a quarter turn off).
+    pub fn rectangle(&self) -> ([f32; 2], [f32; 2], f32) {
+        let step = (self.xy.len() / 256).max(1);
+        let pts: Vec<[f32; 2]> = self.xy.iter().step_by(step).copied().collect();
+        let mut along = vec![[0.0f32; 2]; pts.len()];
+        let mut score_at = |th: f32| {
+            let (s, c) = th.sin_cos();
+            for (a, q) in along.iter_mut().zip(&pts) {
+                *a = [c * q[0] + s * q[1], -s * q[0] + c * q[1]];
+            }
+            closeness(&along)
+        };
+        // Coarse steps over the quarter turn, then fine ones around the best.
+        let coarse = std::f32::consts::FRAC_PI_2 / L_SHAPE_STEPS as f32;
+        let mut best = (f32::NEG_INFINITY, 0.0f32);
+        for k in 0..L_SHAPE_STEPS {
+            let th = k as f32 * coarse;
+            let score = score_at(th);
+            if score > best.0 {
+                best = (score, th);
+            }
+        }
+        let fine = coarse / L_SHAPE_REFINE as f32;
+        let around = best.1;
+        for k in 1..L_SHAPE_REFINE {
+            for th in [around - k as f32 * fine, around + k as f32 * fine] {
+                let score = score_at(th);
+                if score > best.0 {
+                    best = (score, th);
+                }
+            }
+        }
+        let th = best.1;
+        let (s, c) = th.sin_cos();
+        let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
+        for q in &self.xy {
+            let a = c * q[0] + s * q[1];
+            let b = -s * q[0] + c * q[1];
+            lo = [lo[0].min(a), lo[1].min(b)];
+            hi = [hi[0].max(a), hi[1].max(b)];
+        }
+        let (ca, cb) = ((lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0);
+        let ext = [hi[0] - lo[0], hi[1] - lo[1]];
+        ([c * ca - s * cb, s * ca + c * cb], ext, th)
+    }
+
+    pub fn box3d(&self, class: Class, calib: &Calib, p: &FuseParams, complete: bool) -> Box3d {
+        let (mut center, ext, th) = self.rectangle();
+        let (s, c) = th.sin_cos();
+        let axes = [[c, s], [-s, c]];
+        let (len_axis, guessed) = length_axis(center, ext, axes, p.prior(class), p);
+        let wid_axis = 1 - len_axis;
+        let mut size = [ext[len_axis], ext[wid_axis]];
+        if let (true, Some((pl, pw))) = (complete, p.prior(class)) {
+            for (k, (axis, want)) in [(axes[len_axis], pl), (axes[wid_axis], pw)]
+                .into_iter()
+                .enumerate()
+            {
+                if size[k] < want {
+                    // Grow away from the sensor: the near face is the one that was seen.
+                    let away = if axis[0] * center[0] + axis[1] * center[1] >= 0.0 {
+                        1.0
+                    } else {
+                        -1.0
+                    };
+                    let shift = (want - size[k]) / 2.0 * away;
+                    center = [center[0] + axis[0] * shift, center[1] + axis[1] * shift];
+                    size[k] = want;
+                }
+            }
+        }
+        let la = axes[len_axis];
+        let h = (self.z_max - self.ground_z).max(0.1);
+        Box3d {
+            center: [center[0], center[1], self.ground_z + h / 2.0],
+            size: [size[0], size[1], h],
+            yaw: la[1].atan2(la[0]),
+            location_cam: calib.velo_to_cam([center[0], center[1], self.ground_z]),
+            rotation_y: rotation_y(calib, la),
+            heading_ambiguous: guessed,
+        }
+    }
+}
+
+/// Which of the footprint rectangle's two axes is the object's length, and whether that was
+/// guessed. The longer side when it is longer than the class's width can be. Else no seen side
+/// shows the length (a car seen from behind, its side foreshortened): the one nearer the line
+/// of sight is it, since the face across the line of sight is the back or front. Without a
+/// prior, the longer one unless it is a thin face across the line of sight.
+fn length_axis(
+    center: [f32; 2],
+    ext: [f32; 2],
+    axes: [[f32; 2]; 2],
+    prior: Option<(f32, f32)>,
+    p: &FuseParams,
+) -> (usize, bool) {
+    let (long, short) = if ext[0] >= ext[1] { (0, 1) } else { (1, 0) };
+    let r = (center[0].hypot(center[1])).max(1e-3);
+    let ray = [center[0] / r, center[1] / r];
+    let along_ray = |k: usize| (axes[k][0] * ray[0] + axes[k][1] * ray[1]).abs();
+    let nearer_ray = if along_ray(0) >= along_ray(1) { 0 } else { 1 };
+    let guessed = matches!(prior, Some((_, width)) if ext[long] < width + p.length_margin_m);
+    let axis = match prior {
+        _ if guessed => nearer_ray,
+        Some(_) => long,
+        None if ext[short] < p.thin_face_m && along_ray(long) < p.across_ray_cos => short,
+        None => long,
+    };
+    (axis, guessed)
+}
+
+/// KITTI's rotation_y of a length axis (Velodyne x, y): about the camera's y (down) axis, 0
+/// along the camera's x (right). The axis has no front or back from the LiDAR alone, so it is
+/// kept in (-pi/2, pi/2].
+fn rotation_y(calib: &Calib, axis: [f32; 2]) -> f32 {
+    let d = calib.velo_dir_to_cam([axis[0], axis[1], 0.0]);
+    let ry = -d[2].atan2(d[0]);
+    if ry > std::f32::consts::FRAC_PI_2 {
+        ry - std::f32::consts::PI
+    } else if ry <= -std::f32::consts::FRAC_PI_2 {
+        ry + std::f32::consts::PI
+    } else {
+        ry
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::api::{Box3d, Class};
+    use crate::class::CocoClass;
+    use crate::detect::RawDetection;
+    use crate::fuse::fixtures::fuse_one;
+    use crate::segment::synthetic::SceneBox;
+
+    /// A car (4.0 x 1.7 x 1.5 m, its length along x) at (cx, cy); a car detection on its
+    /// cluster's image box; the fused object's 3D box.
+    fn fuse_car(cx: f32, cy: f32) -> Box3d {
+        let b = SceneBox {
+            cx,
+            cy,
+            l: 4.0,
+            w: 1.7,
+            h: 1.5,
+            bottom: -1.73,
+        };
+        let objects = fuse_one(b, |bbox| {
+            vec![RawDetection {
+                bbox,
+                score: 0.9,
+                coco: CocoClass::CAR,
+            }]
+        });
+        assert_eq!(objects.len(), 1, "{objects:?}");
+        assert_eq!(objects[0].class_id, Class::Car);
+        objects[0].box_3d.clone().unwrap()
+    }
+
+    /// Degrees between a yaw and the x axis, front and back alike.
+    fn off_x_deg(yaw: f32) -> f32 {
+        let d = yaw.rem_euclid(std::f32::consts::PI);
+        d.min(std::f32::consts::PI - d).to_degrees()
+    }
+
+    #[test]
+    fn an_l_shaped_car_gets_its_heading() {
+        // Ahead and to the left: its back and its right side are seen, an L.
+        let b = fuse_car(12.0, 5.0);
+        assert!(off_x_deg(b.yaw) < 5.0, "yaw {:.1} deg", b.yaw.to_degrees());
+        assert!(!b.heading_ambiguous);
+        assert!((b.size[0] - 4.0).abs() < 0.5, "length {:?}", b.size);
+        // KITTI's rotation_y of a car along the Velodyne x axis (the camera's z) is -pi/2.
+        let ry = b.rotation_y.rem_euclid(std::f32::consts::PI);
+        assert!(
+            (ry - std::f32::consts::FRAC_PI_2).abs() < 5f32.to_radians(),
+            "ry {ry}"
+        );
+    }
+
+    #[test]
+    fn a_car_seen_from_behind_is_long_along_the_line_of_sight() {
+        // Straight ahead: only its back (1.7 m across the line of sight) is seen.
+        let b = fuse_car(15.0, 0.0);
+        assert!(off_x_deg(b.yaw) < 5.0, "yaw {:.1} deg", b.yaw.to_degrees());
+        assert!(b.heading_ambiguous, "the length was guessed");
+        assert!(
+            (b.size[0] - 3.9).abs() < 0.2,
+            "completed to the car's length: {:?}",
+            b.size
+        );
+    }
+}

@@ -684,24 +684,23 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
         ap: a.ap_threshold,
         operating: a.score_threshold,
     };
-    let report = ryolo::eval::evaluate(
-        &mut pipeline,
-        &a.kitti,
-        &frames,
-        &a.mode,
-        &base,
+    let evaluation = ryolo::eval::Evaluation {
+        dir: &a.kitti,
+        frames: &frames,
+        runs: &a.mode,
+        base,
         thresholds,
-        a.explain,
-        &limits,
-        |id, run, out| {
-            eprintln!(
-                "{id} {}: {} objects, {:.1} ms",
-                run.label(),
-                out.result.objects.len(),
-                out.result.timings_ms.total
-            );
-        },
-    )?;
+        explain: a.explain,
+        limits,
+    };
+    let report = ryolo::eval::evaluate(&mut pipeline, &evaluation, |id, run, out| {
+        eprintln!(
+            "{id} {}: {} objects, {:.1} ms",
+            run.label(),
+            out.result.objects.len(),
+            out.result.timings_ms.total
+        );
+    })?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {

@@ -6,7 +6,7 @@
 mod common;
 
 use ryolo::api::Options;
-use ryolo::eval::{evaluate, fold, Run, Thresholds, FOLDS};
+use ryolo::eval::{evaluate, fold, Evaluation, Run, Thresholds, FOLDS};
 use ryolo::frame::Limits;
 use std::process::Command;
 
@@ -36,18 +36,16 @@ fn ap_at_a_low_threshold_is_at_least_ap_at_the_operating_one() {
         .collect();
     let thresholds = Thresholds::default();
     assert_eq!((thresholds.ap, thresholds.operating), (0.05, 0.3));
-    let report = evaluate(
-        &mut p,
-        &a.kitti,
-        &frames,
-        &runs,
-        &Options::default(),
+    let evaluation = Evaluation {
+        dir: &a.kitti,
+        frames: &frames,
+        runs: &runs,
+        base: Options::default(),
         thresholds,
-        false,
-        &Limits::default(),
-        |_, _, _| {},
-    )
-    .unwrap();
+        explain: false,
+        limits: Limits::default(),
+    };
+    let report = evaluate(&mut p, &evaluation, |_, _, _| {}).unwrap();
     assert_eq!(report.frames, 22);
     let mut checked = 0;
     for (run, m) in &report.modes {

@@ -1,8 +1,9 @@
 //! `ryolo eval --explain`: where each labelled Car, Pedestrian and Cyclist was lost or found,
 //! and what each false positive sat on, from one run's output at the operating threshold.
 
+use super::accumulate::above_floor;
 use super::kitti_ap::Evaluated;
-use super::{above_floor, SMALL_PX};
+use super::SMALL_PX;
 use crate::api::{Class, Object, Source};
 use crate::frame::{Frame, LabelObject};
 use crate::pipeline::Output;

@@ -1,0 +1,193 @@
+//! The request loops: open loop (a fixed arrival rate) and closed loop (N clients), each
+//! request's outcome tallied from its scheduled start; `run_once` is one whole run.
+
+use crate::memory::{memory_report, sample_memory};
+use crate::report::{budget_failures, latency_summary, median_stages, Report};
+use crate::target::{send, Client, Frame, Outcome};
+use crate::Args;
+use hdrhistogram::Histogram;
+use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+#[derive(Default)]
+pub(crate) struct Tally {
+    pub hist: Option<Histogram<u64>>,
+    pub status: BTreeMap<String, u64>,
+    pub stages: BTreeMap<String, Vec<f64>>,
+    pub over_time: Vec<(f64, f64)>,
+    pub last_error: Option<String>,
+}
+
+pub(crate) fn record(t: &Mutex<Tally>, scheduled: Instant, start: Instant, o: Outcome) {
+    let mut t = t.lock().unwrap();
+    match o {
+        Outcome::Ok { timings, .. } => {
+            // From the scheduled start: waiting in the client counts.
+            let us = scheduled.elapsed().as_micros().max(1) as u64;
+            t.hist.as_mut().unwrap().record(us.min(3_600_000_000)).ok();
+            *t.status.entry("200".into()).or_default() += 1;
+            for (k, v) in timings {
+                t.stages.entry(k).or_default().push(v);
+            }
+            t.over_time.push((
+                scheduled.duration_since(start).as_secs_f64(),
+                us as f64 / 1e3,
+            ));
+        }
+        Outcome::Status(s) => *t.status.entry(s.to_string()).or_default() += 1,
+        Outcome::Error(e) => {
+            *t.status.entry("error".into()).or_default() += 1;
+            t.last_error = Some(e);
+        }
+    }
+}
+
+/// What one run shares between its request tasks.
+#[derive(Clone)]
+pub(crate) struct Run {
+    frames: Arc<Vec<Frame>>,
+    client: Client,
+    args: Args,
+    tally: Arc<Mutex<Tally>>,
+    start: Instant,
+    end: Instant,
+    max: u64,
+}
+
+impl Run {
+    async fn send_and_record(&self, k: usize, scheduled: Instant) {
+        let o = send(
+            &self.client,
+            &self.frames[k % self.frames.len()],
+            &self.args,
+        )
+        .await;
+        record(&self.tally, scheduled, self.start, o);
+    }
+}
+
+/// Open loop: a request starts every 1/rate seconds whatever the earlier ones did; returns how
+/// many were sent, once all have ended.
+pub(crate) async fn open_loop(run: &Run, rate: f64) -> u64 {
+    let period = Duration::from_secs_f64(1.0 / rate.max(1e-3));
+    let mut handles = Vec::new();
+    let mut i: u64 = 0;
+    loop {
+        let scheduled = run.start + period.mul_f64(i as f64);
+        if scheduled >= run.end || i >= run.max {
+            break;
+        }
+        tokio::time::sleep_until(scheduled.into()).await;
+        let run = run.clone();
+        handles.push(tokio::spawn(async move {
+            run.send_and_record(i as usize, scheduled).await
+        }));
+        i += 1;
+    }
+    for h in handles {
+        h.await.ok();
+    }
+    i
+}
+
+/// Closed loop: `clients` tasks, each sending its next request when its last returned; returns
+/// how many were sent, once all have ended.
+pub(crate) async fn closed_loop(run: &Run, clients: usize) -> u64 {
+    use std::sync::atomic::{AtomicU64, Ordering::SeqCst};
+    let sent = Arc::new(AtomicU64::new(0));
+    let handles: Vec<_> = (0..clients)
+        .map(|w| {
+            let (run, sent) = (run.clone(), sent.clone());
+            tokio::spawn(async move {
+                let mut k = w;
+                while Instant::now() < run.end {
+                    if sent.fetch_add(1, SeqCst) >= run.max {
+                        sent.fetch_sub(1, SeqCst);
+                        break;
+                    }
+                    run.send_and_record(k, Instant::now()).await;
+                    k += clients;
+                }
+            })
+        })
+        .collect();
+    for h in handles {
+        h.await.ok();
+    }
+    sent.load(SeqCst)
+}
+
+/// Latency quantiles of the successful requests, ms (empty when there were none).
+
+pub(crate) async fn run_once(
+    args: &Args,
+    frames: Arc<Vec<Frame>>,
+    client: Client,
+    rate: Option<f64>,
+) -> Report {
+    let start = Instant::now();
+    let run = Run {
+        frames,
+        client,
+        args: args.clone(),
+        tally: Arc::new(Mutex::new(Tally {
+            hist: Some(Histogram::new_with_bounds(1, 3_600_000_000, 3).unwrap()),
+            ..Default::default()
+        })),
+        start,
+        end: start + Duration::from_secs_f64(args.duration),
+        max: args.max_requests.unwrap_or(u64::MAX),
+    };
+    let sampling_stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let sampler = args.metrics_url.clone().map(|url| {
+        tokio::spawn(sample_memory(
+            url,
+            Duration::from_secs_f64(args.sample_every.max(0.1)),
+            sampling_stop.clone(),
+        ))
+    });
+    let sent = match rate {
+        Some(rate) => open_loop(&run, rate).await,
+        None => closed_loop(&run, args.concurrency.unwrap_or(1).max(1)).await,
+    };
+    let elapsed = start.elapsed().as_secs_f64();
+    sampling_stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    let memory = match sampler {
+        Some(h) => Some(memory_report(h.await.unwrap_or_default(), elapsed)),
+        None => None,
+    };
+    let t = run.tally.lock().unwrap();
+    let completed: u64 = t.status.values().sum();
+    let ok = t.status.get("200").copied().unwrap_or(0);
+    let latency = latency_summary(t.hist.as_ref().unwrap(), ok);
+    let error_rate = if completed > 0 {
+        1.0 - ok as f64 / completed as f64
+    } else {
+        0.0
+    };
+    let failures = budget_failures(args, &latency, error_rate, ok, memory.as_ref());
+    Report {
+        protocol: format!("{:?}", args.protocol).to_lowercase(),
+        mode: args.mode.clone(),
+        target_rate: rate,
+        concurrency: if rate.is_none() {
+            args.concurrency.or(Some(1))
+        } else {
+            None
+        },
+        duration_s: elapsed,
+        sent,
+        completed,
+        throughput_rps: ok as f64 / elapsed,
+        status: t.status.clone(),
+        error_rate,
+        latency_ms: latency,
+        server_stages_ms: median_stages(&t.stages),
+        budget_ok: failures.is_empty(),
+        budget_failures: failures,
+        last_error: t.last_error.clone(),
+        memory,
+        over_time: t.over_time.clone(),
+    }
+}

@@ -374,7 +374,54 @@ async fn http_detects_and_refuses_bad_input() {
         .await
         .unwrap();
     assert!(oa["paths"]["/v1/detect"]["post"].is_object());
+    // Every field a real result carries is documented, and every documented field is there.
+    let result: serde_json::Value = c
+        .post(format!("{}/v1/detect", srv.http))
+        .multipart(form(&a, "000008").text("options", r#"{"point_labels":true}"#))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let schema = &oa["components"]["schemas"]["DetectResult"];
+    let checked = fields_match(&oa, schema, &result, "DetectResult");
+    assert!(checked > 20, "{checked} objects checked");
     srv.stop().await;
+}
+
+/// Walks `value` with its OpenAPI `schema` (following `$ref`s): wherever the schema lists
+/// `properties`, the value's keys are exactly those. Returns how many objects it compared.
+fn fields_match(
+    doc: &serde_json::Value,
+    schema: &serde_json::Value,
+    value: &serde_json::Value,
+    at: &str,
+) -> usize {
+    let schema = match schema["$ref"].as_str() {
+        Some(r) => r
+            .trim_start_matches('#')
+            .split('/')
+            .skip(1)
+            .fold(doc, |v, k| &v[k]),
+        None => schema,
+    };
+    let mut checked = 0;
+    if let (Some(props), Some(obj)) = (schema["properties"].as_object(), value.as_object()) {
+        let documented: std::collections::BTreeSet<&String> = props.keys().collect();
+        let sent: std::collections::BTreeSet<&String> = obj.keys().collect();
+        assert_eq!(documented, sent, "{at}: openapi.json against a real result");
+        checked += 1;
+        for (k, v) in obj {
+            checked += fields_match(doc, &props[k], v, &format!("{at}.{k}"));
+        }
+    }
+    if let (Some(items), Some(arr)) = (schema.get("items"), value.as_array()) {
+        for (i, v) in arr.iter().enumerate() {
+            checked += fields_match(doc, items, v, &format!("{at}[{i}]"));
+        }
+    }
+    checked
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

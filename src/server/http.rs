@@ -6,25 +6,36 @@ use super::State;
 use crate::api::{Class, Options};
 use crate::frame::join_calib;
 use axum::extract::{DefaultBodyLimit, FromRequest, Multipart, Request};
-use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
+use axum::http::{header, HeaderMap, HeaderValue, Method, StatusCode};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post};
+use axum::routing::{get, post, MethodRouter};
 use axum::{Json, Router};
 use base64::Engine;
 use bytes::Bytes;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+/// Every route with its one method: the router is built from this list, and a test holds the
+/// OpenAPI document to it.
+pub fn routes() -> Vec<(&'static str, Method, MethodRouter<Arc<State>>)> {
+    vec![
+        ("/v1/detect", Method::POST, post(detect)),
+        ("/v1/render", Method::POST, post(render)),
+        ("/healthz", Method::GET, get(|| async { "ok" })),
+        ("/readyz", Method::GET, get(readyz)),
+        ("/metrics", Method::GET, get(metrics)),
+        ("/v1/info", Method::GET, get(info)),
+        ("/openapi.json", Method::GET, get(super::openapi::serve)),
+    ]
+}
+
 pub fn router(state: Arc<State>) -> Router {
     let limit = state.config.max_body_bytes;
-    Router::new()
-        .route("/v1/detect", post(detect))
-        .route("/v1/render", post(render))
-        .route("/healthz", get(|| async { "ok" }))
-        .route("/readyz", get(readyz))
-        .route("/metrics", get(metrics))
-        .route("/v1/info", get(info))
-        .route("/openapi.json", get(openapi))
+    routes()
+        .into_iter()
+        .fold(Router::new(), |r, (path, _, handler)| {
+            r.route(path, handler)
+        })
         .fallback(move |req: Request| async move {
             // Read (and drop) the body first, up to the limit: a client still sending a scan
             // to a mistyped URL then gets the 404, not a reset connection.
@@ -496,10 +507,3 @@ async fn info(
         "limits": limits,
     }))
 }
-
-async fn openapi() -> Response {
-    ([(header::CONTENT_TYPE, "application/json")], OPENAPI).into_response()
-}
-
-/// The API's OpenAPI 3 document (kept beside the handlers it describes).
-pub const OPENAPI: &str = include_str!("openapi.json");

@@ -8,7 +8,7 @@ use crate::detect::yolox::{Yolox, YoloxConfig};
 use crate::detect::{nms, pool_vehicles, DetectParams, Detector, RawDetection};
 use crate::error::{Error, Result};
 use crate::frame::{Frame, Limits};
-use crate::fuse::{fuse, FuseInput, FuseParams};
+use crate::fuse::{fuse, FuseInput, FuseParams, Fused};
 use crate::project::{with_margin, RoiParams};
 use crate::roi::{plan, Canvas, PlannedRegion, RegionParams, RoiInput};
 use crate::segment::{self, Segmentation};
@@ -154,22 +154,7 @@ impl Pipeline {
         deadline.check("regions")?;
         let detections = self.detect(frame, &regions, opts, deadline, &mut t)?;
         deadline.check("detection")?;
-        let fused = timed(&mut t.fusion, || {
-            let input = FuseInput {
-                detections: &detections,
-                seg: &seg,
-                calib: &frame.calib,
-                n_points: frame.points.len(),
-                gate: opts.gate_enabled(),
-                score_threshold: opts.score_threshold,
-                image: ImageSize {
-                    width: w,
-                    height: h,
-                },
-                min_points: self.config.segment.min_points,
-            };
-            fuse(&input, &self.config.fuse)
-        });
+        let fused = timed(&mut t.fusion, || self.fuse(frame, &seg, &detections, opts));
         t.total = ms(t_all);
         let result = DetectResult {
             version: api::VERSION.to_string(),
@@ -198,6 +183,27 @@ impl Pipeline {
             labels: fused.labels,
             segmentation: seg,
         })
+    }
+
+    fn fuse(
+        &self,
+        frame: &Frame,
+        seg: &Segmentation,
+        detections: &[RawDetection],
+        opts: &Options,
+    ) -> Fused {
+        let (width, height) = frame.image.dimensions();
+        let input = FuseInput {
+            detections,
+            seg,
+            calib: &frame.calib,
+            n_points: frame.points.len(),
+            gate: opts.gate_enabled(),
+            score_threshold: opts.score_threshold,
+            image: ImageSize { width, height },
+            min_points: self.config.segment.min_points,
+        };
+        fuse(&input, &self.config.fuse)
     }
 
     fn segment(&self, frame: &Frame, t: &mut Timings) -> Segmentation {

@@ -2,7 +2,7 @@
 //! request's outcome tallied from its scheduled start; `run_once` is one whole run.
 
 use crate::memory::{memory_report, sample_memory};
-use crate::report::{budget_failures, latency_summary, median_stages, Report};
+use crate::report::Report;
 use crate::target::{send, Client, Frame, Outcome};
 use crate::Args;
 use hdrhistogram::Histogram;
@@ -158,36 +158,5 @@ pub(crate) async fn run_once(
         None => None,
     };
     let t = run.tally.lock().unwrap();
-    let completed: u64 = t.status.values().sum();
-    let ok = t.status.get("200").copied().unwrap_or(0);
-    let latency = latency_summary(t.hist.as_ref().unwrap(), ok);
-    let error_rate = if completed > 0 {
-        1.0 - ok as f64 / completed as f64
-    } else {
-        0.0
-    };
-    let failures = budget_failures(args, &latency, error_rate, ok, memory.as_ref());
-    Report {
-        protocol: format!("{:?}", args.protocol).to_lowercase(),
-        mode: args.mode.clone(),
-        target_rate: rate,
-        concurrency: if rate.is_none() {
-            args.concurrency.or(Some(1))
-        } else {
-            None
-        },
-        duration_s: elapsed,
-        sent,
-        completed,
-        throughput_rps: ok as f64 / elapsed,
-        status: t.status.clone(),
-        error_rate,
-        latency_ms: latency,
-        server_stages_ms: median_stages(&t.stages),
-        budget_ok: failures.is_empty(),
-        budget_failures: failures,
-        last_error: t.last_error.clone(),
-        memory,
-        over_time: t.over_time.clone(),
-    }
+    Report::of(args, rate, sent, elapsed, &t, memory)
 }

@@ -1,6 +1,7 @@
 //! A run's report: latency quantiles, the server's stage medians, the budgets it kept or
 //! broke, as a table, JSON or an SVG plot.
 
+use crate::load::Tally;
 use crate::memory::Memory;
 use crate::Args;
 use hdrhistogram::Histogram;
@@ -176,4 +177,49 @@ pub(crate) fn svg(points: &[(f64, f64)], title: &str) -> String {
     }
     s.push_str("</svg>\n");
     s
+}
+
+impl Report {
+    /// The report of a run that sent `sent` requests in `elapsed` seconds, from its tally.
+    pub(crate) fn of(
+        args: &Args,
+        rate: Option<f64>,
+        sent: u64,
+        elapsed: f64,
+        t: &Tally,
+        memory: Option<Memory>,
+    ) -> Report {
+        let completed: u64 = t.status.values().sum();
+        let ok = t.status.get("200").copied().unwrap_or(0);
+        let latency = latency_summary(t.hist.as_ref().unwrap(), ok);
+        let error_rate = if completed > 0 {
+            1.0 - ok as f64 / completed as f64
+        } else {
+            0.0
+        };
+        let failures = budget_failures(args, &latency, error_rate, ok, memory.as_ref());
+        Report {
+            protocol: format!("{:?}", args.protocol).to_lowercase(),
+            mode: args.mode.clone(),
+            target_rate: rate,
+            concurrency: if rate.is_none() {
+                args.concurrency.or(Some(1))
+            } else {
+                None
+            },
+            duration_s: elapsed,
+            sent,
+            completed,
+            throughput_rps: ok as f64 / elapsed,
+            status: t.status.clone(),
+            error_rate,
+            latency_ms: latency,
+            server_stages_ms: median_stages(&t.stages),
+            budget_ok: failures.is_empty(),
+            budget_failures: failures,
+            last_error: t.last_error.clone(),
+            memory,
+            over_time: t.over_time.clone(),
+        }
+    }
 }

@@ -49,51 +49,77 @@ impl Preprocessor {
         let src = img.as_raw();
         let (dst_w, dst_h) = (dst_w.min(tensor_w as u32), dst_h.min(tensor_h as u32));
         // Rows of RGB bytes to copy from: the crop itself at scale 1, a resized copy otherwise.
-        let (rows, stride, w, h): (&[u8], usize, usize, usize) = if dst_w == crop_w
-            && dst_h == crop_h
-        {
-            (
-                &src[(y0 as usize * iw as usize + x0 as usize) * 3..],
-                iw as usize * 3,
-                crop_w as usize,
-                crop_h as usize,
-            )
-        } else {
-            let src_view = fr::images::ImageRef::new(iw, img.height(), src, fr::PixelType::U8x3)
-                .expect("image buffer matches its dimensions");
-            self.scratch.clear();
-            self.scratch.resize(dst_w as usize * dst_h as usize * 3, 0);
-            let mut dst = fr::images::Image::from_slice_u8(
-                dst_w,
-                dst_h,
-                &mut self.scratch,
-                fr::PixelType::U8x3,
-            )
-            .expect("scratch sized for the destination");
-            let opts = fr::ResizeOptions::new()
-                .crop(x0 as f64, y0 as f64, crop_w as f64, crop_h as f64)
-                .resize_alg(fr::ResizeAlg::Convolution(fr::FilterType::Bilinear));
-            self.resizer
-                .get_or_insert_with(fr::Resizer::new)
-                .resize(&src_view, &mut dst, &opts)
-                .expect("same pixel type on both sides");
-            (
-                &self.scratch[..],
-                dst_w as usize * 3,
-                dst_w as usize,
-                dst_h as usize,
-            )
-        };
-        let (b_plane, rest) = self.tensor.split_at_mut(plane);
-        let (g_plane, r_plane) = rest.split_at_mut(plane);
-        for y in 0..h {
-            let row = &rows[y * stride..y * stride + w * 3];
-            let o = y * tensor_w;
-            for (x, px) in row.chunks_exact(3).enumerate() {
-                r_plane[o + x] = px[0] as f32;
-                g_plane[o + x] = px[1] as f32;
-                b_plane[o + x] = px[2] as f32;
-            }
+        let (rows, stride, w, h): (&[u8], usize, usize, usize) =
+            if dst_w == crop_w && dst_h == crop_h {
+                (
+                    &src[(y0 as usize * iw as usize + x0 as usize) * 3..],
+                    iw as usize * 3,
+                    crop_w as usize,
+                    crop_h as usize,
+                )
+            } else {
+                resize_into(
+                    &mut self.scratch,
+                    &mut self.resizer,
+                    img,
+                    crop,
+                    (dst_w, dst_h),
+                );
+                (
+                    &self.scratch[..],
+                    dst_w as usize * 3,
+                    dst_w as usize,
+                    dst_h as usize,
+                )
+            };
+        to_planes(&mut self.tensor, tensor_w, rows, stride, (w, h));
+    }
+}
+
+/// `crop` of `img` resized to `dst` (width, height) into `scratch` (RGB bytes), bilinear.
+fn resize_into(
+    scratch: &mut Vec<u8>,
+    resizer: &mut Option<fr::Resizer>,
+    img: &RgbImage,
+    crop: &Crop,
+    (dst_w, dst_h): (u32, u32),
+) {
+    let (iw, src) = (img.width(), img.as_raw());
+    let (x0, y0, crop_w, crop_h) = (crop.x0, crop.y0, crop.width, crop.height);
+    let src_view = fr::images::ImageRef::new(iw, img.height(), src, fr::PixelType::U8x3)
+        .expect("image buffer matches its dimensions");
+    scratch.clear();
+    scratch.resize(dst_w as usize * dst_h as usize * 3, 0);
+    let mut dst = fr::images::Image::from_slice_u8(dst_w, dst_h, scratch, fr::PixelType::U8x3)
+        .expect("scratch sized for the destination");
+    let opts = fr::ResizeOptions::new()
+        .crop(x0 as f64, y0 as f64, crop_w as f64, crop_h as f64)
+        .resize_alg(fr::ResizeAlg::Convolution(fr::FilterType::Bilinear));
+    resizer
+        .get_or_insert_with(fr::Resizer::new)
+        .resize(&src_view, &mut dst, &opts)
+        .expect("same pixel type on both sides");
+}
+
+/// Copies `h` rows of `w` RGB pixels, `stride` bytes apart, into the tensor's B, G and R
+/// planes (`tensor_w` wide), top-left.
+fn to_planes(
+    tensor: &mut [f32],
+    tensor_w: usize,
+    rows: &[u8],
+    stride: usize,
+    (w, h): (usize, usize),
+) {
+    let plane = tensor.len() / 3;
+    let (b_plane, rest) = tensor.split_at_mut(plane);
+    let (g_plane, r_plane) = rest.split_at_mut(plane);
+    for y in 0..h {
+        let row = &rows[y * stride..y * stride + w * 3];
+        let o = y * tensor_w;
+        for (x, px) in row.chunks_exact(3).enumerate() {
+            r_plane[o + x] = px[0] as f32;
+            g_plane[o + x] = px[1] as f32;
+            b_plane[o + x] = px[2] as f32;
         }
     }
 }

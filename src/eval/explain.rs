@@ -437,29 +437,35 @@ pub fn markdown(runs: &BTreeMap<String, Explanation>) -> String {
     }
     s.push('\n');
     for n in &names {
-        let lost: Vec<&Labelled> = runs[*n]
-            .labelled
-            .iter()
-            .filter(|l| l.small && l.stage != Stage::Found)
-            .collect();
-        if lost.is_empty() {
-            continue;
-        }
-        s.push_str(&format!("\nSmall objects lost by {n}:\n\n| frame | type | px | points | stage | best detection |\n|---|---|---|---|---|---|\n"));
-        for l in lost {
-            let best = l.best_detection.as_ref().map_or("-".to_string(), |d| {
-                format!("{} {:.2} (IoU {:.2})", d.class, d.score, d.iou)
-            });
-            s.push_str(&format!(
-                "| {} | {} | {:.0} | {} | {} | {} |\n",
-                l.frame,
-                l.kind,
-                l.box_height_px,
-                l.points,
-                l.stage.key(),
-                best
-            ));
-        }
+        s.push_str(&lost_small(n, &runs[*n]));
+    }
+    s
+}
+
+/// The small labelled objects a run lost, as a markdown table (empty when none).
+fn lost_small(run: &str, e: &Explanation) -> String {
+    let lost: Vec<&Labelled> = e
+        .labelled
+        .iter()
+        .filter(|l| l.small && l.stage != Stage::Found)
+        .collect();
+    if lost.is_empty() {
+        return String::new();
+    }
+    let mut s = format!("\nSmall objects lost by {run}:\n\n| frame | type | px | points | stage | best detection |\n|---|---|---|---|---|---|\n");
+    for l in lost {
+        let best = l.best_detection.as_ref().map_or("-".to_string(), |d| {
+            format!("{} {:.2} (IoU {:.2})", d.class, d.score, d.iou)
+        });
+        s.push_str(&format!(
+            "| {} | {} | {:.0} | {} | {} | {} |\n",
+            l.frame,
+            l.kind,
+            l.box_height_px,
+            l.points,
+            l.stage.key(),
+            best
+        ));
     }
     s
 }

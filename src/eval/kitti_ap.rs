@@ -186,7 +186,6 @@ struct Stats {
 
 /// The devkit's `compute_statistics_jit`, for 2D boxes.
 fn statistics(p: &Prepared, min_overlap: f32, thresh: f32, compute_fp: bool) -> Stats {
-    const NO_DETECTION: f32 = -10_000_000.0;
     let nd = p.dets.len();
     let mut assigned = vec![false; nd];
     let below: Vec<bool> = p.dets.iter().map(|d| compute_fp && d.1 < thresh).collect();
@@ -196,16 +195,55 @@ fn statistics(p: &Prepared, min_overlap: f32, thresh: f32, compute_fp: bool) -> 
         fn_: 0,
         thresholds: vec![],
     };
+    let m = Matching {
+        p,
+        below: &below,
+        min_overlap,
+        compute_fp,
+    };
     for (i, g) in p.gt.iter().enumerate() {
         if p.ignored_gt[i] == -1 {
             continue;
         }
+        match m.best(g, &assigned) {
+            None if p.ignored_gt[i] == 0 => s.fn_ += 1,
+            None => {}
+            Some(j) if p.ignored_gt[i] == 1 || p.ignored_det[j] == 1 => assigned[j] = true,
+            Some(j) => {
+                s.tp += 1;
+                s.thresholds.push(p.dets[j].1);
+                assigned[j] = true;
+            }
+        }
+    }
+    if compute_fp {
+        s.fp = m.false_positives(&mut assigned);
+    }
+    s
+}
+
+/// One `statistics` pass's matching rules.
+struct Matching<'a> {
+    p: &'a Prepared,
+    /// Detections under the pass's threshold (only when computing false positives).
+    below: &'a [bool],
+    min_overlap: f32,
+    compute_fp: bool,
+}
+
+impl Matching<'_> {
+    /// The devkit's match for one labelled box `g` among the unassigned detections: the best
+    /// scored one over the overlap, or (computing false positives) the most overlapping
+    /// counted one, else an ignored one.
+    fn best(&self, g: &Box2, assigned: &[bool]) -> Option<usize> {
+        const NO_DETECTION: f32 = -10_000_000.0;
+        let (p, compute_fp, min_overlap) = (self.p, self.compute_fp, self.min_overlap);
         let mut det_idx = usize::MAX;
         let mut valid = NO_DETECTION;
         let mut max_overlap = 0.0f32;
         let mut assigned_ignored = false;
-        for j in 0..nd {
-            if p.ignored_det[j] == -1 || assigned[j] || below[j] {
+        for (j, &taken) in assigned.iter().enumerate() {
+            if p.ignored_det[j] == -1 || taken || self.below[j] {
                 continue;
             }
             let overlap = p.dets[j].0.iou(g);
@@ -232,37 +270,32 @@ fn statistics(p: &Prepared, min_overlap: f32, thresh: f32, compute_fp: bool) -> 
                 assigned_ignored = true;
             }
         }
-        if valid == NO_DETECTION && p.ignored_gt[i] == 0 {
-            s.fn_ += 1;
-        } else if valid != NO_DETECTION && (p.ignored_gt[i] == 1 || p.ignored_det[det_idx] == 1) {
-            assigned[det_idx] = true;
-        } else if valid != NO_DETECTION {
-            s.tp += 1;
-            s.thresholds.push(p.dets[det_idx].1);
-            assigned[det_idx] = true;
-        }
+        (valid != NO_DETECTION).then_some(det_idx)
     }
-    if compute_fp {
-        for j in 0..nd {
-            if !(assigned[j] || p.ignored_det[j] == -1 || p.ignored_det[j] == 1 || below[j]) {
-                s.fp += 1;
-            }
-        }
-        let mut nstuff = 0;
+
+    /// The unassigned counted detections, less those inside a DontCare area (which are
+    /// assigned to it).
+    fn false_positives(&self, assigned: &mut [bool]) -> usize {
+        let p = self.p;
+        let nd = p.dets.len();
+        let mut fp = (0..nd)
+            .filter(|&j| {
+                !(assigned[j] || p.ignored_det[j] == -1 || p.ignored_det[j] == 1 || self.below[j])
+            })
+            .count();
         for dc in &p.dc {
-            for j in 0..nd {
-                if assigned[j] || p.ignored_det[j] != 0 || below[j] {
+            for (j, taken) in assigned.iter_mut().enumerate() {
+                if *taken || p.ignored_det[j] != 0 || self.below[j] {
                     continue;
                 }
-                if over_det(&p.dets[j].0, dc) > min_overlap {
-                    assigned[j] = true;
-                    nstuff += 1;
+                if over_det(&p.dets[j].0, dc) > self.min_overlap {
+                    *taken = true;
+                    fp -= 1;
                 }
             }
         }
-        s.fp -= nstuff;
+        fp
     }
-    s
 }
 
 /// The devkit's `get_thresholds`: scores at which recall passes each 1/40 step.

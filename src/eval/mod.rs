@@ -215,17 +215,5 @@ pub fn evaluate(
             }
         }
     }
-    let mut report = Report {
-        frames: n,
-        thresholds,
-        modes: BTreeMap::new(),
-        explain: explain.then(BTreeMap::new),
-    };
-    for (run, mut g) in evals {
-        if let Some(e) = report.explain.as_mut() {
-            e.insert(run.label(), std::mem::take(&mut g.explained));
-        }
-        report.modes.insert(run.label(), report::mode_report(g));
-    }
-    Ok(report)
+    Ok(report::of(n, thresholds, explain, evals))
 }

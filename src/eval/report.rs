@@ -3,7 +3,7 @@
 
 use super::accumulate::{Acc, Gathered};
 use super::kitti_ap::{average_precision, Difficulty, EvalFrame, Evaluated};
-use super::{explain, Thresholds, HEADING_OK_DEG};
+use super::{explain, Run, Thresholds, HEADING_OK_DEG};
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -108,7 +108,29 @@ pub struct Report {
     pub explain: Option<BTreeMap<String, explain::Explanation>>,
 }
 
-pub(super) fn mode_report(g: Gathered) -> ModeReport {
+/// The report of `frames` evaluated frames from what each run gathered.
+pub(super) fn of(
+    frames: usize,
+    thresholds: Thresholds,
+    explain: bool,
+    evals: BTreeMap<Run, Gathered>,
+) -> Report {
+    let mut report = Report {
+        frames,
+        thresholds,
+        modes: BTreeMap::new(),
+        explain: explain.then(BTreeMap::new),
+    };
+    for (run, mut g) in evals {
+        if let Some(e) = report.explain.as_mut() {
+            e.insert(run.label(), std::mem::take(&mut g.explained));
+        }
+        report.modes.insert(run.label(), mode_report(g));
+    }
+    report
+}
+
+fn mode_report(g: Gathered) -> ModeReport {
     let Gathered {
         ap,
         operating,

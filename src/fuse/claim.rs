@@ -59,22 +59,7 @@ impl Claims {
 
 /// The clusters a detection explains and the free points it takes from them.
 pub(super) fn claim(d: &Candidate, seg: &Segmentation, claims: &Claims, p: &FuseParams) -> Claim {
-    let mut cands: Vec<(ClusterId, bool)> = Vec::new();
-    for (i, c) in seg.clusters_by_id() {
-        let b = &c.image_box;
-        if claims.is_whole(i) || b.intersection(&d.bbox) <= 0.0 {
-            continue;
-        }
-        if b.covered_by(&d.bbox) >= p.cover {
-            cands.push((i, true));
-        } else if d.bbox.covered_by(b) >= p.cover {
-            cands.push((i, false));
-        }
-    }
-    if cands.is_empty() && p.gate_point_share > 0.0 && !holds_claimed_points(d, seg, claims, p) {
-        let matches = p.point_share_matches(&d.bbox, seg);
-        cands.extend(matches.filter(|&i| !claims.is_whole(i)).map(|i| (i, false)));
-    }
+    let cands = candidates(d, seg, claims, p);
     let free = |vi: &&ViewIdx| !claims.is_used(**vi);
     let inside = |vi: &&ViewIdx| p.in_box(seg.at(**vi), &d.bbox);
     let free_inside = |i: ClusterId| {
@@ -118,6 +103,34 @@ pub(super) fn claim(d: &Candidate, seg: &Segmentation, claims: &Claims, p: &Fuse
     }
     out.members.sort_unstable();
     out
+}
+
+/// The clusters a detection may claim from: `true` for a whole candidate (mostly inside its
+/// box), `false` for a partial one (the box mostly inside it, or, when no box matches, one
+/// with the gate's share of its points inside the box).
+fn candidates(
+    d: &Candidate,
+    seg: &Segmentation,
+    claims: &Claims,
+    p: &FuseParams,
+) -> Vec<(ClusterId, bool)> {
+    let mut cands: Vec<(ClusterId, bool)> = Vec::new();
+    for (i, c) in seg.clusters_by_id() {
+        let b = &c.image_box;
+        if claims.is_whole(i) || b.intersection(&d.bbox) <= 0.0 {
+            continue;
+        }
+        if b.covered_by(&d.bbox) >= p.cover {
+            cands.push((i, true));
+        } else if d.bbox.covered_by(b) >= p.cover {
+            cands.push((i, false));
+        }
+    }
+    if cands.is_empty() && p.gate_point_share > 0.0 && !holds_claimed_points(d, seg, claims, p) {
+        let matches = p.point_share_matches(&d.bbox, seg);
+        cands.extend(matches.filter(|&i| !claims.is_whole(i)).map(|i| (i, false)));
+    }
+    cands
 }
 
 /// Does the detection's box hold a point a better-ranked object took (it is a duplicate or

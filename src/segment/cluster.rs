@@ -272,6 +272,37 @@ fn view_ids(members: &[u32]) -> impl Iterator<Item = ViewIdx> + '_ {
     members.iter().map(|&i| ViewIdx(i))
 }
 
+/// A component's extent, image box (clipped to `image`) and the ground under its centre.
+fn extent(members: &[u32], view: &[ViewPoint], grid: &GroundGrid, image: (u32, u32)) -> Cluster {
+    let mut min = [f32::INFINITY; 3];
+    let mut max = [f32::NEG_INFINITY; 3];
+    let mut ibox = Box2::empty();
+    let mut dist = f32::INFINITY;
+    let (mut sx, mut sy) = (0.0f32, 0.0f32);
+    for &i in members {
+        let vp = &view[i as usize];
+        for (k, v) in [vp.x, vp.y, vp.z].into_iter().enumerate() {
+            min[k] = min[k].min(v);
+            max[k] = max[k].max(v);
+        }
+        ibox = ibox.add_pixel(vp.u, vp.v);
+        dist = dist.min(vp.range);
+        sx += vp.x;
+        sy += vp.y;
+    }
+    let n = members.len() as f32;
+    let ground_z = grid.height_at(sx / n, sy / n);
+    Cluster {
+        points: members.iter().map(|&i| view[i as usize].idx).collect(),
+        view_points: view_ids(members).collect(),
+        min,
+        max,
+        ground_z,
+        distance: dist,
+        image_box: ibox.clip(image.0, image.1),
+    }
+}
+
 /// Computes each cluster's extent and drops background: too few points, too low, too tall,
 /// floating, or too long to be a road user. `image` is the (width, height) its image boxes
 /// are clipped to.
@@ -290,33 +321,8 @@ pub fn filter(
             out.background.extend(view_ids(members));
             continue;
         }
-        let mut min = [f32::INFINITY; 3];
-        let mut max = [f32::NEG_INFINITY; 3];
-        let mut ibox = Box2::empty();
-        let mut dist = f32::INFINITY;
-        let (mut sx, mut sy) = (0.0f32, 0.0f32);
-        for &i in members {
-            let vp = &view[i as usize];
-            for (k, v) in [vp.x, vp.y, vp.z].into_iter().enumerate() {
-                min[k] = min[k].min(v);
-                max[k] = max[k].max(v);
-            }
-            ibox = ibox.add_pixel(vp.u, vp.v);
-            dist = dist.min(vp.range);
-            sx += vp.x;
-            sy += vp.y;
-        }
-        let n = members.len() as f32;
-        let ground_z = grid.height_at(sx / n, sy / n);
-        let c = Cluster {
-            points: members.iter().map(|&i| view[i as usize].idx).collect(),
-            view_points: view_ids(members).collect(),
-            min,
-            max,
-            ground_z,
-            distance: dist,
-            image_box: ibox.clip(image.0, image.1),
-        };
+        let c = extent(members, view, grid, image);
+        let ground_z = c.ground_z;
         let keep = c.points.len() >= p.min_points
             && c.height_above_ground() >= p.min_height_m
             && c.height_above_ground() <= p.max_height_m

@@ -57,6 +57,10 @@ fn gauge(registry: &Registry, name: &str, help: &str) -> IntGauge {
     register(registry, IntGauge::new(name, help).unwrap())
 }
 
+fn seconds(registry: &Registry, name: &str, help: &str) -> Gauge {
+    register(registry, Gauge::new(name, help).unwrap())
+}
+
 fn gauges(registry: &Registry, name: &str, help: &str, labels: &[&str]) -> IntGaugeVec {
     register(
         registry,
@@ -70,9 +74,27 @@ fn histograms(registry: &Registry, name: &str, help: &str, labels: &[&str]) -> H
     register(registry, HistogramVec::new(opts, labels).unwrap())
 }
 
+/// Open connections and those refused at `max_connections`, by listener.
+fn connection_metrics(r: &Registry) -> (IntGaugeVec, IntCounterVec) {
+    let open = gauges(
+        r,
+        "ryolo_connections",
+        "Open connections, by listener",
+        &["front"],
+    );
+    let refused = counters(
+        r,
+        "ryolo_connections_refused_total",
+        "Connections closed at once because max_connections were open",
+        &["front"],
+    );
+    (open, refused)
+}
+
 impl Metrics {
     pub fn new() -> Metrics {
         let r = Registry::new();
+        let (connections, connections_refused) = connection_metrics(&r);
         let m = Metrics {
             requests: counters(
                 &r,
@@ -101,13 +123,10 @@ impl Metrics {
                 &["reason"],
             ),
             workers: gauge(&r, "ryolo_workers", "Pipeline workers alive"),
-            model_load: register(
+            model_load: seconds(
                 &r,
-                Gauge::new(
-                    "ryolo_model_load_seconds",
-                    "Time to load and warm up the model (all workers)",
-                )
-                .unwrap(),
+                "ryolo_model_load_seconds",
+                "Time to load and warm up the model (all workers)",
             ),
             frames: counters(
                 &r,
@@ -121,27 +140,23 @@ impl Metrics {
                 "process_resident_memory_bytes",
                 "Resident memory size in bytes",
             ),
-            connections: gauges(
-                &r,
-                "ryolo_connections",
-                "Open connections, by listener",
-                &["front"],
-            ),
-            connections_refused: counters(
-                &r,
-                "ryolo_connections_refused_total",
-                "Connections closed at once because max_connections were open",
-                &["front"],
-            ),
+            connections,
+            connections_refused,
             registry: r,
         };
-        // Series that exist from the start, so dashboards and rate() see zeros, not gaps.
-        for front in ["http", "grpc"] {
-            m.connections.with_label_values(&[front]).set(0);
-            m.connections_refused.with_label_values(&[front]).inc_by(0);
-        }
-        m.build.with_label_values(&[crate::api::VERSION]).set(1);
+        m.start_series();
         m
+    }
+
+    /// Series that exist from the start, so dashboards and rate() see zeros, not gaps.
+    fn start_series(&self) {
+        for front in ["http", "grpc"] {
+            self.connections.with_label_values(&[front]).set(0);
+            self.connections_refused
+                .with_label_values(&[front])
+                .inc_by(0);
+        }
+        self.build.with_label_values(&[crate::api::VERSION]).set(1);
     }
 
     pub fn render(&self) -> String {

@@ -215,6 +215,31 @@ impl Pool {
     }
 }
 
+/// One job on the worker's pipeline: decoded once (the render, when asked, draws the same
+/// frame), run until its deadline, its queue wait booked in its timings.
+fn run_job(pipeline: &mut Pipeline, job: &Job, queue_ms: f64) -> Result<Reply, ApiError> {
+    let input = &job.input;
+    let (frame, decode_ms) = pipeline.decode(&input.points, &input.image, &input.calib)?;
+    let deadline = crate::pipeline::Deadline(job.deadline);
+    let mut out = pipeline.run_decoded(&frame, decode_ms, &job.opts, deadline)?;
+    out.result.timings_ms.queue = queue_ms;
+    out.result.timings_ms.total += queue_ms;
+    let png = match job.want {
+        Want::Result => None,
+        Want::Render => {
+            let img = crate::render::render(&frame, &out.result, &out.labels);
+            let mut buf = Vec::new();
+            img.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
+                .map_err(|e| ApiError::Internal(format!("png encoding: {e}")))?;
+            Some(buf)
+        }
+    };
+    Ok(Reply {
+        result: out.result,
+        png,
+    })
+}
+
 fn worker(pipeline: &mut Pipeline, rx: &Mutex<Receiver<Job>>, metrics: &Metrics) {
     loop {
         let job = {
@@ -239,29 +264,7 @@ fn worker(pipeline: &mut Pipeline, rx: &Mutex<Receiver<Job>>, metrics: &Metrics)
         }
         metrics.in_flight.inc();
         let queue_ms = job.enqueued.elapsed().as_secs_f64() * 1e3;
-        let input = &job.input;
-        let outcome = catch_unwind(AssertUnwindSafe(|| -> Result<Reply, ApiError> {
-            // Decoded once: the render (when asked) draws the same frame.
-            let (frame, decode_ms) = pipeline.decode(&input.points, &input.image, &input.calib)?;
-            let deadline = crate::pipeline::Deadline(job.deadline);
-            let mut out = pipeline.run_decoded(&frame, decode_ms, &job.opts, deadline)?;
-            out.result.timings_ms.queue = queue_ms;
-            out.result.timings_ms.total += queue_ms;
-            let png = match job.want {
-                Want::Result => None,
-                Want::Render => {
-                    let img = crate::render::render(&frame, &out.result, &out.labels);
-                    let mut buf = Vec::new();
-                    img.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
-                        .map_err(|e| ApiError::Internal(format!("png encoding: {e}")))?;
-                    Some(buf)
-                }
-            };
-            Ok(Reply {
-                result: out.result,
-                png,
-            })
-        }));
+        let outcome = catch_unwind(AssertUnwindSafe(|| run_job(pipeline, &job, queue_ms)));
         metrics.in_flight.dec();
         let outcome = outcome.unwrap_or_else(|panic| {
             let msg = crate::error::panic_message(&*panic);

@@ -66,6 +66,15 @@ pub struct HttpClient {
     pub timeout: Duration,
     /// Retries after the first try (429/503/connection errors), backoff 100 ms doubling.
     pub retries: u32,
+    /// Sent as `Authorization: Bearer KEY`; from `RYOLO_API_KEY` by default.
+    pub api_key: Option<String>,
+}
+
+/// `RYOLO_API_KEY`, when set and not empty.
+pub fn api_key_from_env() -> Option<String> {
+    std::env::var("RYOLO_API_KEY")
+        .ok()
+        .filter(|k| !k.is_empty())
 }
 
 /// One frame bundle, as the client sends it.
@@ -82,6 +91,7 @@ impl HttpClient {
             http: reqwest::Client::new(),
             timeout: Duration::from_secs(30),
             retries: 3,
+            api_key: api_key_from_env(),
         }
     }
 
@@ -117,9 +127,11 @@ impl HttpClient {
                     serde_json::to_string(options).expect("options serialise"),
                 ),
             );
-        let resp = self
-            .http
-            .post(format!("{}/v1/detect", self.base))
+        let mut req = self.http.post(format!("{}/v1/detect", self.base));
+        if let Some(k) = &self.api_key {
+            req = req.bearer_auth(k);
+        }
+        let resp = req
             .header("x-request-timeout-ms", self.timeout.as_millis().to_string())
             .timeout(self.timeout)
             .multipart(form)
@@ -206,9 +218,26 @@ pub struct GrpcClient {
     inner: proto::ryolo_client::RyoloClient<tonic::transport::Channel>,
     pub timeout: Duration,
     pub retries: u32,
+    /// Sent as `authorization: Bearer KEY` metadata; from `RYOLO_API_KEY` by default.
+    pub api_key: Option<String>,
 }
 
 impl GrpcClient {
+    /// Adds the key's `authorization` metadata to `req`.
+    fn authorize<T>(&self, req: &mut tonic::Request<T>) -> Result<(), ClientError> {
+        if let Some(k) = &self.api_key {
+            let v = format!("Bearer {k}")
+                .parse()
+                .map_err(|_| ClientError::Server {
+                    status: 400,
+                    code: "bad_request".into(),
+                    message: "the API key is not valid metadata (printable ASCII only)".into(),
+                })?;
+            req.metadata_mut().insert("authorization", v);
+        }
+        Ok(())
+    }
+
     /// Connects to `url` (`http://host:port`), failing if the server cannot be reached.
     pub async fn connect(url: impl Into<String>) -> Result<GrpcClient, ClientError> {
         let inner = proto::ryolo_client::RyoloClient::connect(url.into()).await?;
@@ -218,6 +247,7 @@ impl GrpcClient {
             inner: inner.max_decoding_message_size(64 << 20),
             timeout: Duration::from_secs(30),
             retries: 3,
+            api_key: api_key_from_env(),
         })
     }
 
@@ -236,6 +266,7 @@ impl GrpcClient {
                 options: Some(to_proto_options(options)),
             });
             req.set_timeout(self.timeout);
+            self.authorize(&mut req)?;
             self.inner
                 .clone()
                 .detect(req)
@@ -262,7 +293,9 @@ impl GrpcClient {
         let (tx, rx) = tokio::sync::mpsc::channel(depth.max(1));
         let stream =
             futures::stream::unfold(rx, |mut rx| async move { rx.recv().await.map(|r| (r, rx)) });
-        let resp = self.inner.clone().detect_stream(stream).await?;
+        let mut req = tonic::Request::new(stream);
+        self.authorize(&mut req)?;
+        let resp = self.inner.clone().detect_stream(req).await?;
         Ok((tx, resp.into_inner()))
     }
 }

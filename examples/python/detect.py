@@ -10,6 +10,7 @@ Prints one line per object and exits 1 if the server refused the frame.
 import argparse
 import importlib
 import json
+import os
 import pathlib
 import sys
 import tempfile
@@ -39,6 +40,8 @@ def main():
     ap.add_argument("--kitti", required=True, help="folder with velodyne/, image_2/, calib/")
     ap.add_argument("--frame", required=True)
     ap.add_argument("--timeout", type=float, default=10.0, help="deadline, seconds")
+    ap.add_argument("--api-key", default=os.environ.get("RYOLO_API_KEY"),
+                    help="sent as authorization: Bearer KEY (default: $RYOLO_API_KEY)")
     a = ap.parse_args()
     pb, pb_grpc = stubs()
     k = pathlib.Path(a.kitti)
@@ -51,7 +54,8 @@ def main():
     )
     with grpc.insecure_channel(a.server) as ch:
         try:
-            resp = pb_grpc.RyoloStub(ch).Detect(req, timeout=a.timeout)
+            md = [("authorization", f"Bearer {a.api_key}")] if a.api_key else None
+            resp = pb_grpc.RyoloStub(ch).Detect(req, timeout=a.timeout, metadata=md)
         except grpc.RpcError as e:
             print(f"error: {e.code().name}: {e.details()}", file=sys.stderr)
             return 1

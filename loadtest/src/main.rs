@@ -27,6 +27,9 @@ pub(crate) struct Args {
     /// Server URL: http://HOST:PORT (HTTP port for --protocol http, gRPC port for grpc).
     #[arg(long, default_value = "http://127.0.0.1:8080")]
     pub url: String,
+    /// API key sent as `Authorization: Bearer KEY` (gRPC metadata alike).
+    #[arg(long, env = "RYOLO_API_KEY", hide_env_values = true)]
+    pub api_key: Option<String>,
     #[arg(long, value_enum, default_value = "http")]
     pub protocol: Protocol,
     /// KITTI-layout folder: frames are sent in turn (velodyne, image_2, calib).

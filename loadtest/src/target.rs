@@ -79,6 +79,13 @@ pub(crate) async fn send(client: &Client, frame: &Frame, args: &Args) -> Outcome
                 }),
             });
             req.set_timeout(Duration::from_millis(args.timeout_ms));
+            if let Some(v) = args
+                .api_key
+                .as_ref()
+                .and_then(|k| format!("Bearer {k}").parse().ok())
+            {
+                req.metadata_mut().insert("authorization", v);
+            }
             match c.detect(req).await {
                 Ok(r) => Ok(r.into_inner().timings_ms.into_iter().collect()),
                 Err(s) => Err(match s.code() {
@@ -127,6 +134,7 @@ pub(crate) async fn connect(args: &Args) -> anyhow::Result<Client> {
         Protocol::Http => {
             let mut c = ryolo::client::HttpClient::new(&args.url);
             c.retries = 0;
+            c.api_key = args.api_key.clone();
             c.timeout = Duration::from_millis(args.timeout_ms);
             Client::Http(c)
         }

@@ -53,6 +53,7 @@ async fn report_counts_match_the_servers_metrics() {
         },
         pipeline: Default::default(),
         detector: None,
+        auth: Default::default(),
     };
     let bound = ryolo::server::Bound::bind(&cfg).await.unwrap();
     let http = format!("http://{}", bound.http.local_addr().unwrap());

@@ -1,6 +1,7 @@
 //! `ryolo serve`: the server's settings; the server itself is `ryolo::server`.
 
 use clap::Args;
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use super::ModelArgs;
@@ -43,6 +44,16 @@ pub struct ServeArgs {
     /// Most pixels in one image (checked from the header, before decoding).
     #[arg(long, env = "RYOLO_MAX_IMAGE_PIXELS", default_value_t = 16_000_000)]
     max_image_pixels: u64,
+    /// API keys, one `name:key` a line: callers must send `Authorization: Bearer KEY` (gRPC:
+    /// `authorization` metadata). Re-read on SIGHUP and when it changes. Unset: no keys.
+    #[arg(long, env = "RYOLO_API_KEYS_FILE")]
+    api_keys: Option<PathBuf>,
+    /// How often the key file is checked for a change.
+    #[arg(long, env = "RYOLO_API_KEYS_POLL_MS", default_value_t = 2000)]
+    api_keys_poll_ms: u64,
+    /// `/metrics` needs a key too (default: open, like the probes).
+    #[arg(long, env = "RYOLO_METRICS_NEED_KEY")]
+    metrics_need_key: bool,
     /// Log as JSON lines.
     #[arg(long, env = "RYOLO_LOG_JSON")]
     log_json: bool,
@@ -51,42 +62,8 @@ pub struct ServeArgs {
 }
 
 pub fn serve(a: ServeArgs) -> anyhow::Result<ExitCode> {
-    let filter =
-        tracing_subscriber::EnvFilter::try_from_env("RYOLO_LOG").unwrap_or_else(|_| "info".into());
-    if a.log_json {
-        tracing_subscriber::fmt()
-            .json()
-            .with_env_filter(filter)
-            .init();
-    } else {
-        tracing_subscriber::fmt().with_env_filter(filter).init();
-    }
-    let mut pipeline = a.model.config()?;
-    pipeline.limits.max_points = a.max_points;
-    pipeline.limits.max_image_pixels = a.max_image_pixels;
-    let cores = std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1);
-    let workers = a
-        .workers
-        .unwrap_or((cores / a.model.intra_threads.max(1)).max(1));
-    let cfg = ryolo::server::ServerConfig {
-        http_addr: a.http_addr,
-        grpc_addr: a.grpc_addr,
-        workers,
-        queue: a.queue,
-        max_body_bytes: a.max_body_bytes,
-        max_inflight_body_bytes: a.max_inflight_body_bytes,
-        default_timeout_ms: a.default_timeout_ms,
-        conn: ryolo::server::conn::ConnLimits {
-            max_connections: a.max_connections,
-            header_read_timeout_ms: a.header_read_timeout_ms,
-            body_read_timeout_ms: a.body_read_timeout_ms,
-        },
-        model: a.model.yolox(),
-        pipeline,
-        detector: None,
-    };
+    init_logging(a.log_json);
+    let cfg = a.server_config()?;
     // Fail fast on a missing model or runtime, with a clear message and exit code 2.
     for (what, path) in [
         ("model", &cfg.model.model),
@@ -103,7 +80,7 @@ pub fn serve(a: ServeArgs) -> anyhow::Result<ExitCode> {
     let rt = tokio::runtime::Runtime::new()?;
     let served = rt.block_on(async move {
         let bound = ryolo::server::Bound::bind(&cfg).await?;
-        tracing::info!(http = %bound.http.local_addr()?, grpc = %bound.grpc.local_addr()?, workers, queue = cfg.queue, "listening");
+        tracing::info!(http = %bound.http.local_addr()?, grpc = %bound.grpc.local_addr()?, workers = cfg.workers, queue = cfg.queue, "listening");
         ryolo::server::serve(cfg, bound, ryolo::server::signal()).await
     });
     match served {
@@ -112,5 +89,57 @@ pub fn serve(a: ServeArgs) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::from(2))
         }
         r => r.map(|_| ExitCode::SUCCESS),
+    }
+}
+
+/// Logs to stderr, filtered by `RYOLO_LOG` (default `info`), as JSON lines or text.
+fn init_logging(json: bool) {
+    let filter =
+        tracing_subscriber::EnvFilter::try_from_env("RYOLO_LOG").unwrap_or_else(|_| "info".into());
+    if json {
+        tracing_subscriber::fmt()
+            .json()
+            .with_env_filter(filter)
+            .init();
+    } else {
+        tracing_subscriber::fmt().with_env_filter(filter).init();
+    }
+}
+
+impl ServeArgs {
+    /// The server's settings; workers default to the cores over the inference threads.
+    fn server_config(&self) -> anyhow::Result<ryolo::server::ServerConfig> {
+        let a = self;
+        let mut pipeline = a.model.config()?;
+        pipeline.limits.max_points = a.max_points;
+        pipeline.limits.max_image_pixels = a.max_image_pixels;
+        let cores = std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1);
+        let workers = a
+            .workers
+            .unwrap_or((cores / a.model.intra_threads.max(1)).max(1));
+        Ok(ryolo::server::ServerConfig {
+            http_addr: a.http_addr,
+            grpc_addr: a.grpc_addr,
+            workers,
+            queue: a.queue,
+            max_body_bytes: a.max_body_bytes,
+            max_inflight_body_bytes: a.max_inflight_body_bytes,
+            default_timeout_ms: a.default_timeout_ms,
+            conn: ryolo::server::conn::ConnLimits {
+                max_connections: a.max_connections,
+                header_read_timeout_ms: a.header_read_timeout_ms,
+                body_read_timeout_ms: a.body_read_timeout_ms,
+            },
+            model: a.model.yolox(),
+            pipeline,
+            detector: None,
+            auth: ryolo::server::auth::AuthConfig {
+                keys_file: a.api_keys.clone(),
+                poll: std::time::Duration::from_millis(a.api_keys_poll_ms),
+                metrics_need_key: a.metrics_need_key,
+            },
+        })
     }
 }

@@ -26,6 +26,8 @@ pub enum ApiError {
     DeadlineExceeded(String),
     /// A server-side fault (500).
     Internal(String),
+    /// No API key, or one not in the key file (401, `WWW-Authenticate: Bearer`).
+    Unauthenticated(String),
 }
 
 impl ApiError {
@@ -47,6 +49,7 @@ impl ApiError {
             ApiError::BodyTimeout { .. } => StatusCode::REQUEST_TIMEOUT,
             ApiError::DeadlineExceeded(_) => StatusCode::GATEWAY_TIMEOUT,
             ApiError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
+            ApiError::Unauthenticated(_) => StatusCode::UNAUTHORIZED,
         }
     }
 
@@ -63,6 +66,7 @@ impl ApiError {
                 tonic::Code::DeadlineExceeded
             }
             ApiError::Internal(_) => tonic::Code::Internal,
+            ApiError::Unauthenticated(_) => tonic::Code::Unauthenticated,
         }
     }
 
@@ -79,6 +83,7 @@ impl ApiError {
             ApiError::BodyTimeout { .. } => "body_timeout",
             ApiError::DeadlineExceeded(_) => "deadline_exceeded",
             ApiError::Internal(_) => "internal",
+            ApiError::Unauthenticated(_) => "unauthenticated",
         }
     }
 
@@ -102,7 +107,8 @@ impl ApiError {
             ApiError::UnsupportedMediaType(m)
             | ApiError::NotReady(m)
             | ApiError::DeadlineExceeded(m)
-            | ApiError::Internal(m) => m.clone(),
+            | ApiError::Internal(m)
+            | ApiError::Unauthenticated(m) => m.clone(),
             ApiError::Overloaded { retry_after_s } => {
                 format!("the queue is full: retry after {retry_after_s} s")
             }
@@ -166,6 +172,12 @@ impl IntoResponse for ApiError {
             resp.headers_mut().insert(
                 "retry-after",
                 HeaderValue::from_str(&retry_after_s.to_string()).unwrap(),
+            );
+        }
+        if let ApiError::Unauthenticated(_) = self {
+            resp.headers_mut().insert(
+                "www-authenticate",
+                HeaderValue::from_static("Bearer realm=\"ryolo\""),
             );
         }
         resp

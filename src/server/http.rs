@@ -44,7 +44,65 @@ pub fn router(state: Arc<State>) -> Router {
                 .with_status(StatusCode::NOT_FOUND)
         })
         .layer(DefaultBodyLimit::max(limit))
+        .layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            require_key,
+        ))
         .with_state(state)
+}
+
+/// The most of an unauthenticated request's body read off (and dropped) before its 401 ...
+const REFUSED_DRAIN_BYTES: u64 = 16 << 20;
+/// ... while no pause between its pieces is longer than this.
+const REFUSED_DRAIN_PAUSE: Duration = Duration::from_millis(100);
+
+async fn drain_refused(req: Request) {
+    if declared_length(req.headers()).is_some_and(|n| n > REFUSED_DRAIN_BYTES) {
+        return;
+    }
+    let mut data = req.into_body().into_data_stream();
+    let mut seen = 0u64;
+    while seen <= REFUSED_DRAIN_BYTES {
+        let next = futures::StreamExt::next(&mut data);
+        match tokio::time::timeout(REFUSED_DRAIN_PAUSE, next).await {
+            Ok(Some(Ok(chunk))) => seen += chunk.len() as u64,
+            _ => return,
+        }
+    }
+}
+
+/// Paths a caller without a key may use: the probes (the kubelet has no key), and the metrics
+/// unless `metrics_need_key`.
+fn open_path(state: &State, path: &str) -> bool {
+    matches!(path, "/healthz" | "/readyz")
+        || (path == "/metrics" && !state.config.auth.metrics_need_key)
+}
+
+/// 401 before the body is read for a caller without a valid key (when keys are configured).
+async fn require_key(
+    axum::extract::State(state): axum::extract::State<Arc<State>>,
+    req: Request,
+    next: axum::middleware::Next,
+) -> Response {
+    if !open_path(&state, req.uri().path()) {
+        let key = req
+            .headers()
+            .get(header::AUTHORIZATION)
+            .map(|v| v.as_bytes());
+        if let Err(e) = state.access.check(key) {
+            state
+                .metrics
+                .rejections
+                .with_label_values(&[e.code()])
+                .inc();
+            // What the caller is still sending is read off and dropped first, while it keeps
+            // coming, so that it reads the 401 and not a reset connection; a body that
+            // stalls, or is declared over `REFUSED_DRAIN_BYTES`, is left unread.
+            drain_refused(req).await;
+            return e.into_response();
+        }
+    }
+    next.run(req).await
 }
 
 impl ApiError {

@@ -1,6 +1,7 @@
 //! The service: HTTP (axum) and gRPC (tonic) front ends over one bounded worker pool, sharing
 //! one error type and one set of Prometheus metrics. Graceful shutdown on SIGTERM/SIGINT.
 
+pub mod auth;
 pub mod body;
 pub mod conn;
 pub mod error;
@@ -48,6 +49,8 @@ pub struct ServerConfig {
     pub pipeline: PipelineConfig,
     /// `None`: each worker loads YOLOX from `model`.
     pub detector: Option<DetectorFactory>,
+    /// API keys (none: every caller is admitted).
+    pub auth: auth::AuthConfig,
 }
 
 /// A worker could not load its pipeline (model or runtime missing, broken or failing its
@@ -64,6 +67,8 @@ pub struct State {
     pub body_budget: Arc<tokio::sync::Semaphore>,
     /// `conn.max_connections` slots, shared by both listeners.
     pub connection_slots: Arc<tokio::sync::Semaphore>,
+    /// Who may call.
+    pub access: auth::Access,
 }
 
 /// Bound listeners, so tests can ask for port 0 and learn the ports.
@@ -88,6 +93,7 @@ pub async fn serve(
     bound: Bound,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
+    let access = auth::Access::start(&cfg.auth)?;
     let metrics = Arc::new(metrics::Metrics::new());
     let (pool, mut fatal) = pool::Pool::start(
         pool::PoolConfig {
@@ -99,7 +105,7 @@ pub async fn serve(
         },
         metrics.clone(),
     );
-    let state = State::new(cfg, pool.clone(), metrics);
+    let state = State::new(cfg, pool.clone(), metrics, access);
     let acceptor = |listener, front| conn::Acceptor {
         listener,
         front,
@@ -135,7 +141,12 @@ pub async fn serve(
 }
 
 impl State {
-    fn new(cfg: ServerConfig, pool: Arc<pool::Pool>, metrics: Arc<metrics::Metrics>) -> Arc<State> {
+    fn new(
+        cfg: ServerConfig,
+        pool: Arc<pool::Pool>,
+        metrics: Arc<metrics::Metrics>,
+        access: auth::Access,
+    ) -> Arc<State> {
         let budget_kib = cfg
             .max_inflight_body_bytes
             .max(cfg.max_body_bytes)
@@ -147,6 +158,7 @@ impl State {
             config: cfg,
             body_budget: Arc::new(tokio::sync::Semaphore::new(budget_kib)),
             connection_slots: Arc::new(tokio::sync::Semaphore::new(slots)),
+            access,
         })
     }
 }
@@ -200,6 +212,20 @@ fn serve_grpc(
     })
     .max_decoding_message_size(state.config.max_body_bytes)
     .max_encoding_message_size(64 << 20);
+    // The key is checked from the metadata, before a message is read; health and reflection
+    // stay open (probes carry no key).
+    let gate = state.clone();
+    let svc =
+        tonic::service::interceptor::InterceptedService::new(svc, move |req: tonic::Request<()>| {
+            let key = req.metadata().get("authorization").map(|v| v.as_bytes());
+            match gate.access.check(key) {
+                Ok(_) => Ok(req),
+                Err(e) => {
+                    gate.metrics.rejections.with_label_values(&[e.code()]).inc();
+                    Err(e.to_status())
+                }
+            }
+        });
     let pool = state.pool.clone();
     tokio::spawn(async move {
         type Svc = crate::proto::ryolo_server::RyoloServer<grpc::Service>;

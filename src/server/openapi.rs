@@ -67,6 +67,7 @@ mod tests {
             ApiError::BodyTimeout { after_ms: 1 },
             ApiError::DeadlineExceeded("m".into()),
             ApiError::Internal("m".into()),
+            ApiError::Unauthenticated("m".into()),
         ];
         for e in &all {
             match e {
@@ -79,7 +80,8 @@ mod tests {
                 | ApiError::NotReady(_)
                 | ApiError::BodyTimeout { .. }
                 | ApiError::DeadlineExceeded(_)
-                | ApiError::Internal(_) => {}
+                | ApiError::Internal(_)
+                | ApiError::Unauthenticated(_) => {}
             }
         }
         all

@@ -25,6 +25,7 @@ pub fn config(a: &Assets, workers: usize, queue: usize, max_body: usize) -> Serv
         model: a.yolox(),
         pipeline: Default::default(),
         detector: None,
+        auth: Default::default(),
     }
 }
 

@@ -1,7 +1,8 @@
 # ryolo + Prometheus scraping it + Grafana with the service dashboard.
 #   docker compose -f deploy/compose.yaml up --build
 # ryolo: http://localhost:8080, gRPC localhost:50051; Prometheus: http://localhost:9090;
-# Grafana: http://localhost:3000 (anonymous viewer; dashboard "ryolo").
+# Grafana: http://localhost:3000 (anonymous viewer; dashboard "ryolo"). API key: see
+# api-keys.example.
 name: ryolo
 services:
   ryolo:
@@ -15,6 +16,11 @@ services:
     environment:
       RYOLO_WORKERS: "2"
       RYOLO_QUEUE: "16"
+      # Callers send Authorization: Bearer dev-only-key-change-me (metrics stay open for
+      # Prometheus).
+      RYOLO_API_KEYS_FILE: /etc/ryolo/keys
+    volumes:
+      - ./api-keys.example:/etc/ryolo/keys:ro
     deploy:
       resources:
         limits:

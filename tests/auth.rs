@@ -189,3 +189,44 @@ async fn grpc_needs_a_key_and_a_revoked_key_ends_its_stream() {
     assert_eq!(end.code(), tonic::Code::Unauthenticated, "{end:?}");
     server.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_labeller_streams_with_its_key_and_stops_without_one() {
+    let Some(a) = common::assets() else { return };
+    let (server, _) = keyed(&a, "label").await;
+    let out = std::env::temp_dir().join(format!("ryolo-auth-label-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let label = |key: Option<&str>, dir: &std::path::Path| {
+        let mut c = srv::ryolo_bin(&a);
+        c.args(["label", "--quiet", "--retries", "1", "--backoff-ms", "20"])
+            .args(["--frames", "000008,000001", "--server", &server.grpc])
+            .arg("--kitti")
+            .arg(&a.kitti)
+            .arg("--out")
+            .arg(dir)
+            .env_remove("RYOLO_API_KEY");
+        if let Some(k) = key {
+            c.env("RYOLO_API_KEY", k);
+        }
+        c
+    };
+    let summary = srv::run_ok(label(Some("k3y-of-the-labeller"), &out.join("ok")), "label").await;
+    let s: serde_json::Value = serde_json::from_str(&summary).unwrap();
+    assert_eq!(s["labelled"], 2, "{s}");
+    // Without its key every frame fails, naming the refusal, and the run exits 1.
+    let mut c = label(None, &out.join("refused"));
+    let o = tokio::task::spawn_blocking(move || c.output().unwrap())
+        .await
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(s["labelled"], 0, "{s}");
+    assert!(s.to_string().contains("401"), "{s}");
+    std::fs::remove_dir_all(&out).unwrap();
+    server.stop().await;
+}

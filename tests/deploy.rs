@@ -50,12 +50,13 @@ fn check(cmd: &mut Command) {
     );
 }
 
-const MANIFESTS: [&str; 5] = [
+const MANIFESTS: [&str; 6] = [
     "deployment.yaml",
     "service.yaml",
     "hpa.yaml",
     "pdb.yaml",
     "label-job.yaml",
+    "networkpolicy.yaml",
 ];
 
 #[test]
@@ -186,8 +187,10 @@ fn deploy_files_set_only_real_options() {
                 .chars()
                 .take_while(|c| c.is_ascii_uppercase() || *c == '_' || c.is_ascii_digit())
                 .collect();
+            // `env: NAME=` shows its value; `env: NAME]` hides it (a key).
             assert!(
-                helps.contains(&format!("env: {name}=")),
+                helps.contains(&format!("env: {name}="))
+                    || helps.contains(&format!("env: {name}]")),
                 "{f} sets {name}, which no ryolo command reads"
             );
             seen += 1;

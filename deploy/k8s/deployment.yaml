@@ -56,6 +56,10 @@ spec:
               value: "10000"
             - name: RYOLO_LOG_JSON
               value: "true"
+            # Callers need a key (README, "Access: API keys"); the file comes from the Secret
+            # below and rotates without a restart (the server re-reads it when it changes).
+            - name: RYOLO_API_KEYS_FILE
+              value: /etc/ryolo/keys/keys
           resources:
             requests:
               cpu: "2"
@@ -87,3 +91,15 @@ spec:
             readOnlyRootFilesystem: true
             capabilities:
               drop: ["ALL"]
+          volumeMounts:
+            - name: api-keys
+              mountPath: /etc/ryolo/keys
+              readOnly: true
+      volumes:
+        # kubectl create secret generic ryolo-api-keys --from-file=keys=./keys
+        # (one name:key a line). Not optional: without it the pod does not start, so the
+        # service never runs open by accident.
+        - name: api-keys
+          secret:
+            secretName: ryolo-api-keys
+            defaultMode: 0440

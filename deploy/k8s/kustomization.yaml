@@ -7,6 +7,7 @@ resources:
   - hpa.yaml
   - pdb.yaml
   - label-job.yaml
+  - networkpolicy.yaml
 labels:
   - pairs:
       app.kubernetes.io/part-of: ryolo

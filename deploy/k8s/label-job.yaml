@@ -16,6 +16,8 @@ spec:
     metadata:
       labels:
         app.kubernetes.io/name: ryolo-label
+        # Admitted by the service's NetworkPolicy (networkpolicy.yaml).
+        ryolo.io/client: "true"
     spec:
       restartPolicy: Never
       securityContext:
@@ -35,6 +37,13 @@ spec:
           env:
             - name: RYOLO_SHARDS
               value: "8"
+            # The labeller's own key: kubectl create secret generic ryolo-labeller-key
+            # --from-literal=key=KEY (the same KEY as its line in ryolo-api-keys).
+            - name: RYOLO_API_KEY
+              valueFrom:
+                secretKeyRef:
+                  name: ryolo-labeller-key
+                  key: key
           resources:
             requests:
               cpu: 250m

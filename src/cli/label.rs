@@ -39,6 +39,9 @@ pub struct LabelArgs {
     /// A ryolo server's gRPC URL (repeatable); without it the pipeline runs in-process.
     #[arg(long = "server", value_name = "URL")]
     servers: Vec<String>,
+    /// The API key sent to --server (`authorization: Bearer KEY`).
+    #[arg(long, env = "RYOLO_API_KEY", hide_env_values = true)]
+    api_key: Option<String>,
     /// Frames in flight on each server's stream.
     #[arg(long, default_value_t = 4)]
     depth: usize,
@@ -220,6 +223,7 @@ fn remote_config(a: &LabelArgs) -> ryolo::label::RemoteConfig {
         retries: a.retries,
         backoff: std::time::Duration::from_millis(a.backoff_ms),
         timeout: std::time::Duration::from_millis(a.timeout_ms),
+        api_key: a.api_key.clone(),
     }
 }
 

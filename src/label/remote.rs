@@ -27,6 +27,8 @@ pub struct RemoteConfig {
     /// Longest wait for the next answer on a stream before it counts as broken (a server
     /// that hangs must not hang the run).
     pub timeout: Duration,
+    /// Sent with every stream (`authorization: Bearer KEY`).
+    pub api_key: Option<String>,
 }
 
 struct Pending {
@@ -113,21 +115,45 @@ pub async fn run_remote(
         };
         lanes.push(tokio::spawn(lane.run()));
     }
+    let mut given_up = Vec::new();
     for l in lanes {
-        let _ = l.await;
+        if let Ok(Some(why)) = l.await {
+            given_up.push(why);
+        }
     }
     let mut v = std::mem::take(&mut *results.lock().unwrap());
-    // Whatever no lane could finish (every server given up) fails with its last error.
+    // Whatever no lane could finish (every server given up) fails with its last error, or,
+    // never sent, with why the servers were given up.
     for p in queue.waiting.lock().unwrap().drain(..) {
+        let why = if p.last_error.is_empty() {
+            given_up.join("; ")
+        } else {
+            p.last_error
+        };
         let o = failed(
             &p.job,
             p.attempts,
-            format!("no server could take the frame: {}", p.last_error),
+            format!("no server could take the frame: {why}"),
         );
         on(&o);
         v.push(o);
     }
     v
+}
+
+/// Why a stream ended before the work was done; `refused`: the server refused the key.
+struct Broken {
+    why: String,
+    refused: bool,
+}
+
+impl From<String> for Broken {
+    fn from(why: String) -> Broken {
+        Broken {
+            why,
+            refused: false,
+        }
+    }
 }
 
 struct Lane {
@@ -166,17 +192,23 @@ impl Lane {
         self.queue.push(p);
     }
 
-    async fn run(self) {
+    /// Streams until the work is done (`None`) or the server is given up (why).
+    async fn run(self) -> Option<String> {
         let mut broken = 0u32;
         let mut backoff = self.cfg.backoff;
         loop {
             if self.queue.unfinished.load(Ordering::SeqCst) == 0 {
-                break;
+                return None;
             }
             let mut answered = 0;
             match self.stream_until_broken(&mut answered).await {
-                Ok(()) => break,
-                Err(e) => {
+                Ok(()) => return None,
+                Err(Broken { why, refused: true }) => {
+                    // A refused key is not retried: the same key is refused again.
+                    tracing::error!(server = %self.url, error = %why, "giving this server up");
+                    return Some(format!("{}: {why}", self.url));
+                }
+                Err(Broken { why: e, .. }) => {
                     // "In a row": a stream that labelled frames before it broke starts the
                     // count again.
                     if answered > 0 {
@@ -187,7 +219,7 @@ impl Lane {
                     tracing::warn!(server = %self.url, error = %e, "stream failed");
                     if broken > self.cfg.retries {
                         tracing::error!(server = %self.url, "giving this server up");
-                        break;
+                        return Some(format!("{}: {e}", self.url));
                     }
                     tokio::time::sleep(backoff).await;
                     backoff *= 2;
@@ -198,12 +230,16 @@ impl Lane {
 
     /// Streams frames until the work is done (Ok) or the connection fails (Err, with every
     /// frame in flight put back in the queue), counting the frames answered.
-    async fn stream_until_broken(&self, answered: &mut usize) -> std::result::Result<(), String> {
-        let client = GrpcClient::connect(self.url.clone())
+    async fn stream_until_broken(&self, answered: &mut usize) -> std::result::Result<(), Broken> {
+        let mut client = GrpcClient::connect(self.url.clone())
             .await
             .map_err(|e| e.to_string())?;
+        client.api_key = self.cfg.api_key.clone();
         let depth = self.cfg.depth.max(1);
-        let (tx, mut rx) = client.stream(depth).await.map_err(|e| e.to_string())?;
+        let (tx, mut rx) = client.stream(depth).await.map_err(|e| Broken {
+            refused: matches!(e, ClientError::Server { status: 401, .. }),
+            why: e.to_string(),
+        })?;
         let mut inflight: InFlight = VecDeque::new();
         let result = loop {
             if let Err(e) = self.top_up(&tx, &mut inflight, depth).await {
@@ -228,7 +264,7 @@ impl Lane {
             self.requeue(sent.p, "stream broken".into());
         }
         drop(tx);
-        result
+        result.map_err(Broken::from)
     }
 
     /// Sends frames due from the queue until `depth` are in flight or none is due.

@@ -94,6 +94,7 @@ pub(crate) async fn send(client: &Client, frame: &Frame, args: &Args) -> Outcome
                     tonic::Code::Unavailable => Outcome::Status(503),
                     tonic::Code::InvalidArgument => Outcome::Status(400),
                     tonic::Code::Internal => Outcome::Status(500),
+                    tonic::Code::Unauthenticated => Outcome::Status(401),
                     _ => Outcome::Error(s.to_string()),
                 }),
             }

@@ -176,3 +176,77 @@ async fn metrics_text(c: &reqwest::Client, http: &str) -> String {
         .await
         .unwrap()
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn with_a_key_every_request_is_served_without_one_each_is_a_401() {
+    let Some((kitti, model, lib)) = assets() else {
+        return;
+    };
+    let keys = std::env::temp_dir().join(format!("ryolo-loadtest-keys-{}", std::process::id()));
+    std::fs::write(&keys, "loadtest:lt-key-0123456789\n").unwrap();
+    let cfg = ryolo::server::ServerConfig {
+        http_addr: "127.0.0.1:0".parse().unwrap(),
+        grpc_addr: "127.0.0.1:0".parse().unwrap(),
+        workers: 1,
+        queue: 8,
+        max_body_bytes: 32 << 20,
+        max_inflight_body_bytes: 256 << 20,
+        conn: Default::default(),
+        default_timeout_ms: 10_000,
+        model: ryolo::detect::yolox::YoloxConfig {
+            model,
+            ort_lib: lib,
+            intra_threads: 1,
+            arena: Default::default(),
+        },
+        pipeline: Default::default(),
+        detector: None,
+        auth: ryolo::server::auth::AuthConfig {
+            keys_file: Some(keys.clone()),
+            ..Default::default()
+        },
+    };
+    let bound = ryolo::server::Bound::bind(&cfg).await.unwrap();
+    let http = format!("http://{}", bound.http.local_addr().unwrap());
+    let grpc = format!("http://{}", bound.grpc.local_addr().unwrap());
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(ryolo::server::serve(cfg, bound, async move {
+        let _ = rx.await;
+    }));
+    let c = reqwest::Client::new();
+    for _ in 0..200 {
+        if c.get(format!("{http}/readyz"))
+            .send()
+            .await
+            .map(|r| r.status() == 200)
+            .unwrap_or(false)
+        {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+    let k = kitti.display().to_string();
+    let run = |url: &str, protocol: &str, key: Option<&str>| {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_ryolo-loadtest"));
+        cmd.args(["--url", url, "--protocol", protocol, "--kitti", &k])
+            .args(["--frames", "2", "--concurrency", "1", "--max-requests", "4"])
+            .args(["--duration", "30", "--json"])
+            .env_remove("RYOLO_API_KEY");
+        if let Some(key) = key {
+            cmd.args(["--api-key", key]);
+        }
+        let out = cmd.output().unwrap();
+        let text = String::from_utf8_lossy(&out.stdout).to_string();
+        serde_json::from_str::<serde_json::Value>(&text)
+            .unwrap_or_else(|e| panic!("{e}: {text} {}", String::from_utf8_lossy(&out.stderr)))
+    };
+    for (url, protocol) in [(&http, "http"), (&grpc, "grpc")] {
+        let served = run(url, protocol, Some("lt-key-0123456789"));
+        assert_eq!(served["status"]["200"], 4, "{protocol}: {served}");
+        let refused = run(url, protocol, None);
+        assert_eq!(refused["status"]["401"], 4, "{protocol}: {refused}");
+    }
+    tx.send(()).unwrap();
+    server.await.unwrap().unwrap();
+    std::fs::remove_file(&keys).unwrap();
+}

@@ -31,49 +31,86 @@ fn metric_sum(text: &str, name: &str, filter: &str) -> u64 {
         .sum::<f64>() as u64
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn report_counts_match_the_servers_metrics() {
-    let Some((kitti, model, lib)) = assets() else {
-        return;
-    };
-    let cfg = ryolo::server::ServerConfig {
+/// A one-worker server on loopback ports with a `queue` and the access settings `auth`.
+fn config(
+    model: PathBuf,
+    ort_lib: PathBuf,
+    queue: usize,
+    auth: ryolo::server::auth::AuthConfig,
+) -> ryolo::server::ServerConfig {
+    ryolo::server::ServerConfig {
         http_addr: "127.0.0.1:0".parse().unwrap(),
         grpc_addr: "127.0.0.1:0".parse().unwrap(),
         workers: 1,
-        queue: 2,
+        queue,
         max_body_bytes: 32 << 20,
         max_inflight_body_bytes: 256 << 20,
         conn: Default::default(),
         default_timeout_ms: 10_000,
         model: ryolo::detect::yolox::YoloxConfig {
             model,
-            ort_lib: lib,
+            ort_lib,
             intra_threads: 1,
             arena: Default::default(),
         },
         pipeline: Default::default(),
         detector: None,
-        auth: Default::default(),
-    };
-    let bound = ryolo::server::Bound::bind(&cfg).await.unwrap();
-    let http = format!("http://{}", bound.http.local_addr().unwrap());
-    let grpc = format!("http://{}", bound.grpc.local_addr().unwrap());
-    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(ryolo::server::serve(cfg, bound, async move {
-        let _ = rx.await;
-    }));
-    let c = reqwest::Client::new();
-    for _ in 0..200 {
-        if c.get(format!("{http}/readyz"))
-            .send()
-            .await
-            .map(|r| r.status() == 200)
-            .unwrap_or(false)
-        {
-            break;
-        }
-        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+        auth,
     }
+}
+
+/// A running server: its URLs and how to stop it.
+struct Server {
+    http: String,
+    grpc: String,
+    stop: tokio::sync::oneshot::Sender<()>,
+    task: tokio::task::JoinHandle<anyhow::Result<()>>,
+}
+
+impl Server {
+    /// Serves `cfg` and returns once /readyz says ready.
+    async fn start(cfg: ryolo::server::ServerConfig) -> Server {
+        let bound = ryolo::server::Bound::bind(&cfg).await.unwrap();
+        let http = format!("http://{}", bound.http.local_addr().unwrap());
+        let grpc = format!("http://{}", bound.grpc.local_addr().unwrap());
+        let (stop, rx) = tokio::sync::oneshot::channel::<()>();
+        let task = tokio::spawn(ryolo::server::serve(cfg, bound, async move {
+            let _ = rx.await;
+        }));
+        let c = reqwest::Client::new();
+        for _ in 0..200 {
+            if c.get(format!("{http}/readyz"))
+                .send()
+                .await
+                .map(|r| r.status() == 200)
+                .unwrap_or(false)
+            {
+                break;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+        }
+        Server {
+            http,
+            grpc,
+            stop,
+            task,
+        }
+    }
+
+    async fn stop(self) {
+        self.stop.send(()).unwrap();
+        self.task.await.unwrap().unwrap();
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn report_counts_match_the_servers_metrics() {
+    let Some((kitti, model, lib)) = assets() else {
+        return;
+    };
+    let server = Server::start(config(model, lib, 2, Default::default())).await;
+    let (http, grpc) = (server.http.clone(), server.grpc.clone());
+    let c = reqwest::Client::new();
     let bin = env!("CARGO_BIN_EXE_ryolo-loadtest");
     let run = |args: Vec<String>| {
         let out = Command::new(bin).args(&args).output().unwrap();
@@ -163,8 +200,7 @@ async fn report_counts_match_the_servers_metrics() {
     assert_eq!(code, Some(2));
     assert!(err.contains("not a loopback"), "{err}");
 
-    tx.send(()).unwrap();
-    server.await.unwrap().unwrap();
+    server.stop().await;
 }
 
 async fn metrics_text(c: &reqwest::Client, http: &str) -> String {
@@ -184,47 +220,12 @@ async fn with_a_key_every_request_is_served_without_one_each_is_a_401() {
     };
     let keys = std::env::temp_dir().join(format!("ryolo-loadtest-keys-{}", std::process::id()));
     std::fs::write(&keys, "loadtest:lt-key-0123456789\n").unwrap();
-    let cfg = ryolo::server::ServerConfig {
-        http_addr: "127.0.0.1:0".parse().unwrap(),
-        grpc_addr: "127.0.0.1:0".parse().unwrap(),
-        workers: 1,
-        queue: 8,
-        max_body_bytes: 32 << 20,
-        max_inflight_body_bytes: 256 << 20,
-        conn: Default::default(),
-        default_timeout_ms: 10_000,
-        model: ryolo::detect::yolox::YoloxConfig {
-            model,
-            ort_lib: lib,
-            intra_threads: 1,
-            arena: Default::default(),
-        },
-        pipeline: Default::default(),
-        detector: None,
-        auth: ryolo::server::auth::AuthConfig {
-            keys_file: Some(keys.clone()),
-            ..Default::default()
-        },
+    let auth = ryolo::server::auth::AuthConfig {
+        keys_file: Some(keys.clone()),
+        ..Default::default()
     };
-    let bound = ryolo::server::Bound::bind(&cfg).await.unwrap();
-    let http = format!("http://{}", bound.http.local_addr().unwrap());
-    let grpc = format!("http://{}", bound.grpc.local_addr().unwrap());
-    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(ryolo::server::serve(cfg, bound, async move {
-        let _ = rx.await;
-    }));
-    let c = reqwest::Client::new();
-    for _ in 0..200 {
-        if c.get(format!("{http}/readyz"))
-            .send()
-            .await
-            .map(|r| r.status() == 200)
-            .unwrap_or(false)
-        {
-            break;
-        }
-        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
-    }
+    let server = Server::start(config(model, lib, 8, auth)).await;
+    let (http, grpc) = (server.http.clone(), server.grpc.clone());
     let k = kitti.display().to_string();
     let run = |url: &str, protocol: &str, key: Option<&str>| {
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_ryolo-loadtest"));
@@ -246,7 +247,6 @@ async fn with_a_key_every_request_is_served_without_one_each_is_a_401() {
         let refused = run(url, protocol, None);
         assert_eq!(refused["status"]["401"], 4, "{protocol}: {refused}");
     }
-    tx.send(()).unwrap();
-    server.await.unwrap().unwrap();
+    server.stop().await;
     std::fs::remove_file(&keys).unwrap();
 }

@@ -112,9 +112,12 @@ impl OutDir {
         ));
         let io = |p: &Path, e| Error::io(p.display().to_string(), e);
         let mut f = std::fs::File::create(&tmp).map_err(|e| io(&tmp, e))?;
-        f.write_all(bytes)
-            .and_then(|_| f.sync_all())
-            .map_err(|e| io(&tmp, e))?;
+        if let Err(e) = f.write_all(bytes).and_then(|_| f.sync_all()) {
+            // A full disk leaves no part-written temp file behind.
+            drop(f);
+            let _ = std::fs::remove_file(&tmp);
+            return Err(io(&tmp, e));
+        }
         drop(f);
         let folder = dest.parent().unwrap_or(&self.root);
         std::fs::create_dir_all(folder).map_err(|e| io(folder, e))?;
@@ -145,5 +148,31 @@ mod tests {
         assert_eq!(std::fs::read_dir(root.join(".tmp")).unwrap().count(), 0);
         assert!(!out.is_done(&job), "label alone is not a finished frame");
         std::fs::remove_dir_all(&root).unwrap();
+    }
+
+    #[test]
+    fn a_full_disk_fails_the_write_and_leaves_no_temp_file() {
+        let root = std::env::temp_dir().join(format!("ryolo-label-full-{}", std::process::id()));
+        std::fs::create_dir_all(&root).unwrap();
+        // A 64 KiB filesystem (needs root, as the machines and CI run).
+        let mounted = std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", "size=64k", "tmpfs"])
+            .arg(&root)
+            .status()
+            .is_ok_and(|s| s.success());
+        if !mounted {
+            eprintln!("SKIPPED: cannot mount a small tmpfs here (not root)");
+            return;
+        }
+        let out = OutDir::create(&root).unwrap();
+        let job = super::super::jobs::tests_job("x");
+        let p = out.label_path(&job);
+        let err = out.atomic_write(&p, &vec![7u8; 256 << 10]).unwrap_err();
+        let left = std::fs::read_dir(root.join(".tmp")).unwrap().count();
+        let _ = std::process::Command::new("umount").arg(&root).status();
+        let _ = std::fs::remove_dir_all(&root);
+        assert!(err.to_string().contains("No space left"), "{err}");
+        assert_eq!(left, 0, "a temp file was left in OUT/.tmp");
+        assert!(!p.exists());
     }
 }

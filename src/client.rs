@@ -77,6 +77,14 @@ pub fn api_key_from_env() -> Option<String> {
         .filter(|k| !k.is_empty())
 }
 
+/// The gRPC `authorization` metadata for `key` (`Bearer KEY`); `None` when the key is not
+/// valid metadata (printable ASCII only).
+pub fn bearer_metadata(
+    key: &str,
+) -> Option<tonic::metadata::MetadataValue<tonic::metadata::Ascii>> {
+    format!("Bearer {key}").parse().ok()
+}
+
 /// One frame bundle, as the client sends it.
 pub struct FrameBytes<'a> {
     pub points: &'a [u8],
@@ -226,13 +234,11 @@ impl GrpcClient {
     /// Adds the key's `authorization` metadata to `req`.
     fn authorize<T>(&self, req: &mut tonic::Request<T>) -> Result<(), ClientError> {
         if let Some(k) = &self.api_key {
-            let v = format!("Bearer {k}")
-                .parse()
-                .map_err(|_| ClientError::Server {
-                    status: 400,
-                    code: "bad_request".into(),
-                    message: "the API key is not valid metadata (printable ASCII only)".into(),
-                })?;
+            let v = bearer_metadata(k).ok_or_else(|| ClientError::Server {
+                status: 400,
+                code: "bad_request".into(),
+                message: "the API key is not valid metadata (printable ASCII only)".into(),
+            })?;
             req.metadata_mut().insert("authorization", v);
         }
         Ok(())

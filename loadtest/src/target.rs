@@ -81,8 +81,8 @@ pub(crate) async fn send(client: &Client, frame: &Frame, args: &Args) -> Outcome
             req.set_timeout(Duration::from_millis(args.timeout_ms));
             if let Some(v) = args
                 .api_key
-                .as_ref()
-                .and_then(|k| format!("Bearer {k}").parse().ok())
+                .as_deref()
+                .and_then(ryolo::client::bearer_metadata)
             {
                 req.metadata_mut().insert("authorization", v);
             }

@@ -114,10 +114,10 @@ impl Keys {
         Ok(n)
     }
 
-    /// Reloads when the file's modification time or length moved since the last read.
+    /// Reloads when the file's modification time or length moved since the last read (a file
+    /// gone missing counts once, not at every look).
     pub fn reload_if_changed(&self) -> Option<Result<usize, String>> {
-        let now = stamp(&self.path);
-        if now.is_some() && now == *self.stamp.lock().unwrap() {
+        if stamp(&self.path) == *self.stamp.lock().unwrap() {
             return None;
         }
         Some(self.reload())

@@ -204,14 +204,7 @@ impl Ryolo for Service {
                 async move {
                     let req = item?;
                     // A key revoked while the stream is open ends it at its next message.
-                    state.access.check(key.as_deref()).map_err(|e| {
-                        state
-                            .metrics
-                            .rejections
-                            .with_label_values(&[e.code()])
-                            .inc();
-                        e.to_status()
-                    })?;
+                    state.authorize(key.as_deref()).map_err(|e| e.to_status())?;
                     // A message's bytes (and its 5-byte gRPC prefix) go back when it is answered.
                     let _release = ReleaseOnDrop(ledger, prost::Message::encoded_len(&req) + 5);
                     let t0 = Instant::now();

@@ -89,12 +89,7 @@ async fn require_key(
             .headers()
             .get(header::AUTHORIZATION)
             .map(|v| v.as_bytes());
-        if let Err(e) = state.access.check(key) {
-            state
-                .metrics
-                .rejections
-                .with_label_values(&[e.code()])
-                .inc();
+        if let Err(e) = state.authorize(key) {
             // What the caller is still sending is read off and dropped first, while it keeps
             // coming, so that it reads the 401 and not a reset connection; a body that
             // stalls, or is declared over `REFUSED_DRAIN_BYTES`, is left unread.

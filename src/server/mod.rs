@@ -13,6 +13,7 @@ pub mod pool;
 
 use crate::detect::yolox::YoloxConfig;
 use crate::pipeline::Config as PipelineConfig;
+use error::ApiError;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -161,6 +162,15 @@ impl State {
             access,
         })
     }
+
+    /// Admits a caller by its `Authorization` value (HTTP header or gRPC metadata), or refuses
+    /// it with 401, counted in the rejections.
+    pub fn authorize(&self, authorization: Option<&[u8]>) -> Result<(), ApiError> {
+        self.access
+            .check(authorization)
+            .map(|_| ())
+            .inspect_err(|e| self.metrics.rejections.with_label_values(&[e.code()]).inc())
+    }
 }
 
 /// A flag that turns true when `shutdown` resolves, for both front ends to watch.
@@ -218,13 +228,7 @@ fn serve_grpc(
     let svc =
         tonic::service::interceptor::InterceptedService::new(svc, move |req: tonic::Request<()>| {
             let key = req.metadata().get("authorization").map(|v| v.as_bytes());
-            match gate.access.check(key) {
-                Ok(_) => Ok(req),
-                Err(e) => {
-                    gate.metrics.rejections.with_label_values(&[e.code()]).inc();
-                    Err(e.to_status())
-                }
-            }
+            gate.authorize(key).map(|()| req).map_err(|e| e.to_status())
         });
     let pool = state.pool.clone();
     tokio::spawn(async move {

@@ -375,6 +375,32 @@ pub struct DetectResult {
     pub point_labels: Option<Vec<u8>>,
 }
 
+/// The entries of an API key file, `name:key` a line (blank lines and `#` comments skipped),
+/// as the server reads it and as the load tester reads the keys of its lanes. An error names
+/// the line, never its key.
+pub fn key_file_entries(text: &str) -> Result<Vec<(String, String)>, String> {
+    let mut keys: Vec<(String, String)> = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let (name, secret) = line
+            .split_once(':')
+            .map(|(a, b)| (a.trim(), b.trim()))
+            .filter(|(a, b)| !a.is_empty() && !b.is_empty())
+            .ok_or_else(|| format!("line {}: not name:key", n + 1))?;
+        if keys.iter().any(|(k, _)| k == name) {
+            return Err(format!("line {}: the name {name:?} is given twice", n + 1));
+        }
+        keys.push((name.to_string(), secret.to_string()));
+    }
+    if keys.is_empty() {
+        return Err("no keys in it".into());
+    }
+    Ok(keys)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,6 +1,7 @@
 //! API keys against the real server on loopback: the HTTP and gRPC answers without a key,
 //! with a wrong one, with the right one, after rotation; the probes stay open; a stranger's
-//! upload is answered before its body is read; an open stream ends when its key is revoked.
+//! upload is answered before its body is read; an open stream ends when its key is revoked;
+//! a key flooding the server leaves another key's requests answered, without a backlog.
 
 mod common;
 #[path = "common/server.rs"]
@@ -23,6 +24,7 @@ async fn keyed(a: &common::Assets, tag: &str) -> (srv::Running, std::path::PathB
         keys_file: Some(path.clone()),
         poll: Duration::from_millis(50),
         metrics_need_key: false,
+        ..Default::default()
     };
     (srv::start_with(cfg).await, path)
 }
@@ -228,5 +230,98 @@ async fn the_labeller_streams_with_its_key_and_stops_without_one() {
     assert_eq!(s["labelled"], 0, "{s}");
     assert!(s.to_string().contains("401"), "{s}");
     std::fs::remove_dir_all(&out).unwrap();
+    server.stop().await;
+}
+
+/// A detect call's outcome: the result's queue wait and compute time (ms), or the status.
+async fn timed(c: &HttpClient, frame: &FrameBytes<'_>) -> Result<(f64, f64), u16> {
+    match c.detect(frame, &Default::default()).await {
+        Ok(r) => Ok((r.timings_ms.queue, r.timings_ms.total - r.timings_ms.queue)),
+        Err(ClientError::Server { status, .. }) => Err(status),
+        Err(e) => panic!("{e}"),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_flooding_key_leaves_another_key_its_share_and_its_turn() {
+    let Some(a) = common::assets() else { return };
+    // One worker and a queue of 3: 4 places, 2 for each of two active keys.
+    let dir = std::env::temp_dir().join(format!("ryolo-auth-fair-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("keys");
+    std::fs::write(&path, "flood:flood-key-0001\nlight:light-key-0001\n").unwrap();
+    let mut cfg = srv::config(&a, 1, 3, 8 << 20);
+    cfg.auth.keys_file = Some(path);
+    let server = srv::start_with(cfg).await;
+    let (p, i, c) = a.bytes("000008");
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    // The flood: 8 clients sending back to back, each retry-free.
+    let flooders: Vec<_> = (0..8)
+        .map(|_| {
+            let (p, i, c) = (p.clone(), i.clone(), c.clone());
+            let (url, stop) = (server.http.clone(), stop.clone());
+            tokio::spawn(async move {
+                let client = http_client(&url, Some("flood-key-0001"));
+                let frame = FrameBytes {
+                    points: &p,
+                    image: &i,
+                    calib: &c,
+                };
+                let (mut ok, mut refused, mut service) = (0, 0, 0f64);
+                while !stop.load(std::sync::atomic::Ordering::SeqCst) {
+                    match timed(&client, &frame).await {
+                        Ok((_, ms)) => (ok, service) = (ok + 1, service.max(ms)),
+                        Err(429) => {
+                            refused += 1;
+                            tokio::time::sleep(Duration::from_millis(100)).await;
+                        }
+                        Err(s) => panic!("flood got {s}"),
+                    }
+                }
+                (ok, refused, service)
+            })
+        })
+        .collect();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    // The light key: one request at a time, a few hundred ms apart.
+    let light = http_client(&server.http, Some("light-key-0001"));
+    let frame = FrameBytes {
+        points: &p,
+        image: &i,
+        calib: &c,
+    };
+    let mut waits = Vec::new();
+    for _ in 0..8 {
+        let (queue_ms, _) = timed(&light, &frame)
+            .await
+            .expect("every light request is answered");
+        waits.push(queue_ms);
+        tokio::time::sleep(Duration::from_millis(150)).await;
+    }
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    let (mut ok, mut refused, mut service) = (0, 0, 0f64);
+    for f in flooders {
+        let (o, r, s) = f.await.unwrap();
+        (ok, refused, service) = (ok + o, refused + r, service.max(s));
+    }
+    assert!(
+        ok > 0 && refused > 0,
+        "the flood was served and refused: {ok} / {refused}"
+    );
+    // The light key's job goes next when the worker frees: it waits for at most the one job
+    // running (a first-come queue would put it behind the flood's queued jobs as well).
+    let worst = waits.iter().cloned().fold(0.0, f64::max);
+    assert!(
+        worst <= service + 15.0,
+        "light waited {worst:.1} ms; the longest flood job took {service:.1} ms ({waits:?})"
+    );
+    let m = srv::metrics_text(&server.http).await;
+    assert!(m.contains("ryolo_key_refused_total{key=\"flood\"}"), "{m}");
+    assert!(
+        m.contains("ryolo_rejections_total{reason=\"over_share\"}"),
+        "{m}"
+    );
+    assert!(!m.contains("ryolo_key_refused_total{key=\"light\"}"), "{m}");
+    std::fs::remove_dir_all(&dir).unwrap();
     server.stop().await;
 }

@@ -5,6 +5,7 @@
 //! 504, errors) are counted apart, never mixed into the latency figures.
 
 mod capacity;
+mod lanes;
 mod load;
 mod memory;
 mod report;
@@ -86,6 +87,14 @@ pub(crate) struct Args {
     /// the first taken after the first tenth of the run, when allocators have warmed up).
     #[arg(long, requires = "metrics_url")]
     pub max_rss_growth_mb: Option<f64>,
+    /// Load with several API keys at once: `NAME=RATE[,p99=MS][,errors=SHARE]`, repeated; each
+    /// lane runs open loop at its rate with its own budgets (else the global ones) and report.
+    #[arg(long = "lane", conflicts_with_all = ["rate", "concurrency", "find_capacity"])]
+    pub lanes: Vec<lanes::Lane>,
+    /// The keys of the lanes, by name, in the server's key file format (`name:key` a line);
+    /// without it every lane sends --api-key.
+    #[arg(long, requires = "lanes")]
+    pub keys: Option<PathBuf>,
 }
 
 async fn main_async(args: Args) -> anyhow::Result<bool> {
@@ -98,10 +107,17 @@ async fn main_async(args: Args) -> anyhow::Result<bool> {
     args.mode
         .parse::<ryolo::api::Mode>()
         .map_err(|e| anyhow::anyhow!(e))?;
-    if args.rate.is_none() && args.concurrency.is_none() && !args.find_capacity {
-        anyhow::bail!("give --rate R (open loop) or --concurrency N (closed loop)");
+    if args.rate.is_none()
+        && args.concurrency.is_none()
+        && !args.find_capacity
+        && args.lanes.is_empty()
+    {
+        anyhow::bail!("give --rate R (open loop), --concurrency N (closed loop) or --lane");
     }
     let frames = Arc::new(target::load_frames(&args.kitti, args.frames)?);
+    if !args.lanes.is_empty() {
+        return lanes::run_lanes(&args, frames).await;
+    }
     let client = target::connect(&args).await?;
     if args.find_capacity {
         return capacity::find_capacity(&args, frames, client).await;

@@ -250,3 +250,49 @@ async fn with_a_key_every_request_is_served_without_one_each_is_a_401() {
     server.stop().await;
     std::fs::remove_file(&keys).unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_lanes_each_get_their_report_and_the_flood_does_not_starve_the_light_key() {
+    let Some((kitti, model, lib)) = assets() else {
+        return;
+    };
+    let keys = std::env::temp_dir().join(format!("ryolo-loadtest-lanes-{}", std::process::id()));
+    std::fs::write(&keys, "flood:flood-key-000001\nlight:light-key-000001\n").unwrap();
+    let auth = ryolo::server::auth::AuthConfig {
+        keys_file: Some(keys.clone()),
+        ..Default::default()
+    };
+    let server = Server::start(config(model, lib, 3, auth)).await;
+    let k = kitti.display().to_string();
+    let url = server.http.clone();
+    let keys_arg = keys.display().to_string();
+    // One worker answers a few frames a second: 40 req/s is a flood many times over.
+    let out = tokio::task::spawn_blocking(move || {
+        Command::new(env!("CARGO_BIN_EXE_ryolo-loadtest"))
+            .args(["--url", &url, "--kitti", &k, "--frames", "2"])
+            .args(["--keys", &keys_arg, "--lane", "flood=40", "--lane"])
+            .args(["light=2,errors=0", "--duration", "3", "--json"])
+            .env_remove("RYOLO_API_KEY")
+            .output()
+            .unwrap()
+    })
+    .await
+    .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    let v: serde_json::Value = serde_json::from_str(&text)
+        .unwrap_or_else(|e| panic!("{e}: {text} {}", String::from_utf8_lossy(&out.stderr)));
+    let lanes = v["lanes"].as_array().unwrap();
+    let (flood, light) = (&lanes[0], &lanes[1]);
+    assert_eq!(
+        (flood["lane"].as_str(), light["lane"].as_str()),
+        (Some("flood"), Some("light"))
+    );
+    let sent = light["sent"].as_u64().unwrap();
+    assert!(sent >= 5, "{light}");
+    assert_eq!(light["status"]["200"].as_u64(), Some(sent), "{light}");
+    assert!(flood["status"]["429"].as_u64().unwrap_or(0) > 0, "{flood}");
+    // The light lane's budget (no errors) held, so the run passes.
+    assert!(out.status.success(), "{text}");
+    server.stop().await;
+    std::fs::remove_file(&keys).unwrap();
+}

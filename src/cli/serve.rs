@@ -54,6 +54,10 @@ pub struct ServeArgs {
     /// `/metrics` needs a key too (default: open, like the probes).
     #[arg(long, env = "RYOLO_METRICS_NEED_KEY")]
     metrics_need_key: bool,
+    /// A key that sent a request within this long keeps its share of the pool (workers plus
+    /// queue, split equally between active keys); a key alone may use all of it.
+    #[arg(long, env = "RYOLO_SHARE_WINDOW_MS", default_value_t = 5000)]
+    share_window_ms: u64,
     /// Log as JSON lines.
     #[arg(long, env = "RYOLO_LOG_JSON")]
     log_json: bool,
@@ -139,6 +143,7 @@ impl ServeArgs {
                 keys_file: a.api_keys.clone(),
                 poll: std::time::Duration::from_millis(a.api_keys_poll_ms),
                 metrics_need_key: a.metrics_need_key,
+                share_window: std::time::Duration::from_millis(a.share_window_ms),
             },
         })
     }

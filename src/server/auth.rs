@@ -20,6 +20,8 @@ pub struct AuthConfig {
     pub poll: Duration,
     /// `/metrics` needs a key too (default: open, for a scraper on a trusted network).
     pub metrics_need_key: bool,
+    /// How long a key that asked counts as active and keeps its share of the pool.
+    pub share_window: Duration,
 }
 
 impl Default for AuthConfig {
@@ -28,6 +30,7 @@ impl Default for AuthConfig {
             keys_file: None,
             poll: Duration::from_secs(2),
             metrics_need_key: false,
+            share_window: Duration::from_secs(5),
         }
     }
 }
@@ -53,32 +56,15 @@ pub struct Keys {
     stamp: Mutex<Option<(SystemTime, u64)>>,
 }
 
-/// Parses a key file: `name:key` a line; blank lines and lines starting with `#` skipped.
-/// An error names the line (never its key).
+/// Parses a key file (`crate::api::key_file_entries`).
 fn parse(text: &str) -> Result<Vec<Key>, String> {
-    let mut keys: Vec<Key> = Vec::new();
-    for (n, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let (name, secret) = line
-            .split_once(':')
-            .map(|(a, b)| (a.trim(), b.trim()))
-            .filter(|(a, b)| !a.is_empty() && !b.is_empty())
-            .ok_or_else(|| format!("line {}: not name:key", n + 1))?;
-        if keys.iter().any(|k| k.name == name) {
-            return Err(format!("line {}: the name {name:?} is given twice", n + 1));
-        }
-        keys.push(Key {
-            name: name.to_string(),
-            secret: secret.as_bytes().to_vec(),
-        });
-    }
-    if keys.is_empty() {
-        return Err("no keys in it".into());
-    }
-    Ok(keys)
+    Ok(crate::api::key_file_entries(text)?
+        .into_iter()
+        .map(|(name, secret)| Key {
+            name,
+            secret: secret.into_bytes(),
+        })
+        .collect())
 }
 
 fn stamp(path: &Path) -> Option<(SystemTime, u64)> {

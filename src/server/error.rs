@@ -16,6 +16,13 @@ pub enum ApiError {
     UnsupportedMediaType(String),
     /// Queue full (429, Retry-After).
     Overloaded { retry_after_s: u64 },
+    /// The caller's key holds its share of the pool while other keys are active (429,
+    /// Retry-After).
+    OverShare {
+        key: String,
+        share: usize,
+        retry_after_s: u64,
+    },
     /// Request bodies in flight over `--max-inflight-body-bytes` (503, Retry-After).
     Busy { retry_after_s: u64 },
     /// Model not loaded yet, or shutting down (503).
@@ -44,7 +51,9 @@ impl ApiError {
             ApiError::Unprocessable { .. } => StatusCode::UNPROCESSABLE_ENTITY,
             ApiError::TooLarge { .. } => StatusCode::PAYLOAD_TOO_LARGE,
             ApiError::UnsupportedMediaType(_) => StatusCode::UNSUPPORTED_MEDIA_TYPE,
-            ApiError::Overloaded { .. } => StatusCode::TOO_MANY_REQUESTS,
+            ApiError::Overloaded { .. } | ApiError::OverShare { .. } => {
+                StatusCode::TOO_MANY_REQUESTS
+            }
             ApiError::NotReady(_) | ApiError::Busy { .. } => StatusCode::SERVICE_UNAVAILABLE,
             ApiError::BodyTimeout { .. } => StatusCode::REQUEST_TIMEOUT,
             ApiError::DeadlineExceeded(_) => StatusCode::GATEWAY_TIMEOUT,
@@ -58,9 +67,9 @@ impl ApiError {
             ApiError::BadRequest { .. }
             | ApiError::Unprocessable { .. }
             | ApiError::UnsupportedMediaType(_) => tonic::Code::InvalidArgument,
-            ApiError::TooLarge { .. } | ApiError::Overloaded { .. } => {
-                tonic::Code::ResourceExhausted
-            }
+            ApiError::TooLarge { .. }
+            | ApiError::Overloaded { .. }
+            | ApiError::OverShare { .. } => tonic::Code::ResourceExhausted,
             ApiError::NotReady(_) | ApiError::Busy { .. } => tonic::Code::Unavailable,
             ApiError::DeadlineExceeded(_) | ApiError::BodyTimeout { .. } => {
                 tonic::Code::DeadlineExceeded
@@ -78,6 +87,7 @@ impl ApiError {
             ApiError::TooLarge { .. } => "too_large",
             ApiError::UnsupportedMediaType(_) => "unsupported_media_type",
             ApiError::Overloaded { .. } => "overloaded",
+            ApiError::OverShare { .. } => "over_share",
             ApiError::NotReady(_) => "not_ready",
             ApiError::Busy { .. } => "busy",
             ApiError::BodyTimeout { .. } => "body_timeout",
@@ -112,6 +122,14 @@ impl ApiError {
             ApiError::Overloaded { retry_after_s } => {
                 format!("the queue is full: retry after {retry_after_s} s")
             }
+            ApiError::OverShare {
+                key,
+                share,
+                retry_after_s,
+            } => format!(
+                "the key {key:?} holds its share of the server ({share} jobs queued or running) \
+                 while other keys are waiting: retry after {retry_after_s} s"
+            ),
             ApiError::Busy { retry_after_s } => {
                 format!("too many request bodies in flight: retry after {retry_after_s} s")
             }
@@ -168,7 +186,10 @@ impl IntoResponse for ApiError {
             "error": { "code": self.code(), "message": self.message(), "field": self.field(), "status": self.status().as_u16() }
         });
         let mut resp = (self.status(), axum::Json(body)).into_response();
-        if let ApiError::Overloaded { retry_after_s } | ApiError::Busy { retry_after_s } = self {
+        if let ApiError::Overloaded { retry_after_s }
+        | ApiError::Busy { retry_after_s }
+        | ApiError::OverShare { retry_after_s, .. } = self
+        {
             resp.headers_mut().insert(
                 "retry-after",
                 HeaderValue::from_str(&retry_after_s.to_string()).unwrap(),

@@ -3,6 +3,7 @@
 use super::body::Ledger;
 use super::error::ApiError;
 use super::pool::{FrameInput, Want};
+use super::share::Caller;
 use super::State;
 use crate::api::{self, Mode, Options};
 use crate::proto::{self, ryolo_server::Ryolo};
@@ -115,6 +116,7 @@ fn grpc_deadline(md: &tonic::metadata::MetadataMap, default_ms: u64) -> Option<I
 
 async fn one(
     state: &State,
+    caller: &Caller,
     req: proto::DetectRequest,
     deadline: Option<Instant>,
 ) -> Result<proto::DetectResponse, ApiError> {
@@ -124,7 +126,10 @@ async fn one(
         image: req.image.into(),
         calib: crate::frame::join_calib(req.calib, Some(req.calib_velo)),
     };
-    let reply = state.pool.run(input, opts, Want::Result, deadline).await?;
+    let reply = state
+        .pool
+        .run(caller, input, opts, Want::Result, deadline)
+        .await?;
     Ok(to_proto(req.frame_id, &reply.result))
 }
 
@@ -151,6 +156,15 @@ fn record(state: &State, route: &str, t0: Instant, err: Option<&ApiError>) {
     }
 }
 
+/// The caller the interceptor admitted (anonymous on a server without keys).
+fn caller_of<T>(request: &Request<T>) -> Caller {
+    request
+        .extensions()
+        .get::<Caller>()
+        .cloned()
+        .unwrap_or_else(Caller::anonymous)
+}
+
 struct ReleaseOnDrop(Ledger, usize);
 
 impl Drop for ReleaseOnDrop {
@@ -171,7 +185,8 @@ impl Ryolo for Service {
         let deadline = grpc_deadline(request.metadata(), self.state.config.default_timeout_ms);
         // The body's bytes stay counted until the answer.
         let _held = request.extensions().get::<Ledger>().cloned();
-        let r = one(&self.state, request.into_inner(), deadline).await;
+        let caller = caller_of(&request);
+        let r = one(&self.state, &caller, request.into_inner(), deadline).await;
         record(&self.state, "Detect", t0, r.as_ref().err());
         r.map(Response::new).map_err(|e| e.to_status())
     }
@@ -204,14 +219,14 @@ impl Ryolo for Service {
                 async move {
                     let req = item?;
                     // A key revoked while the stream is open ends it at its next message.
-                    state.authorize(key.as_deref()).map_err(|e| e.to_status())?;
+                    let caller = state.authorize(key.as_deref()).map_err(|e| e.to_status())?;
                     // A message's bytes (and its 5-byte gRPC prefix) go back when it is answered.
                     let _release = ReleaseOnDrop(ledger, prost::Message::encoded_len(&req) + 5);
                     let t0 = Instant::now();
                     let id = req.frame_id.clone();
                     let dl = (default_ms > 0)
                         .then(|| super::deadline_after(Duration::from_millis(default_ms)));
-                    let r = one(&state, req, dl).await;
+                    let r = one(&state, &caller, req, dl).await;
                     record(&state, "DetectStream", t0, r.as_ref().err());
                     Ok(r.unwrap_or_else(|e| proto::DetectResponse {
                         frame_id: id,

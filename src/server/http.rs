@@ -2,6 +2,7 @@
 
 use super::error::ApiError;
 use super::pool::{FrameInput, Want};
+use super::share::Caller;
 use super::State;
 use crate::api::{Class, Options};
 use crate::frame::join_calib;
@@ -84,17 +85,23 @@ async fn require_key(
     req: Request,
     next: axum::middleware::Next,
 ) -> Response {
+    let mut req = req;
     if !open_path(&state, req.uri().path()) {
         let key = req
             .headers()
             .get(header::AUTHORIZATION)
             .map(|v| v.as_bytes());
-        if let Err(e) = state.authorize(key) {
-            // What the caller is still sending is read off and dropped first, while it keeps
-            // coming, so that it reads the 401 and not a reset connection; a body that
-            // stalls, or is declared over `REFUSED_DRAIN_BYTES`, is left unread.
-            drain_refused(req).await;
-            return e.into_response();
+        match state.authorize(key) {
+            Ok(caller) => {
+                req.extensions_mut().insert(caller);
+            }
+            Err(e) => {
+                // What the caller is still sending is read off and dropped first, while it
+                // keeps coming, so that it reads the 401 and not a reset connection; a body
+                // that stalls, or is declared over `REFUSED_DRAIN_BYTES`, is left unread.
+                drain_refused(req).await;
+                return e.into_response();
+            }
         }
     }
     next.run(req).await
@@ -405,6 +412,16 @@ async fn run(
     // answering before it would make the server close a connection the client is still
     // writing to, and the client would see a reset instead of the 400.
     let dl = deadline(headers, state.config.default_timeout_ms);
+    let caller = req
+        .extensions()
+        .get::<Caller>()
+        .cloned()
+        .unwrap_or_else(Caller::anonymous);
+    // A key holding its share of the pool is refused before its body is read.
+    if let Err(e) = state.pool.check_share(&caller) {
+        drain_refused(req).await;
+        return Err(e);
+    }
     // The body's bytes are held from here to the answer: its declared length (or the body
     // limit, when none is declared) must fit the budget of bytes in flight.
     let max_body = state.config.max_body_bytes;
@@ -418,7 +435,7 @@ async fn run(
     };
     let b = bundle(req, max_body, state.config.conn.body_read_timeout_ms).await?;
     let dl = dl?;
-    state.pool.run(b.input, b.opts, want, dl).await
+    state.pool.run(&caller, b.input, b.opts, want, dl).await
 }
 
 fn record(state: &State, route: &str, status: StatusCode, t0: Instant, err: Option<&ApiError>) {

@@ -23,6 +23,11 @@ pub struct Metrics {
     /// Open connections by listener (`http`, `grpc`), and those closed at once over the cap.
     pub connections: IntGaugeVec,
     pub connections_refused: IntCounterVec,
+    /// Per API key (names are bounded by the key file): jobs held now, taken, and refused
+    /// over the key's share or a full pool.
+    pub key_jobs: IntGaugeVec,
+    pub key_taken: IntCounterVec,
+    pub key_refused: IntCounterVec,
 }
 
 /// VmRSS of this process in bytes (Linux; `None` elsewhere).
@@ -142,6 +147,24 @@ impl Metrics {
             ),
             connections,
             connections_refused,
+            key_jobs: gauges(
+                &r,
+                "ryolo_key_jobs",
+                "Jobs queued or running, by API key name",
+                &["key"],
+            ),
+            key_taken: counters(
+                &r,
+                "ryolo_key_jobs_total",
+                "Jobs admitted to the pool, by API key name",
+                &["key"],
+            ),
+            key_refused: counters(
+                &r,
+                "ryolo_key_refused_total",
+                "Requests refused (429) over the key's share or a full pool, by API key name",
+                &["key"],
+            ),
             registry: r,
         };
         m.start_series();

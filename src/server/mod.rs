@@ -10,6 +10,8 @@ pub mod http;
 pub mod metrics;
 pub mod openapi;
 pub mod pool;
+pub mod queue;
+pub mod share;
 
 use crate::detect::yolox::YoloxConfig;
 use crate::pipeline::Config as PipelineConfig;
@@ -103,6 +105,7 @@ pub async fn serve(
             model: cfg.model.clone(),
             detector: cfg.detector.clone(),
             pipeline: cfg.pipeline.clone(),
+            share_window: cfg.auth.share_window,
         },
         metrics.clone(),
     );
@@ -165,11 +168,25 @@ impl State {
 
     /// Admits a caller by its `Authorization` value (HTTP header or gRPC metadata), or refuses
     /// it with 401, counted in the rejections.
-    pub fn authorize(&self, authorization: Option<&[u8]>) -> Result<(), ApiError> {
+    pub fn authorize(&self, authorization: Option<&[u8]>) -> Result<share::Caller, ApiError> {
         self.access
             .check(authorization)
-            .map(|_| ())
-            .inspect_err(|e| self.metrics.rejections.with_label_values(&[e.code()]).inc())
+            .map(|name| name.map_or_else(share::Caller::anonymous, |n| share::Caller(n.into())))
+            .inspect_err(|e| self.count(e))
+    }
+
+    /// A caller about to send a frame: 401 as `authorize`, or 429 when its key holds its
+    /// share of the pool (both from the headers, before the body is read).
+    pub fn admit_caller(&self, authorization: Option<&[u8]>) -> Result<share::Caller, ApiError> {
+        let caller = self.authorize(authorization)?;
+        self.pool
+            .check_share(&caller)
+            .inspect_err(|e| self.count(e))?;
+        Ok(caller)
+    }
+
+    fn count(&self, e: &ApiError) {
+        self.metrics.rejections.with_label_values(&[e.code()]).inc();
     }
 }
 
@@ -228,7 +245,10 @@ fn serve_grpc(
     let svc =
         tonic::service::interceptor::InterceptedService::new(svc, move |req: tonic::Request<()>| {
             let key = req.metadata().get("authorization").map(|v| v.as_bytes());
-            gate.authorize(key).map(|()| req).map_err(|e| e.to_status())
+            let caller = gate.admit_caller(key).map_err(|e| e.to_status())?;
+            let mut req = req;
+            req.extensions_mut().insert(caller);
+            Ok(req)
         });
     let pool = state.pool.clone();
     tokio::spawn(async move {

@@ -62,6 +62,11 @@ mod tests {
             },
             ApiError::UnsupportedMediaType("m".into()),
             ApiError::Overloaded { retry_after_s: 1 },
+            ApiError::OverShare {
+                key: "k".into(),
+                share: 1,
+                retry_after_s: 1,
+            },
             ApiError::Busy { retry_after_s: 1 },
             ApiError::NotReady("m".into()),
             ApiError::BodyTimeout { after_ms: 1 },
@@ -76,6 +81,7 @@ mod tests {
                 | ApiError::TooLarge { .. }
                 | ApiError::UnsupportedMediaType(_)
                 | ApiError::Overloaded { .. }
+                | ApiError::OverShare { .. }
                 | ApiError::Busy { .. }
                 | ApiError::NotReady(_)
                 | ApiError::BodyTimeout { .. }

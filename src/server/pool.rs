@@ -3,14 +3,15 @@
 
 use super::error::ApiError;
 use super::metrics::Metrics;
+use super::queue::FairQueue;
+use super::share::{Caller, Shares, Ticket};
 use crate::api::{DetectResult, Options};
 use crate::detect::yolox::YoloxConfig;
 use crate::pipeline::{Config, Pipeline};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 use tokio::sync::oneshot;
 
 /// A frame bundle as received: decoding is CPU work, so it happens on the worker.
@@ -38,6 +39,8 @@ struct Job {
     deadline: Option<Instant>,
     enqueued: Instant,
     reply: oneshot::Sender<Result<Reply, ApiError>>,
+    /// The job's place in its caller's share, given back when the job is dropped.
+    ticket: Ticket,
 }
 
 /// The checks a request passes before it may wait in the queue: its options, and the parts'
@@ -55,7 +58,8 @@ pub fn admit(
 }
 
 pub struct Pool {
-    tx: Mutex<Option<SyncSender<Job>>>,
+    queue_jobs: FairQueue<Job>,
+    shares: Arc<Shares>,
     ready: Arc<AtomicBool>,
     alive: Arc<AtomicUsize>,
     pub workers: usize,
@@ -74,6 +78,8 @@ pub struct PoolConfig {
     /// `None`: each worker loads YOLOX from `model`.
     pub detector: Option<super::DetectorFactory>,
     pub pipeline: Config,
+    /// How long a caller that asked counts as active (and keeps its share of the jobs).
+    pub share_window: Duration,
 }
 
 /// Errors of workers that could not load their pipeline (one per such worker).
@@ -89,12 +95,12 @@ impl Pool {
             model,
             detector,
             pipeline: config,
+            share_window,
         } = cfg;
         let (fatal_tx, fatal_rx) = tokio::sync::mpsc::unbounded_channel();
-        let (tx, rx) = sync_channel::<Job>(queue);
-        let rx = Arc::new(Mutex::new(rx));
         let pool = Arc::new(Pool {
-            tx: Mutex::new(Some(tx)),
+            queue_jobs: FairQueue::default(),
+            shares: Shares::new(workers + queue, share_window, metrics.clone()),
             ready: Arc::new(AtomicBool::new(false)),
             alive: Arc::new(AtomicUsize::new(0)),
             workers,
@@ -106,8 +112,7 @@ impl Pool {
         let loaded = Arc::new(AtomicUsize::new(0));
         let t0 = Instant::now();
         for k in 0..workers {
-            let (rx, model, detector, config, pool, loaded, fatal) = (
-                rx.clone(),
+            let (model, detector, config, pool, loaded, fatal) = (
                 model.clone(),
                 detector.clone(),
                 config.clone(),
@@ -130,7 +135,7 @@ impl Pool {
                         }
                     };
                     pool.worker_loaded(&pipeline, &loaded, t0);
-                    worker(&mut pipeline, &rx, &pool.metrics);
+                    worker(&mut pipeline, &pool.queue_jobs, &pool.metrics);
                     pool.alive.fetch_sub(1, Ordering::SeqCst);
                     pool.metrics.workers.dec();
                 })
@@ -164,9 +169,17 @@ impl Pool {
         self.alive.load(Ordering::SeqCst)
     }
 
-    /// Queues a job, or refuses at once when the queue is full.
+    /// 429 when `caller` holds its share of the pool or the pool is full: asked from the
+    /// headers, before a body is read.
+    pub fn check_share(&self, caller: &Caller) -> Result<(), ApiError> {
+        self.shares.check(caller)
+    }
+
+    /// Queues a job in `caller`'s lane, or refuses at once when the caller holds its share or
+    /// the pool is full.
     pub async fn run(
         &self,
+        caller: &Caller,
         input: FrameInput,
         opts: Options,
         want: Want,
@@ -181,6 +194,22 @@ impl Pool {
                 "the request's deadline had passed on arrival".into(),
             ));
         }
+        let place = self.shares.take(caller)?;
+        if let Some((over, share)) = &place.displace {
+            let Some(job) = self.queue_jobs.evict_newest(over) else {
+                // Its jobs over its share are all running: nothing can give way.
+                return Err(ApiError::Overloaded { retry_after_s: 1 });
+            };
+            self.metrics.queue_depth.dec();
+            self.shares.refused(over);
+            let refused = ApiError::OverShare {
+                key: over.name().to_string(),
+                share: *share,
+                retry_after_s: 1,
+            };
+            answer(job, Err(refused));
+        }
+        let ticket = place.ticket;
         let (reply, rx) = oneshot::channel();
         let job = Job {
             input,
@@ -189,29 +218,19 @@ impl Pool {
             deadline,
             enqueued: Instant::now(),
             reply,
+            ticket,
         };
-        {
-            let guard = self.tx.lock().unwrap();
-            let Some(tx) = guard.as_ref() else {
-                return Err(ApiError::NotReady("shutting down".into()));
-            };
-            match tx.try_send(job) {
-                Ok(()) => self.metrics.queue_depth.inc(),
-                Err(TrySendError::Full(_)) => {
-                    return Err(ApiError::Overloaded { retry_after_s: 1 })
-                }
-                Err(TrySendError::Disconnected(_)) => {
-                    return Err(ApiError::NotReady("no workers".into()))
-                }
-            }
+        if self.queue_jobs.push(caller, job).is_err() {
+            return Err(ApiError::NotReady("shutting down".into()));
         }
+        self.metrics.queue_depth.inc();
         rx.await
             .unwrap_or_else(|_| Err(ApiError::Internal("the worker dropped the job".into())))
     }
 
     /// Stops taking jobs; workers finish what is queued and exit.
     pub fn close(&self) {
-        self.tx.lock().unwrap().take();
+        self.queue_jobs.close();
     }
 }
 
@@ -240,42 +259,47 @@ fn run_job(pipeline: &mut Pipeline, job: &Job, queue_ms: f64) -> Result<Reply, A
     })
 }
 
-fn worker(pipeline: &mut Pipeline, rx: &Mutex<Receiver<Job>>, metrics: &Metrics) {
-    loop {
-        let job = {
-            let guard = rx.lock().unwrap();
-            match guard.recv() {
-                Ok(j) => j,
-                Err(_) => return,
-            }
-        };
+fn worker(pipeline: &mut Pipeline, queue: &FairQueue<Job>, metrics: &Metrics) {
+    while let Some((caller, job)) = queue.pop() {
         metrics.queue_depth.dec();
-        if job.reply.is_closed() {
-            // The client went away while the job was queued: no compute for it.
-            metrics.rejections.with_label_values(&["cancelled"]).inc();
-            continue;
-        }
-        if job.deadline.is_some_and(|d| d <= Instant::now()) {
-            let waited = job.enqueued.elapsed().as_secs_f64() * 1e3;
-            let _ = job.reply.send(Err(ApiError::DeadlineExceeded(format!(
-                "the deadline passed after {waited:.0} ms in the queue"
-            ))));
-            continue;
-        }
-        metrics.in_flight.inc();
-        let queue_ms = job.enqueued.elapsed().as_secs_f64() * 1e3;
-        let outcome = catch_unwind(AssertUnwindSafe(|| run_job(pipeline, &job, queue_ms)));
-        metrics.in_flight.dec();
-        let outcome = outcome.unwrap_or_else(|panic| {
-            let msg = crate::error::panic_message(&*panic);
-            tracing::error!(%msg, "a job panicked; the worker goes on");
-            Err(ApiError::Internal(format!(
-                "the pipeline failed on this frame: {msg}"
-            )))
-        });
-        if let Ok(r) = &outcome {
-            metrics.observe_result(&r.result);
-        }
-        let _ = job.reply.send(outcome);
+        serve(pipeline, job, metrics);
+        queue.done(&caller);
     }
+}
+
+/// One job taken off the queue: skipped when its client left or its deadline passed, else run
+/// (a panic answers 500 and the worker goes on) and answered.
+fn serve(pipeline: &mut Pipeline, job: Job, metrics: &Metrics) {
+    if job.reply.is_closed() {
+        // The client went away while the job was queued: no compute for it.
+        metrics.rejections.with_label_values(&["cancelled"]).inc();
+        return;
+    }
+    if job.deadline.is_some_and(|d| d <= Instant::now()) {
+        let waited = job.enqueued.elapsed().as_secs_f64() * 1e3;
+        let msg = format!("the deadline passed after {waited:.0} ms in the queue");
+        return answer(job, Err(ApiError::DeadlineExceeded(msg)));
+    }
+    metrics.in_flight.inc();
+    let queue_ms = job.enqueued.elapsed().as_secs_f64() * 1e3;
+    let outcome = catch_unwind(AssertUnwindSafe(|| run_job(pipeline, &job, queue_ms)));
+    metrics.in_flight.dec();
+    let outcome = outcome.unwrap_or_else(|panic| {
+        let msg = crate::error::panic_message(&*panic);
+        tracing::error!(%msg, "a job panicked; the worker goes on");
+        Err(ApiError::Internal(format!(
+            "the pipeline failed on this frame: {msg}"
+        )))
+    });
+    if let Ok(r) = &outcome {
+        metrics.observe_result(&r.result);
+    }
+    answer(job, outcome);
+}
+
+/// The job's place is given back before its answer goes out, so the caller's next request
+/// finds it free.
+fn answer(job: Job, outcome: Result<Reply, ApiError>) {
+    drop(job.ticket);
+    let _ = job.reply.send(outcome);
 }

@@ -29,6 +29,8 @@ pub mod render;
 pub mod roi;
 #[cfg(feature = "engine")]
 pub mod segment;
+#[cfg(feature = "engine")]
+pub mod track;
 
 #[cfg(feature = "client")]
 pub mod client;

@@ -14,6 +14,8 @@ fn main() -> ExitCode {
         Cmd::Eval(a) => cli::eval::eval(a).map(|_| ExitCode::SUCCESS),
         Cmd::Serve(a) => cli::serve::serve(a),
         Cmd::Label(a) => cli::label::label(a),
+        Cmd::Track(a) => cli::track::track(a).map(|_| ExitCode::SUCCESS),
+        Cmd::EvalTrack(a) => cli::track::eval_track(a).map(|_| ExitCode::SUCCESS),
         Cmd::Healthcheck(a) => cli::health::healthcheck(a),
         Cmd::Params(a) => {
             if a.markdown {

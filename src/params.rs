@@ -50,6 +50,46 @@ pub fn one_line(doc: &str) -> String {
         .join(" ")
 }
 
+/// Sets one field of a parameter tree from text (`key` dotted, e.g. `car.max_age`): the value
+/// is read as the JSON type of the field's current value and the whole struct checked again.
+/// The error names the key: unknown (with the `known` keys), unparsable, or out of range.
+#[cfg(feature = "engine")]
+pub fn set_field<T: serde::Serialize + serde::de::DeserializeOwned>(
+    current: &T,
+    key: &str,
+    value: &str,
+    known: impl FnOnce() -> Vec<String>,
+) -> crate::Result<T> {
+    use crate::Error;
+    let mut tree = serde_json::to_value(current).expect("parameters serialise");
+    let slot = key
+        .split('.')
+        .try_fold(&mut tree, |v, k| v.get_mut(k))
+        .filter(|v| !v.is_object());
+    let Some(slot) = slot else {
+        return Err(Error::invalid(
+            "set",
+            format!("unknown parameter {key:?}; known: {}", known().join(", ")),
+        ));
+    };
+    let parsed = match slot {
+        serde_json::Value::Bool(_) => value.parse::<bool>().ok().map(serde_json::Value::Bool),
+        _ => serde_json::from_str::<serde_json::Value>(value)
+            .ok()
+            .filter(|v| v.is_number()),
+    };
+    *slot = parsed.ok_or_else(|| Error::invalid(key, format!("cannot parse {value:?}")))?;
+    serde_path_to_error::deserialize(tree)
+        .map_err(|e| Error::invalid(e.path().to_string(), e.inner().to_string()))
+}
+
+/// `NAME=VALUE` settings split, each named in the error when it is not.
+pub fn split_setting(s: &str) -> crate::Result<(&str, &str)> {
+    s.split_once('=')
+        .map(|(k, v)| (k.trim(), v.trim()))
+        .ok_or_else(|| crate::Error::invalid("set", format!("{s:?} is not NAME=VALUE")))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

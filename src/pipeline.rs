@@ -443,32 +443,12 @@ impl Config {
     /// read as the JSON type of the parameter's default and the whole config checked again
     /// (an error names the parameter).
     pub fn set(&mut self, key: &str, value: &str) -> Result<()> {
-        let mut tree = self.tree();
         if let Some(moved) = Config::moved(key) {
             return Err(Error::invalid("set", moved));
         }
-        let unknown = || {
-            let known: Vec<String> = Config::params().into_iter().map(|p| p.key).collect();
-            Error::invalid(
-                "set",
-                format!("unknown parameter {key:?}; known: {}", known.join(", ")),
-            )
-        };
-        let slot = key
-            .split('.')
-            .try_fold(&mut tree, |v, k| v.get_mut(k))
-            .filter(|v| !v.is_object())
-            .ok_or_else(unknown)?;
-        let parsed = match slot {
-            serde_json::Value::Bool(_) => value.parse::<bool>().ok().map(serde_json::Value::Bool),
-            _ => serde_json::from_str::<serde_json::Value>(value)
-                .ok()
-                .filter(|v| v.is_number()),
-        };
-        *slot = parsed.ok_or_else(|| Error::invalid(key, format!("cannot parse {value:?}")))?;
-        let config: Config = serde_path_to_error::deserialize(tree)
-            .map_err(|e| Error::invalid(e.path().to_string(), e.inner().to_string()))?;
-        *self = config;
+        *self = crate::params::set_field(self, key, value, || {
+            Config::params().into_iter().map(|p| p.key).collect()
+        })?;
         Ok(())
     }
 
@@ -490,10 +470,8 @@ impl Config {
     /// Applies `NAME=VALUE` settings in order.
     pub fn apply(&mut self, settings: &[String]) -> Result<()> {
         for s in settings {
-            let (k, v) = s
-                .split_once('=')
-                .ok_or_else(|| Error::invalid("set", format!("{s:?} is not NAME=VALUE")))?;
-            self.set(k.trim(), v.trim())?;
+            let (k, v) = crate::params::split_setting(s)?;
+            self.set(k, v)?;
         }
         Ok(())
     }

@@ -5,6 +5,7 @@ pub mod eval;
 pub mod health;
 pub mod label;
 pub mod serve;
+pub mod track;
 
 use clap::{Args, Parser, Subcommand};
 use ryolo::detect::yolox::{default_model, default_ort_lib, YoloxConfig};
@@ -36,6 +37,11 @@ pub enum Cmd {
     Label(label::LabelArgs),
     /// Exit 0 if a ryolo server answers ready (for container HEALTHCHECKs: no curl needed).
     Healthcheck(health::HealthArgs),
+    /// Track 3D detections over sequences (the KITTI tracking benchmark's format) and write
+    /// KITTI tracking results.
+    Track(track::TrackArgs),
+    /// Score tracking results against KITTI tracking labels: CLEAR MOT and sAMOTA per class.
+    EvalTrack(track::EvalTrackArgs),
     /// List every pipeline parameter (`--set NAME=VALUE`) with its default and meaning.
     Params(ParamsArgs),
 }

@@ -1,0 +1,124 @@
+//! `ryolo track` and `ryolo eval-track`: the KITTI tracking benchmark's detections tracked, and
+//! tracking results scored against its labels.
+
+use clap::Args;
+use ryolo::track::eval::{report, Rules, Space};
+use ryolo::track::{kitti, TrackParams};
+use std::path::{Path, PathBuf};
+
+#[derive(Args)]
+pub struct TrackArgs {
+    /// Detections in the benchmark's format: DIR/{Car,Pedestrian,Cyclist}/SSSS.txt.
+    #[arg(long)]
+    detections: PathBuf,
+    /// Results go to OUT/data/SSSS.txt (KITTI tracking format, the score as an 18th field).
+    #[arg(long)]
+    out: PathBuf,
+    /// The sequences and their frame counts (`SSSS empty 000000 COUNT` a line); without it,
+    /// every sequence in the detections, as long as its last detection.
+    #[arg(long)]
+    seqmap: Option<PathBuf>,
+    /// Only these sequences (comma-separated).
+    #[arg(long, value_delimiter = ',')]
+    seqs: Vec<String>,
+    /// Override a tracking parameter, NAME=VALUE (repeatable; `--set help` lists them).
+    #[arg(long = "set", value_name = "NAME=VALUE")]
+    set: Vec<String>,
+}
+
+#[derive(Args)]
+pub struct EvalTrackArgs {
+    /// Tracking results: SSSS.txt files (or their OUT folder, with data/ inside).
+    #[arg(long)]
+    results: PathBuf,
+    /// The benchmark's labels: SSSS.txt files (label_02).
+    #[arg(long)]
+    labels: PathBuf,
+    /// The sequences and their frame counts.
+    #[arg(long)]
+    seqmap: PathBuf,
+    /// Only these sequences (comma-separated).
+    #[arg(long, value_delimiter = ',')]
+    seqs: Vec<String>,
+    /// 3D IoU thresholds (each class is scored at each).
+    #[arg(long, value_delimiter = ',', default_value = "0.25,0.5,0.7")]
+    iou_3d: Vec<f64>,
+    /// 2D IoU thresholds (empty: none).
+    #[arg(long, value_delimiter = ',', default_value = "0.5")]
+    iou_2d: Vec<f64>,
+    /// Print JSON (every class and setting with its recall sweep) instead of markdown.
+    #[arg(long)]
+    json: bool,
+}
+
+fn sequences(
+    seqmap: Option<&Path>,
+    only: &[String],
+    discover: impl FnOnce() -> ryolo::Result<Vec<(String, u32)>>,
+) -> anyhow::Result<Vec<(String, u32)>> {
+    let mut seqs = match seqmap {
+        Some(p) => kitti::parse_seqmap(&kitti::read(p)?, &p.display().to_string())?,
+        None => discover()?,
+    };
+    if !only.is_empty() {
+        for s in only {
+            if !seqs.iter().any(|(q, _)| q == s) {
+                anyhow::bail!("--seqs: no sequence {s:?} in the sequence list");
+            }
+        }
+        seqs.retain(|(s, _)| only.contains(s));
+    }
+    Ok(seqs)
+}
+
+pub fn track(a: TrackArgs) -> anyhow::Result<()> {
+    if a.set.iter().any(|s| s == "help") {
+        print!("{}", TrackParams::help());
+        return Ok(());
+    }
+    let mut p = TrackParams::default();
+    p.apply(&a.set)?;
+    let seqs = sequences(a.seqmap.as_deref(), &a.seqs, || {
+        ryolo::track::discover(&a.detections)
+    })?;
+    let run = ryolo::track::track_dir(&a.detections, &seqs, &a.out, &p)?;
+    eprintln!(
+        "{} sequences, {} frames, {} detections: {} tracks ({} boxes) in {:.3} s ({:.0} frames/s)",
+        run.sequences,
+        run.frames,
+        run.detections,
+        run.tracks,
+        run.boxes_written,
+        run.track_seconds,
+        run.frames as f64 / run.track_seconds.max(1e-9)
+    );
+    println!("{}", serde_json::to_string_pretty(&run)?);
+    Ok(())
+}
+
+pub fn eval_track(a: EvalTrackArgs) -> anyhow::Result<()> {
+    let results = if a.results.join("data").is_dir() {
+        a.results.join("data")
+    } else {
+        a.results.clone()
+    };
+    let seqs = sequences(Some(&a.seqmap), &a.seqs, || Ok(Vec::new()))?;
+    let rules: Vec<Rules> = a
+        .iou_3d
+        .iter()
+        .map(|&t| (Space::Box3d, t))
+        .chain(a.iou_2d.iter().map(|&t| (Space::Box2d, t)))
+        .map(|(space, min_overlap)| Rules {
+            space,
+            min_overlap,
+            ..Rules::default()
+        })
+        .collect();
+    let out = ryolo::track::evaluate_dir(&a.labels, &results, &seqs, &rules)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        print!("{}", report::markdown(&out));
+    }
+    Ok(())
+}

@@ -1,0 +1,155 @@
+//! The tracker's settings, per class (`--set track.car.max_age=3`): how boxes move (the Kalman
+//! filter's noises, in metres, radians and seconds), how a detection joins a track, and when a
+//! track is born and dies.
+
+crate::params! {
+    /// One class's tracking settings.
+    pub struct ClassTrack {
+        /// Lowest 3D GIoU (-1..1) between a track's predicted box and a detection for them to
+        /// be one object (GIoU, unlike IoU, still ranks boxes that do not touch).
+        pub min_affinity: f64 = -0.1,
+        /// Matched detections a track needs before it is written out (a track is written from
+        /// the first frame in a sequence's first `min_hits` frames).
+        pub min_hits: u32 = 2,
+        /// Frames a track survives without a detection.
+        pub max_age: u32 = 6,
+        /// Frames without a detection for which a confirmed track is still written, at its
+        /// predicted box (0: only frames with a detection).
+        pub write_missed: u32 = 0,
+        /// A detection's position error, m (one standard deviation).
+        pub meas_pos_sd: f64 = 0.05,
+        /// A detection's yaw error, rad.
+        pub meas_yaw_sd: f64 = 0.2,
+        /// A detection's size error, m.
+        pub meas_size_sd: f64 = 0.2,
+        /// A new track's position uncertainty, m.
+        pub pos_sd: f64 = 0.5,
+        /// A new track's yaw uncertainty, rad.
+        pub yaw_sd: f64 = 0.3,
+        /// A new track's size uncertainty, m.
+        pub size_sd: f64 = 0.3,
+        /// A new track's speed uncertainty, m/s: without ego-motion a parked car moves at the
+        /// sensor's own speed.
+        pub init_speed_sd: f64 = 10.0,
+        /// Acceleration the motion model allows, m/s2 (white-acceleration process noise).
+        pub accel_sd: f64 = 4.0,
+        /// Yaw rate the model allows, rad/s.
+        pub yaw_rate_sd: f64 = 0.5,
+        /// Size drift the model allows, m/s.
+        pub size_drift_sd: f64 = 0.05,
+    }
+}
+
+impl ClassTrack {
+    fn pedestrian() -> ClassTrack {
+        ClassTrack {
+            min_affinity: -0.3,
+            min_hits: 3,
+            max_age: 1,
+            accel_sd: 2.0,
+            yaw_rate_sd: 1.5,
+            ..ClassTrack::default()
+        }
+    }
+
+    fn cyclist() -> ClassTrack {
+        ClassTrack {
+            min_affinity: -0.2,
+            min_hits: 4,
+            max_age: 4,
+            ..ClassTrack::default()
+        }
+    }
+}
+
+crate::params! {
+    /// The tracker's settings by class.
+    pub struct TrackParams {
+        /// Cars (and the labeller's trucks).
+        pub car: ClassTrack = ClassTrack::default(),
+        pub pedestrian: ClassTrack = ClassTrack::pedestrian(),
+        pub cyclist: ClassTrack = ClassTrack::cyclist(),
+        /// Seconds between frames when the input gives no timestamps (KITTI: 10 Hz).
+        pub frame_period_s: f64 = 0.1,
+    }
+}
+
+/// The motion model's settings, as the filter reads them.
+pub type Motion = ClassTrack;
+
+impl TrackParams {
+    /// Every tracking parameter as `--set` names it (`track.car.max_age`), with its default.
+    pub fn keys() -> Vec<(String, String, String)> {
+        use crate::params::Documented;
+        let d = serde_json::to_value(TrackParams::default()).expect("parameters serialise");
+        let mut out = Vec::new();
+        for (class, _) in TrackParams::DOCS.iter().filter(|(f, _)| d[*f].is_object()) {
+            for (field, doc) in ClassTrack::DOCS {
+                out.push((
+                    format!("track.{class}.{field}"),
+                    d[*class][*field].to_string(),
+                    crate::params::one_line(doc),
+                ));
+            }
+        }
+        for (field, doc) in TrackParams::DOCS.iter().filter(|(f, _)| !d[*f].is_object()) {
+            out.push((
+                format!("track.{field}"),
+                d[*field].to_string(),
+                crate::params::one_line(doc),
+            ));
+        }
+        out
+    }
+
+    /// `--set help`: one line a parameter.
+    pub fn help() -> String {
+        TrackParams::keys()
+            .iter()
+            .map(|(k, v, doc)| format!("{k} = {v}\n    {doc}\n"))
+            .collect()
+    }
+
+    /// Applies `track.NAME=VALUE` settings in order.
+    pub fn apply(&mut self, settings: &[String]) -> crate::Result<()> {
+        for s in settings {
+            let (k, v) = crate::params::split_setting(s)?;
+            let field = k.strip_prefix("track.").ok_or_else(|| {
+                crate::Error::invalid(
+                    "set",
+                    format!("{k:?}: tracking parameters start with track."),
+                )
+            })?;
+            *self = crate::params::set_field(self, field, v, || {
+                TrackParams::keys().into_iter().map(|k| k.0).collect()
+            })?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_setting_names_its_class_and_bad_ones_are_refused() {
+        let mut p = TrackParams::default();
+        p.apply(&[
+            "track.pedestrian.max_age=7".into(),
+            "track.frame_period_s=0.05".into(),
+        ])
+        .unwrap();
+        assert_eq!((p.pedestrian.max_age, p.car.max_age), (7, 6));
+        assert_eq!(p.frame_period_s, 0.05);
+        for bad in [
+            "track.car.nope=1",
+            "car.max_age=1",
+            "track.car.max_age=x",
+            "track.car=1",
+        ] {
+            assert!(p.apply(&[bad.into()]).is_err(), "{bad}");
+        }
+        assert!(TrackParams::help().contains("track.cyclist.min_affinity = -0.2"));
+    }
+}

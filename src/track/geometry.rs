@@ -81,14 +81,45 @@ fn cross(o: Pt, a: Pt, b: Pt) -> f64 {
     (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
 }
 
+/// At most this many corners come out of clipping one quadrilateral by another.
+const MAX_CORNERS: usize = 16;
+
+/// A small polygon kept on the stack (the tracker compares thousands of pairs a second).
+#[derive(Clone, Copy)]
+struct Poly {
+    p: [Pt; MAX_CORNERS],
+    n: usize,
+}
+
+impl Poly {
+    fn of(points: &[Pt]) -> Poly {
+        let mut p = [(0.0, 0.0); MAX_CORNERS];
+        p[..points.len()].copy_from_slice(points);
+        Poly { p, n: points.len() }
+    }
+
+    fn push(&mut self, q: Pt) {
+        if self.n < MAX_CORNERS {
+            self.p[self.n] = q;
+            self.n += 1;
+        }
+    }
+
+    fn points(&self) -> &[Pt] {
+        &self.p[..self.n]
+    }
+}
+
 /// `subject` clipped by the convex, counter-clockwise polygon `window` (Sutherland-Hodgman).
-fn clip(subject: &[Pt], window: &[Pt]) -> Vec<Pt> {
-    let mut out: Vec<Pt> = subject.to_vec();
+fn clip(subject: &[Pt], window: &[Pt]) -> Poly {
+    let mut out = Poly::of(subject);
     for i in 0..window.len() {
         let (a, b) = (window[i], window[(i + 1) % window.len()]);
-        let input = std::mem::take(&mut out);
-        for j in 0..input.len() {
-            let (p, q) = (input[j], input[(j + 1) % input.len()]);
+        let input = out;
+        out.n = 0;
+        let pts = input.points();
+        for j in 0..pts.len() {
+            let (p, q) = (pts[j], pts[(j + 1) % pts.len()]);
             let (cp, cq) = (cross(a, b, p), cross(a, b, q));
             if cp >= 0.0 {
                 out.push(p);
@@ -98,7 +129,7 @@ fn clip(subject: &[Pt], window: &[Pt]) -> Vec<Pt> {
                 out.push((p.0 + t * (q.0 - p.0), p.1 + t * (q.1 - p.1)));
             }
         }
-        if out.is_empty() {
+        if out.n == 0 {
             break;
         }
     }
@@ -108,25 +139,23 @@ fn clip(subject: &[Pt], window: &[Pt]) -> Vec<Pt> {
 /// The convex hull's area of `points` (Andrew's monotone chain).
 fn hull_area(points: &mut [Pt]) -> f64 {
     points.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
-    let mut hull: Vec<Pt> = Vec::with_capacity(points.len() * 2);
-    for pass in 0..2 {
-        let start = hull.len();
-        let iter: Box<dyn Iterator<Item = &Pt>> = if pass == 0 {
-            Box::new(points.iter())
-        } else {
-            Box::new(points.iter().rev())
-        };
-        for &p in iter {
-            while hull.len() >= start + 2
-                && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0
-            {
-                hull.pop();
-            }
-            hull.push(p);
+    let mut hull = Poly::of(&[]);
+    let chain = |p: Pt, start: usize, hull: &mut Poly| {
+        while hull.n >= start + 2 && cross(hull.p[hull.n - 2], hull.p[hull.n - 1], p) <= 0.0 {
+            hull.n -= 1;
         }
-        hull.pop();
+        hull.push(p);
+    };
+    for &p in points.iter() {
+        chain(p, 0, &mut hull);
     }
-    signed_area(&hull).abs()
+    hull.n -= 1;
+    let start = hull.n;
+    for &p in points.iter().rev() {
+        chain(p, start, &mut hull);
+    }
+    hull.n -= 1;
+    signed_area(hull.points()).abs()
 }
 
 fn overlap_1d((a0, a1): (f64, f64), (b0, b1): (f64, f64)) -> f64 {
@@ -143,10 +172,10 @@ pub fn intersection(a: &Box3, b: &Box3) -> f64 {
         return 0.0;
     }
     let shared = clip(&a.bev(), &b.bev());
-    if shared.len() < 3 {
+    if shared.n < 3 {
         return 0.0;
     }
-    signed_area(&shared).abs() * dh
+    signed_area(shared.points()).abs() * dh
 }
 
 pub fn iou_3d(a: &Box3, b: &Box3) -> f64 {
@@ -178,7 +207,8 @@ pub fn giou_3d(a: &Box3, b: &Box3) -> f64 {
     }
     let inter = intersection(a, b);
     let union = a.volume() + b.volume() - inter;
-    let mut corners: Vec<Pt> = a.bev().iter().chain(b.bev().iter()).copied().collect();
+    let (ca, cb) = (a.bev(), b.bev());
+    let mut corners = [ca[0], ca[1], ca[2], ca[3], cb[0], cb[1], cb[2], cb[3]];
     let (at, ab) = a.span();
     let (bt, bb) = b.span();
     let enclosing = hull_area(&mut corners) * (ab.max(bb) - at.min(bt));

@@ -626,3 +626,53 @@ fn a_huge_scan_file_fails_its_frame_from_its_size() {
     assert!(stderr(&o).contains(&why), "{}", stderr(&o));
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+#[test]
+fn a_full_disk_stops_the_run_with_one_error_and_a_rerun_resumes() {
+    let Some(a) = common::assets() else { return };
+    let out = tmp("full");
+    std::fs::create_dir_all(&out).unwrap();
+    // A 1 MiB filesystem holds the outputs of a few frames of the 22 (needs root, as the
+    // machines and CI run).
+    let mount = |opts: &str| {
+        Command::new("mount")
+            .args(["-t", "tmpfs", "-o", opts, "tmpfs"])
+            .arg(&out)
+            .status()
+            .is_ok_and(|s| s.success())
+    };
+    if !mount("size=1m") {
+        eprintln!("SKIPPED: cannot mount a small tmpfs here (not root)");
+        return;
+    }
+    let label = || {
+        let mut c = bin(&a);
+        c.args(["label", "--quiet", "--workers", "1", "--kitti"])
+            .arg(&a.kitti)
+            .arg("--out")
+            .arg(&out);
+        c
+    };
+    let (o, _) = run_within(&mut label(), Duration::from_secs(300));
+    let err = stderr(&o);
+    let done = files(&out.join("json")).len();
+    let left = files(&out.join(".tmp"));
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert_eq!(err.matches("output folder is full").count(), 1, "{err}");
+    assert!(err.contains(&out.display().to_string()), "{err}");
+    assert!(done > 0 && done < 22, "{done} frames fit");
+    assert_eq!(left, Vec::<String>::new(), "no temp file left");
+    // Space freed (the filesystem grown): the rerun labels the rest, each frame once.
+    let grown = Command::new("mount")
+        .args(["-o", "remount,size=16m"])
+        .arg(&out)
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(grown);
+    let (o, s) = run_within(&mut label(), Duration::from_secs(300));
+    let _ = Command::new("umount").arg(&out).status();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(s["skipped"], done, "{s}");
+    assert_eq!(s["labelled"], 22 - done, "{s}");
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -175,6 +175,7 @@ pub fn label(a: LabelArgs) -> anyhow::Result<ExitCode> {
     let bar = progress_bar(s.jobs.len(), a.quiet || a.log_json);
     let report = outcome_reporter(bar.clone(), a.log_json, a.quiet);
     let t0 = std::time::Instant::now();
+    let total = s.jobs.len();
     let (todo, mut outcomes) = lb::pending(s.jobs, &s.out, a.force, &report);
     let backend = if a.servers.is_empty() {
         let pipelines = match label_pipelines(&a, &s.config, todo.len()) {
@@ -198,6 +199,17 @@ pub fn label(a: LabelArgs) -> anyhow::Result<ExitCode> {
     };
     bar.finish_and_clear();
     let summary = lb::Summary::new(s.shard, backend, &outcomes, t0.elapsed());
+    if let Some(why) = s.out.full() {
+        // One error for the run: the summary is written if it still fits.
+        let _ = write_summary(&s.out, s.shard, &summary, true);
+        eprintln!(
+            "error: the output folder is full, the run stopped: {why}; {} frames labelled, {} \
+             not attempted. Free space and run the same command again to resume.",
+            summary.totals.labelled,
+            total.saturating_sub(outcomes.len())
+        );
+        return Ok(ExitCode::from(2));
+    }
     write_summary(&s.out, s.shard, &summary, a.quiet)?;
     Ok(if summary.totals.failed > 0 {
         ExitCode::FAILURE

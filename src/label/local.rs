@@ -25,6 +25,10 @@ pub fn run_local(
         let (next, results) = (&next, &results);
         for mut p in pipelines {
             s.spawn(move || loop {
+                // A full disk stops the run: the frames left are not attempted.
+                if out.full().is_some() {
+                    break;
+                }
                 let i = next.fetch_add(1, Ordering::Relaxed);
                 let Some(job) = jobs.get(i) else { break };
                 let t0 = Instant::now();

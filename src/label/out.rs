@@ -6,6 +6,7 @@ use crate::error::{Error, Result};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
 /// Temporary files older than this in `OUT/.tmp` belong to a killed run (a write takes
@@ -16,6 +17,14 @@ const STALE_TMP: Duration = Duration::from_secs(600);
 #[derive(Debug, Clone)]
 pub struct OutDir {
     pub root: PathBuf,
+    /// Set by the first write that found the disk (or quota) full: the run stops there.
+    full: Arc<OnceLock<String>>,
+}
+
+/// No space left on the device, or over the quota.
+fn is_full(e: &std::io::Error) -> bool {
+    use std::io::ErrorKind;
+    matches!(e.kind(), ErrorKind::StorageFull | ErrorKind::QuotaExceeded)
 }
 
 impl OutDir {
@@ -40,6 +49,7 @@ impl OutDir {
         }
         Ok(OutDir {
             root: root.to_path_buf(),
+            full: Arc::default(),
         })
     }
 
@@ -94,6 +104,19 @@ impl OutDir {
         self.atomic_write(&self.render_path(job), &png)
     }
 
+    /// Why the run must stop, once a write found no space: the folder and the error.
+    pub fn full(&self) -> Option<&str> {
+        self.full.get().map(String::as_str)
+    }
+
+    /// An I/O error of a write; the first that says the disk is full stops the run.
+    fn failed_write(&self, p: &Path, e: std::io::Error) -> Error {
+        if is_full(&e) {
+            let _ = self.full.set(format!("{}: {e}", self.root.display()));
+        }
+        Error::io(p.display().to_string(), e)
+    }
+
     /// Temp file, fsync, rename, fsync of the folder: a reader (or a rerun after kill -9 or a
     /// power loss) sees the old file or the whole new one, never a part, and a finished frame
     /// stays finished.
@@ -110,7 +133,7 @@ impl OutDir {
             std::process::id(),
             SEQ.fetch_add(1, Ordering::Relaxed)
         ));
-        let io = |p: &Path, e| Error::io(p.display().to_string(), e);
+        let io = |p: &Path, e| self.failed_write(p, e);
         let mut f = std::fs::File::create(&tmp).map_err(|e| io(&tmp, e))?;
         if let Err(e) = f.write_all(bytes).and_then(|_| f.sync_all()) {
             // A full disk leaves no part-written temp file behind.
@@ -174,5 +197,7 @@ mod tests {
         assert!(err.to_string().contains("No space left"), "{err}");
         assert_eq!(left, 0, "a temp file was left in OUT/.tmp");
         assert!(!p.exists());
+        let why = out.full().expect("the run is told to stop");
+        assert!(why.starts_with(&root.display().to_string()), "{why}");
     }
 }

@@ -124,7 +124,13 @@ pub async fn run_remote(
     let mut v = std::mem::take(&mut *results.lock().unwrap());
     // Whatever no lane could finish (every server given up) fails with its last error, or,
     // never sent, with why the servers were given up.
-    for p in queue.waiting.lock().unwrap().drain(..) {
+    // After a full disk the frames left are not attempted, not failed.
+    let left = if out.full().is_some() {
+        Vec::new()
+    } else {
+        queue.waiting.lock().unwrap().drain(..).collect()
+    };
+    for p in left {
         let why = if p.last_error.is_empty() {
             given_up.join("; ")
         } else {
@@ -197,7 +203,7 @@ impl Lane {
         let mut broken = 0u32;
         let mut backoff = self.cfg.backoff;
         loop {
-            if self.queue.unfinished.load(Ordering::SeqCst) == 0 {
+            if self.queue.unfinished.load(Ordering::SeqCst) == 0 || self.out.full().is_some() {
                 return None;
             }
             let mut answered = 0;
@@ -246,7 +252,7 @@ impl Lane {
                 break Err(e);
             }
             if inflight.is_empty() {
-                if self.queue.unfinished.load(Ordering::SeqCst) == 0 {
+                if self.queue.unfinished.load(Ordering::SeqCst) == 0 || self.out.full().is_some() {
                     break Ok(());
                 }
                 // Other lanes hold the rest, or a retry is backing off: look again soon.
@@ -274,7 +280,7 @@ impl Lane {
         inflight: &mut InFlight,
         depth: usize,
     ) -> std::result::Result<(), String> {
-        while inflight.len() < depth {
+        while inflight.len() < depth && self.out.full().is_none() {
             let Some(p) = self.queue.pop_due() else { break };
             match read_request(&p.job, &self.run).await {
                 Ok(req) => {

@@ -676,3 +676,37 @@ fn a_full_disk_stops_the_run_with_one_error_and_a_rerun_resumes() {
     assert_eq!(s["labelled"], 22 - done, "{s}");
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn the_gated_baseline_is_a_label_mode() {
+    let Some(a) = common::assets() else { return };
+    let sources = |mode: &str| -> Vec<String> {
+        let out = tmp(&format!("mode-{}", mode.replace('+', "-")));
+        let (o, s) = run(bin(&a)
+            .args(["label", "--quiet", "--frames", "000008", "--mode", mode])
+            .arg("--kitti")
+            .arg(&a.kitti)
+            .arg("--out")
+            .arg(&out));
+        assert!(o.status.success(), "{mode}: {}", stderr(&o));
+        assert_eq!(s["labelled"], 1, "{s}");
+        let r: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("json/000008.json")).unwrap()).unwrap();
+        let _ = std::fs::remove_dir_all(&out);
+        r["objects"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|o| o["source"].as_str().unwrap().to_string())
+            .collect()
+    };
+    // Gated, every object has LiDAR support; ungated, the camera alone writes some.
+    let gated = sources("full-native+gate");
+    assert!(
+        !gated.is_empty() && gated.iter().all(|s| s != "camera"),
+        "{gated:?}"
+    );
+    assert!(sources("full-native").iter().any(|s| s == "camera"));
+    let (o, _) = run(bin(&a).args(["label", "--mode", "full+x", "--frames", "000008"]));
+    assert!(!o.status.success() && stderr(&o).contains("+gate or +nogate"));
+}

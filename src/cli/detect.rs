@@ -2,7 +2,7 @@
 //! stdout, optionally rendered.
 
 use clap::Args;
-use ryolo::api::{Mode, Options};
+use ryolo::api::Options;
 use ryolo::frame::KittiPaths;
 use ryolo::pipeline::Pipeline;
 use std::path::PathBuf;
@@ -34,13 +34,14 @@ pub struct DetectArgs {
     /// A raw drive's calib_velo_to_cam.txt, read after --calib.
     #[arg(long, requires = "calib")]
     calib_velo: Option<PathBuf>,
+    /// A mode, with its own gate default (on for ryolo), or `MODE+gate` / `MODE+nogate`.
     #[arg(long, default_value = "ryolo")]
-    mode: Mode,
+    mode: ryolo::eval::Run,
     #[arg(long, default_value_t = Options::default().score_threshold)]
     score_threshold: f32,
     #[arg(long, default_value_t = Options::default().nms_threshold)]
     nms_threshold: f32,
-    /// Gate detections by the LiDAR clusters (default: on for ryolo, off for full modes).
+    /// Gate detections by the LiDAR clusters (overrides the mode's gate).
     #[arg(long)]
     gate: Option<bool>,
     /// Include one label per input point in the JSON.
@@ -78,10 +79,10 @@ pub fn detect(a: DetectArgs) -> anyhow::Result<()> {
     };
     let mut pipeline = Pipeline::load(&a.model.yolox(), config)?;
     let opts = Options {
-        mode: a.mode,
+        mode: a.mode.mode,
         score_threshold: a.score_threshold,
         nms_threshold: a.nms_threshold,
-        gate: a.gate,
+        gate: Some(a.gate.unwrap_or(a.mode.gate)),
         point_labels: a.point_labels,
         ..Options::default()
     };

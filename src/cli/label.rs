@@ -2,7 +2,7 @@
 //! the labelling itself is `ryolo::label`.
 
 use clap::Args;
-use ryolo::api::{Mode, Options};
+use ryolo::api::Options;
 use ryolo::pipeline::{Config, Pipeline};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -60,8 +60,10 @@ pub struct LabelArgs {
     /// are retried).
     #[arg(long, default_value_t = 60_000)]
     timeout_ms: u64,
+    /// A mode, with its own gate default (on for ryolo), or `MODE+gate` / `MODE+nogate`
+    /// (`full-native+gate`: the whole image, its detections gated by the LiDAR clusters).
     #[arg(long, default_value = "ryolo")]
-    mode: Mode,
+    mode: ryolo::eval::Run,
     #[arg(long, default_value_t = Options::default().score_threshold)]
     score_threshold: f32,
     /// Label frames again even if their outputs exist.
@@ -137,7 +139,8 @@ fn label_setup(a: &LabelArgs) -> anyhow::Result<LabelSetup> {
     let out = ryolo::label::OutDir::create(&a.out)?;
     let config = a.model.config()?;
     let options = Options {
-        mode: a.mode,
+        mode: a.mode.mode,
+        gate: Some(a.mode.gate),
         score_threshold: a.score_threshold,
         ..Options::default()
     };

@@ -122,3 +122,69 @@ async fn worst_requests_and_an_upload_flood_stay_under_the_pod_limit() {
     let _ = child.kill();
     let _ = child.wait();
 }
+
+/// Waits (up to 10 s) for the resident size of `pid` to fall to `limit`; returns the last read.
+async fn settles_to(pid: u32, limit: u64) -> u64 {
+    let t0 = std::time::Instant::now();
+    let mut rss = status_bytes(pid, "VmRSS:");
+    while rss > limit && t0.elapsed() < Duration::from_secs(10) {
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        rss = status_bytes(pid, "VmRSS:");
+    }
+    rss
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn memory_a_burst_took_comes_back_when_idle() {
+    let Some(a) = common::assets() else { return };
+    if status_bytes(std::process::id(), "VmRSS:") == 0 {
+        eprintln!("skipped: needs /proc to read resident memory");
+        return;
+    }
+    let (mut child, http, grpc) =
+        srv::spawn_serve_both(&a, &["--workers", "2", "--queue", "16"]).await;
+    let pid = child.id();
+    srv::detect_ok(&a, &http).await;
+    let first = status_bytes(pid, "VmRSS:");
+    // 150 calls at once on one gRPC channel: most are refused, each held its 2.7 MB message.
+    let ch = tonic::transport::Channel::from_shared(grpc)
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    let (p, i, c) = a.bytes("000008");
+    let calls: Vec<_> = (0..150)
+        .map(|_| {
+            let mut g = ryolo::proto::ryolo_client::RyoloClient::new(ch.clone())
+                .max_decoding_message_size(64 << 20);
+            let req = ryolo::proto::DetectRequest {
+                points: p.clone(),
+                image: i.clone(),
+                calib: c.clone(),
+                ..Default::default()
+            };
+            tokio::spawn(async move { g.detect(req).await.map(|_| ()).map_err(|s| s.code()) })
+        })
+        .collect();
+    let mut ok = 0;
+    for call in calls {
+        ok += usize::from(call.await.unwrap().is_ok());
+    }
+    let burst = status_bytes(pid, "VmHWM:");
+    let idle = settles_to(pid, first * 3 / 2).await;
+    eprintln!(
+        "resident: after the first request {} MiB, burst peak {} MiB, idle after {} MiB; {ok} of 150 answered",
+        first >> 20,
+        burst >> 20,
+        idle >> 20
+    );
+    assert!(ok > 0);
+    assert!(
+        idle <= first * 3 / 2,
+        "idle {} MiB, over 1.5x the {} MiB after the first request",
+        idle >> 20,
+        first >> 20
+    );
+    let _ = child.kill();
+    let _ = child.wait();
+}

@@ -56,6 +56,7 @@ fn config(
         pipeline: Default::default(),
         detector: None,
         auth,
+        trim_when_idle: true,
     }
 }
 

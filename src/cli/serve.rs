@@ -58,6 +58,10 @@ pub struct ServeArgs {
     /// queue, split equally between active keys); a key alone may use all of it.
     #[arg(long, env = "RYOLO_SHARE_WINDOW_MS", default_value_t = 5000)]
     share_window_ms: u64,
+    /// Give freed heap memory back to the system whenever the queue empties (glibc
+    /// `malloc_trim`; `false` keeps it, as glibc does by default).
+    #[arg(long, env = "RYOLO_TRIM_WHEN_IDLE", default_value_t = true, action = clap::ArgAction::Set)]
+    trim_when_idle: bool,
     /// Log as JSON lines.
     #[arg(long, env = "RYOLO_LOG_JSON")]
     log_json: bool,
@@ -139,6 +143,7 @@ impl ServeArgs {
             model: a.model.yolox(),
             pipeline,
             detector: None,
+            trim_when_idle: a.trim_when_idle,
             auth: ryolo::server::auth::AuthConfig {
                 keys_file: a.api_keys.clone(),
                 poll: std::time::Duration::from_millis(a.api_keys_poll_ms),

@@ -54,6 +54,8 @@ pub struct ServerConfig {
     pub detector: Option<DetectorFactory>,
     /// API keys (none: every caller is admitted).
     pub auth: auth::AuthConfig,
+    /// Return freed heap memory to the system whenever the queue empties (`malloc_trim`).
+    pub trim_when_idle: bool,
 }
 
 /// A worker could not load its pipeline (model or runtime missing, broken or failing its
@@ -106,6 +108,7 @@ pub async fn serve(
             detector: cfg.detector.clone(),
             pipeline: cfg.pipeline.clone(),
             share_window: cfg.auth.share_window,
+            trim_when_idle: cfg.trim_when_idle,
         },
         metrics.clone(),
     );

@@ -3,7 +3,7 @@
 
 use super::error::ApiError;
 use super::metrics::Metrics;
-use super::queue::FairQueue;
+use super::queue::{FairQueue, Next};
 use super::share::{Caller, Shares, Ticket};
 use crate::api::{DetectResult, Options};
 use crate::detect::yolox::YoloxConfig;
@@ -80,6 +80,8 @@ pub struct PoolConfig {
     pub pipeline: Config,
     /// How long a caller that asked counts as active (and keeps its share of the jobs).
     pub share_window: Duration,
+    /// Give the heap's free memory back to the system when a worker finds the queue empty.
+    pub trim_when_idle: bool,
 }
 
 /// Errors of workers that could not load their pipeline (one per such worker).
@@ -96,6 +98,7 @@ impl Pool {
             detector,
             pipeline: config,
             share_window,
+            trim_when_idle,
         } = cfg;
         let (fatal_tx, fatal_rx) = tokio::sync::mpsc::unbounded_channel();
         let pool = Arc::new(Pool {
@@ -135,7 +138,12 @@ impl Pool {
                         }
                     };
                     pool.worker_loaded(&pipeline, &loaded, t0);
-                    worker(&mut pipeline, &pool.queue_jobs, &pool.metrics);
+                    worker(
+                        &mut pipeline,
+                        &pool.queue_jobs,
+                        &pool.metrics,
+                        trim_when_idle,
+                    );
                     pool.alive.fetch_sub(1, Ordering::SeqCst);
                     pool.metrics.workers.dec();
                 })
@@ -259,11 +267,37 @@ fn run_job(pipeline: &mut Pipeline, job: &Job, queue_ms: f64) -> Result<Reply, A
     })
 }
 
-fn worker(pipeline: &mut Pipeline, queue: &FairQueue<Job>, metrics: &Metrics) {
-    while let Some((caller, job)) = queue.pop() {
-        metrics.queue_depth.dec();
-        serve(pipeline, job, metrics);
-        queue.done(&caller);
+/// How long a worker waits with nothing to do before it gives the heap's free memory back.
+const IDLE_BEFORE_TRIM: Duration = Duration::from_millis(500);
+
+fn worker(pipeline: &mut Pipeline, queue: &FairQueue<Job>, metrics: &Metrics, trim: bool) {
+    // Trimmed once per idle spell, after work: never while jobs keep coming.
+    let mut trimmed = true;
+    loop {
+        let wait = (trim && !trimmed).then_some(IDLE_BEFORE_TRIM);
+        match queue.next(wait) {
+            Next::Job(caller, job) => {
+                metrics.queue_depth.dec();
+                serve(pipeline, job, metrics);
+                queue.done(&caller);
+                trimmed = false;
+            }
+            Next::Idle => {
+                release_free_memory();
+                trimmed = true;
+            }
+            Next::Closed => return,
+        }
+    }
+}
+
+/// Returns the heap's free pages to the system (glibc keeps what a burst freed otherwise);
+/// called by a worker idle for `IDLE_BEFORE_TRIM`, so no request waits for it.
+fn release_free_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only walks glibc's own arenas; it takes no pointer of ours.
+    unsafe {
+        libc::malloc_trim(0);
     }
 }
 

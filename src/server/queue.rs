@@ -7,6 +7,7 @@
 use super::share::Caller;
 use std::collections::{HashMap, VecDeque};
 use std::sync::{Condvar, Mutex};
+use std::time::Duration;
 
 struct Lane<T> {
     waiting: VecDeque<(u64, T)>,
@@ -21,6 +22,15 @@ struct Lanes<T> {
     next: u64,
     pops: u64,
     closed: bool,
+}
+
+/// What a worker gets from the queue.
+pub enum Next<T> {
+    Job(Caller, T),
+    /// Nothing came within the wait asked for.
+    Idle,
+    /// Closed and empty: the worker stops.
+    Closed,
 }
 
 pub struct FairQueue<T> {
@@ -68,6 +78,17 @@ impl<T> FairQueue<T> {
     /// The next job to run, counted as running in its lane until `done`; waits for one, and
     /// returns `None` once the queue is closed and empty.
     pub fn pop(&self) -> Option<(Caller, T)> {
+        loop {
+            match self.next(None) {
+                Next::Job(c, j) => return Some((c, j)),
+                Next::Closed => return None,
+                Next::Idle => {}
+            }
+        }
+    }
+
+    /// As `pop`, but gives up waiting after `idle` (with `Some`) and says so.
+    pub fn next(&self, idle: Option<Duration>) -> Next<T> {
         let mut q = self.inner.lock().unwrap();
         loop {
             let pick = q
@@ -82,16 +103,29 @@ impl<T> FairQueue<T> {
             if let Some(caller) = pick {
                 q.pops += 1;
                 let pops = q.pops;
-                let lane = q.lanes.get_mut(&caller)?;
-                let (_, job) = lane.waiting.pop_front()?;
+                let Some(lane) = q.lanes.get_mut(&caller) else {
+                    continue;
+                };
+                let Some((_, job)) = lane.waiting.pop_front() else {
+                    continue;
+                };
                 lane.running += 1;
                 lane.served = pops;
-                return Some((caller, job));
+                return Next::Job(caller, job);
             }
             if q.closed {
-                return None;
+                return Next::Closed;
             }
-            q = self.wake.wait(q).unwrap();
+            q = match idle {
+                None => self.wake.wait(q).unwrap(),
+                Some(d) => {
+                    let (q, timeout) = self.wake.wait_timeout(q, d).unwrap();
+                    if timeout.timed_out() {
+                        return Next::Idle;
+                    }
+                    q
+                }
+            };
         }
     }
 

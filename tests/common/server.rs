@@ -26,6 +26,7 @@ pub fn config(a: &Assets, workers: usize, queue: usize, max_body: usize) -> Serv
         pipeline: Default::default(),
         detector: None,
         auth: Default::default(),
+        trim_when_idle: true,
     }
 }
 
@@ -213,6 +214,12 @@ pub async fn wait_ready(http: &str) {
 /// port), its HTTP URL read from its "listening" log line (stdout); returns once it is ready. Its log
 /// is drained in the background; the last lines are in the panic message if it exits early.
 pub async fn spawn_serve(a: &Assets, args: &[&str]) -> (std::process::Child, String) {
+    let (child, http, _) = spawn_serve_both(a, args).await;
+    (child, http)
+}
+
+/// `spawn_serve`, with the gRPC URL too.
+pub async fn spawn_serve_both(a: &Assets, args: &[&str]) -> (std::process::Child, String, String) {
     use std::io::BufRead;
     let mut child = serve_cmd(a, &a.model, 0, 0)
         .args(args)
@@ -230,16 +237,19 @@ pub async fn spawn_serve(a: &Assets, args: &[&str]) -> (std::process::Child, Str
     });
     let t0 = std::time::Instant::now();
     let mut seen = Vec::new();
-    let http = loop {
+    let (http, grpc) = loop {
         match rx.recv_timeout(Duration::from_millis(100)) {
             Ok(line) => {
                 let line = strip_ansi(&line);
-                if let Some(addr) = line
-                    .split_whitespace()
-                    .find_map(|w| w.strip_prefix("http="))
-                    .filter(|_| line.contains("listening"))
+                let field = |k: &str| {
+                    line.split_whitespace()
+                        .find_map(|w| w.strip_prefix(k))
+                        .map(|a| format!("http://{a}"))
+                };
+                if let (true, Some(h), Some(g)) =
+                    (line.contains("listening"), field("http="), field("grpc="))
                 {
-                    break format!("http://{addr}");
+                    break (h, g);
                 }
                 seen.push(line);
             }
@@ -261,7 +271,7 @@ pub async fn spawn_serve(a: &Assets, args: &[&str]) -> (std::process::Child, Str
     // The rest of the log is drained so that the child never blocks on a full pipe.
     std::thread::spawn(move || while rx.recv().is_ok() {});
     wait_ready(&http).await;
-    (child, http)
+    (child, http, grpc)
 }
 
 /// The text of a log line without its terminal colour codes.

@@ -52,6 +52,19 @@ fn num<T: std::str::FromStr>(field: &str, what: &str, at: &str) -> Result<T> {
         .map_err(|_| Error::invalid(at, format!("{what} {field:?} is not a number")))
 }
 
+/// A finite number (a NaN or infinite box would poison a track).
+fn real(field: &str, what: &str, at: &str) -> Result<f64> {
+    let v: f64 = num(field, what, at)?;
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(Error::invalid(
+            at,
+            format!("{what} {field:?} is not finite"),
+        ))
+    }
+}
+
 /// Parses a label or result file (`name` names it in errors).
 pub fn parse_labels(text: &str, name: &str) -> Result<Vec<Labelled>> {
     let mut out = Vec::new();
@@ -67,7 +80,7 @@ pub fn parse_labels(text: &str, name: &str) -> Result<Vec<Labelled>> {
                 format!("{} fields, not 17 or 18", f.len()),
             ));
         }
-        let x = |i: usize, what: &str| num::<f64>(f[i], what, &at);
+        let x = |i: usize, what: &str| real(f[i], what, &at);
         out.push(Labelled {
             frame: num(f[0], "frame", &at)?,
             id: num::<f64>(f[1], "track_id", &at)? as i64,
@@ -107,7 +120,7 @@ pub fn parse_detections(text: &str, name: &str) -> Result<BTreeMap<u32, Vec<Dete
         if f.len() != 15 {
             return Err(Error::invalid(&at, format!("{} fields, not 15", f.len())));
         }
-        let x = |i: usize, what: &str| num::<f64>(f[i], what, &at);
+        let x = |i: usize, what: &str| real(f[i], what, &at);
         let d = Detection {
             box2: [x(2, "x1")?, x(3, "y1")?, x(4, "x2")?, x(5, "y2")?],
             score: x(6, "score")?,

@@ -93,6 +93,15 @@ pub fn discover(dir: &Path) -> Result<Vec<(String, u32)>> {
             }
         }
     }
+    if seqs.is_empty() {
+        return Err(Error::invalid(
+            "detections",
+            format!(
+                "no SSSS.txt under {}/{{Car,Pedestrian,Cyclist}}",
+                dir.display()
+            ),
+        ));
+    }
     seqs.into_iter()
         .map(|s| {
             let d = read_detections(dir, &s)?;

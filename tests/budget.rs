@@ -171,6 +171,8 @@ async fn memory_a_burst_took_comes_back_when_idle() {
         ok += usize::from(call.await.unwrap().is_ok());
     }
     let burst = status_bytes(pid, "VmHWM:");
+    // The connection's buffers go with it.
+    drop(ch);
     let idle = settles_to(pid, first * 3 / 2).await;
     eprintln!(
         "resident: after the first request {} MiB, burst peak {} MiB, idle after {} MiB; {ok} of 150 answered",

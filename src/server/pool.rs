@@ -267,24 +267,26 @@ fn run_job(pipeline: &mut Pipeline, job: &Job, queue_ms: f64) -> Result<Reply, A
     })
 }
 
-/// How long a worker waits with nothing to do before it gives the heap's free memory back.
+/// How long a worker waits with nothing to do before it gives the heap's free memory back;
+/// it does again after twice as long, and so on up to `LAST_TRIM_AFTER` (memory freed late,
+/// such as a closed connection's buffers, comes back too).
 const IDLE_BEFORE_TRIM: Duration = Duration::from_millis(500);
+const LAST_TRIM_AFTER: Duration = Duration::from_secs(64);
 
 fn worker(pipeline: &mut Pipeline, queue: &FairQueue<Job>, metrics: &Metrics, trim: bool) {
-    // Trimmed once per idle spell, after work: never while jobs keep coming.
-    let mut trimmed = true;
+    // No trimming while jobs keep coming, nor long after the last.
+    let mut next_trim: Option<Duration> = None;
     loop {
-        let wait = (trim && !trimmed).then_some(IDLE_BEFORE_TRIM);
-        match queue.next(wait) {
+        match queue.next(next_trim) {
             Next::Job(caller, job) => {
                 metrics.queue_depth.dec();
                 serve(pipeline, job, metrics);
                 queue.done(&caller);
-                trimmed = false;
+                next_trim = trim.then_some(IDLE_BEFORE_TRIM);
             }
             Next::Idle => {
                 release_free_memory();
-                trimmed = true;
+                next_trim = next_trim.map(|d| d * 2).filter(|d| *d <= LAST_TRIM_AFTER);
             }
             Next::Closed => return,
         }
@@ -292,7 +294,7 @@ fn worker(pipeline: &mut Pipeline, queue: &FairQueue<Job>, metrics: &Metrics, tr
 }
 
 /// Returns the heap's free pages to the system (glibc keeps what a burst freed otherwise);
-/// called by a worker idle for `IDLE_BEFORE_TRIM`, so no request waits for it.
+/// called by an idle worker, so no request waits for it.
 fn release_free_memory() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     // SAFETY: malloc_trim only walks glibc's own arenas; it takes no pointer of ours.

@@ -54,7 +54,8 @@ pub struct ServerConfig {
     pub detector: Option<DetectorFactory>,
     /// API keys (none: every caller is admitted).
     pub auth: auth::AuthConfig,
-    /// Return freed heap memory to the system whenever the queue empties (`malloc_trim`).
+    /// An idle worker returns freed heap memory to the system (`malloc_trim`), 0.5 s into an
+    /// idle spell and again at 1, 2 ... 64 s.
     pub trim_when_idle: bool,
 }
 

@@ -80,7 +80,7 @@ pub struct PoolConfig {
     pub pipeline: Config,
     /// How long a caller that asked counts as active (and keeps its share of the jobs).
     pub share_window: Duration,
-    /// Give the heap's free memory back to the system when a worker finds the queue empty.
+    /// An idle worker gives the heap's free memory back to the system (`IDLE_BEFORE_TRIM`).
     pub trim_when_idle: bool,
 }
 
@@ -206,6 +206,7 @@ impl Pool {
         if let Some((over, share)) = &place.displace {
             let Some(job) = self.queue_jobs.evict_newest(over) else {
                 // Its jobs over its share are all running: nothing can give way.
+                self.shares.refused(caller);
                 return Err(ApiError::Overloaded { retry_after_s: 1 });
             };
             self.metrics.queue_depth.dec();
@@ -232,6 +233,10 @@ impl Pool {
             return Err(ApiError::NotReady("shutting down".into()));
         }
         self.metrics.queue_depth.inc();
+        self.metrics
+            .key_taken
+            .with_label_values(&[caller.name()])
+            .inc();
         rx.await
             .unwrap_or_else(|_| Err(ApiError::Internal("the worker dropped the job".into())))
     }

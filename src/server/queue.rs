@@ -24,6 +24,19 @@ struct Lanes<T> {
     closed: bool,
 }
 
+impl<T> Lanes<T> {
+    /// A lane with nothing waiting or running is dropped (a new one opens unserved).
+    fn forget_if_idle(&mut self, caller: &Caller) {
+        if self
+            .lanes
+            .get(caller)
+            .is_some_and(|l| l.running == 0 && l.waiting.is_empty())
+        {
+            self.lanes.remove(caller);
+        }
+    }
+}
+
 /// What a worker gets from the queue.
 pub enum Next<T> {
     Job(Caller, T),
@@ -75,42 +88,25 @@ impl<T> FairQueue<T> {
         Ok(())
     }
 
-    /// The next job to run, counted as running in its lane until `done`; waits for one, and
-    /// returns `None` once the queue is closed and empty.
-    pub fn pop(&self) -> Option<(Caller, T)> {
-        loop {
-            match self.next(None) {
-                Next::Job(c, j) => return Some((c, j)),
-                Next::Closed => return None,
-                Next::Idle => {}
-            }
-        }
-    }
-
-    /// As `pop`, but gives up waiting after `idle` (with `Some`) and says so.
+    /// The next job to run, counted as running in its lane until `done`; waits for one (at
+    /// most `idle`, when given), and says `Closed` once the queue is closed and empty.
     pub fn next(&self, idle: Option<Duration>) -> Next<T> {
         let mut q = self.inner.lock().unwrap();
         loop {
-            let pick = q
+            let pops = q.pops + 1;
+            let picked = q
                 .lanes
-                .iter()
-                .filter_map(|(c, l)| {
-                    let (seq, _) = l.waiting.front()?;
-                    Some(((l.running, l.served, *seq), c))
-                })
-                .min_by_key(|(order, _)| *order)
-                .map(|(_, c)| c.clone());
-            if let Some(caller) = pick {
-                q.pops += 1;
-                let pops = q.pops;
-                let Some(lane) = q.lanes.get_mut(&caller) else {
-                    continue;
-                };
-                let Some((_, job)) = lane.waiting.pop_front() else {
-                    continue;
-                };
-                lane.running += 1;
-                lane.served = pops;
+                .iter_mut()
+                .filter(|(_, l)| !l.waiting.is_empty())
+                .min_by_key(|(_, l)| (l.running, l.served, l.waiting[0].0))
+                .and_then(|(c, lane)| {
+                    let (_, job) = lane.waiting.pop_front()?;
+                    lane.running += 1;
+                    lane.served = pops;
+                    Some((c.clone(), job))
+                });
+            if let Some((caller, job)) = picked {
+                q.pops = pops;
                 return Next::Job(caller, job);
             }
             if q.closed {
@@ -134,24 +130,20 @@ impl<T> FairQueue<T> {
         let mut q = self.inner.lock().unwrap();
         let lane = q.lanes.get_mut(caller)?;
         let (_, job) = lane.waiting.pop_back()?;
-        if lane.running == 0 && lane.waiting.is_empty() {
-            q.lanes.remove(caller);
-        }
+        q.forget_if_idle(caller);
         Some(job)
     }
 
-    /// A job `pop` gave for `caller` has ended.
+    /// A job `next` gave for `caller` has ended.
     pub fn done(&self, caller: &Caller) {
         let mut q = self.inner.lock().unwrap();
         if let Some(lane) = q.lanes.get_mut(caller) {
             lane.running = lane.running.saturating_sub(1);
-            if lane.running == 0 && lane.waiting.is_empty() {
-                q.lanes.remove(caller);
-            }
+            q.forget_if_idle(caller);
         }
     }
 
-    /// Takes no more jobs; `pop` hands out what is queued, then `None`.
+    /// Takes no more jobs; `next` hands out what is queued, then `Closed`.
     pub fn close(&self) {
         self.inner.lock().unwrap().closed = true;
         self.wake.notify_all();
@@ -167,6 +159,15 @@ mod tests {
         Caller(Arc::from(n))
     }
 
+    /// The next job, waiting as long as it takes; `None` once closed and empty.
+    fn pop<T>(q: &FairQueue<T>) -> Option<(Caller, T)> {
+        match q.next(None) {
+            Next::Job(c, j) => Some((c, j)),
+            Next::Closed => None,
+            Next::Idle => unreachable!("no timeout was asked for"),
+        }
+    }
+
     #[test]
     fn the_caller_with_fewest_running_goes_first_then_round_robin() {
         let q = FairQueue::default();
@@ -176,12 +177,12 @@ mod tests {
         }
         // Two workers take the flood's first two jobs; then the light caller's one job
         // arrives behind two more of the flood's.
-        assert_eq!(q.pop(), Some((flood.clone(), 0)));
-        assert_eq!(q.pop(), Some((flood.clone(), 1)));
+        assert_eq!(pop(&q), Some((flood.clone(), 0)));
+        assert_eq!(pop(&q), Some((flood.clone(), 1)));
         q.push(&light, 100).unwrap();
         q.done(&flood);
         assert_eq!(
-            q.pop(),
+            pop(&q),
             Some((light.clone(), 100)),
             "light has none running"
         );
@@ -189,7 +190,7 @@ mod tests {
         q.done(&light);
         assert_eq!(q.evict_newest(&flood), Some(3), "the newest gives way");
         assert_eq!(q.evict_newest(&light), None);
-        assert_eq!(q.pop(), Some((flood.clone(), 2)));
+        assert_eq!(pop(&q), Some((flood.clone(), 2)));
     }
 
     #[test]
@@ -203,7 +204,7 @@ mod tests {
         q.push(&b, 11).unwrap();
         let mut order = Vec::new();
         for step in 0..5 {
-            let (who, job) = q.pop().unwrap();
+            let (who, job) = pop(&q).unwrap();
             if step == 1 {
                 // c's one job arrives while b's first runs: it is next, before a's second.
                 q.push(&c, 20).unwrap();
@@ -221,13 +222,13 @@ mod tests {
         q.push(&c, 1).unwrap();
         q.close();
         assert_eq!(q.push(&c, 2), Err(2));
-        assert_eq!(q.pop(), Some((c.clone(), 1)));
-        assert_eq!(q.pop(), None);
+        assert_eq!(pop(&q), Some((c.clone(), 1)));
+        assert_eq!(pop(&q), None);
         // A worker waiting on an empty queue is woken by close.
         let q2 = Arc::new(FairQueue::<u8>::default());
         let w = {
             let q2 = q2.clone();
-            std::thread::spawn(move || q2.pop())
+            std::thread::spawn(move || pop(&q2))
         };
         std::thread::sleep(std::time::Duration::from_millis(20));
         q2.close();

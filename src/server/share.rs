@@ -49,11 +49,11 @@ pub struct Ticket {
 impl Drop for Ticket {
     fn drop(&mut self) {
         let mut held = self.shares.held.lock().unwrap();
-        if let Some(h) = held.get_mut(&self.caller) {
+        let jobs = held.get_mut(&self.caller).map_or(0, |h| {
             h.jobs -= 1;
             h.last_seen = Instant::now();
-        }
-        let jobs = held.get(&self.caller).map_or(0, |h| h.jobs);
+            h.jobs
+        });
         self.shares.set_gauge(&self.caller, jobs);
     }
 }
@@ -147,10 +147,6 @@ impl Shares {
         }
         drop(held);
         self.set_gauge(caller, counts.mine + 1);
-        self.metrics
-            .key_taken
-            .with_label_values(&[caller.name()])
-            .inc();
         let displace = (counts.total >= self.capacity)
             .then(|| counts.over.map(|c| (c, counts.share)))
             .flatten();

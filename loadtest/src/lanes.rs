@@ -58,25 +58,38 @@ impl std::str::FromStr for Lane {
     }
 }
 
-/// The key each lane sends: its name's entry in `--keys FILE` (the server's key file format),
-/// else `--api-key` for every lane.
-fn key_of(args: &Args, lane: &Lane) -> anyhow::Result<Option<String>> {
+/// The keys by name from `--keys FILE` (the server's key file format), read once.
+fn key_file(args: &Args) -> anyhow::Result<Option<Vec<(String, String)>>> {
     let Some(path) = &args.keys else {
+        return Ok(None);
+    };
+    let named = |e: String| anyhow::anyhow!("--keys {}: {e}", path.display());
+    let text = std::fs::read_to_string(path).map_err(|e| named(e.to_string()))?;
+    Ok(Some(ryolo::api::key_file_entries(&text).map_err(named)?))
+}
+
+/// The key a lane sends: its name's entry in the key file, else `--api-key` for every lane.
+fn key_of(
+    args: &Args,
+    keys: Option<&[(String, String)]>,
+    lane: &Lane,
+) -> anyhow::Result<Option<String>> {
+    let Some(keys) = keys else {
         return Ok(args.api_key.clone());
     };
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| anyhow::anyhow!("--keys {}: {e}", path.display()))?;
-    let entries = ryolo::api::key_file_entries(&text)
-        .map_err(|e| anyhow::anyhow!("--keys {}: {e}", path.display()))?;
-    let key = entries
-        .into_iter()
+    let key = keys
+        .iter()
         .find(|(name, _)| *name == lane.name)
-        .map(|(_, key)| key)
+        .map(|(_, key)| key.clone())
         .ok_or_else(|| {
+            let file = args
+                .keys
+                .as_deref()
+                .unwrap_or(std::path::Path::new("--keys"));
             anyhow::anyhow!(
                 "--lane {}: no key of that name in {}",
                 lane.name,
-                path.display()
+                file.display()
             )
         })?;
     Ok(Some(key))
@@ -91,10 +104,11 @@ struct LaneReport {
 
 /// Runs every lane at once for `--duration`; true when each kept its budgets.
 pub(crate) async fn run_lanes(args: &Args, frames: Arc<Vec<Frame>>) -> anyhow::Result<bool> {
+    let keys = key_file(args)?;
     let mut runs = Vec::new();
     for (k, lane) in args.lanes.iter().enumerate() {
         let mut a = args.clone();
-        a.api_key = key_of(args, lane)?;
+        a.api_key = key_of(args, keys.as_deref(), lane)?;
         a.rate = Some(lane.rate);
         a.p99_ms = lane.p99_ms.or(args.p99_ms);
         a.max_error_rate = lane.max_error_rate.or(args.max_error_rate);

@@ -51,15 +51,15 @@ pub struct EvalTrackArgs {
     json: bool,
 }
 
-fn sequences(
-    seqmap: Option<&Path>,
-    only: &[String],
-    discover: impl FnOnce() -> ryolo::Result<Vec<(String, u32)>>,
-) -> anyhow::Result<Vec<(String, u32)>> {
-    let mut seqs = match seqmap {
-        Some(p) => kitti::parse_seqmap(&kitti::read(p)?, &p.display().to_string())?,
-        None => discover()?,
-    };
+fn read_seqmap(p: &Path) -> anyhow::Result<Vec<(String, u32)>> {
+    Ok(kitti::parse_seqmap(
+        &kitti::read(p)?,
+        &p.display().to_string(),
+    )?)
+}
+
+/// `seqs` cut to the `--seqs` named (each must be there), or all of them.
+fn only(mut seqs: Vec<(String, u32)>, only: &[String]) -> anyhow::Result<Vec<(String, u32)>> {
     if !only.is_empty() {
         for s in only {
             if !seqs.iter().any(|(q, _)| q == s) {
@@ -78,9 +78,11 @@ pub fn track(a: TrackArgs) -> anyhow::Result<()> {
     }
     let mut p = TrackParams::default();
     p.apply(&a.set)?;
-    let seqs = sequences(a.seqmap.as_deref(), &a.seqs, || {
-        ryolo::track::discover(&a.detections)
-    })?;
+    let all = match &a.seqmap {
+        Some(p) => read_seqmap(p)?,
+        None => ryolo::track::discover(&a.detections)?,
+    };
+    let seqs = only(all, &a.seqs)?;
     let run = ryolo::track::track_dir(&a.detections, &seqs, &a.out, &p)?;
     eprintln!(
         "{} sequences, {} frames, {} detections: {} tracks ({} boxes) in {:.3} s ({:.0} frames/s)",
@@ -102,7 +104,7 @@ pub fn eval_track(a: EvalTrackArgs) -> anyhow::Result<()> {
     } else {
         a.results.clone()
     };
-    let seqs = sequences(Some(&a.seqmap), &a.seqs, || Ok(Vec::new()))?;
+    let seqs = only(read_seqmap(&a.seqmap)?, &a.seqs)?;
     let rules: Vec<Rules> = a
         .iou_3d
         .iter()

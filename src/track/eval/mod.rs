@@ -64,7 +64,7 @@ pub struct SequenceData {
 
 struct FrameData {
     truth: Vec<Truth>,
-    /// Tracker boxes: (track id, raw score, ignorable when unpaired).
+    /// Tracker boxes: (track id, the track's mean score, ignorable when unpaired).
     hyp: Vec<(i64, f64, bool)>,
     overlap: Vec<Vec<f64>>,
 }
@@ -105,10 +105,14 @@ impl SequenceData {
         for r in results.iter().filter(|r| of_class(r) && r.id >= 0) {
             by_frame[r.frame as usize].2.push(r);
         }
-        let frames = by_frame
+        let mut frames: Vec<FrameData> = by_frame
             .into_iter()
             .map(|(gt, dc, tr)| FrameData::new(&gt, &dc, &tr, class, rules))
             .collect();
+        let means = track_means(&frames);
+        for (id, score, _) in frames.iter_mut().flat_map(|f| f.hyp.iter_mut()) {
+            *score = means[id];
+        }
         SequenceData {
             name: name.to_string(),
             frames,
@@ -215,15 +219,6 @@ impl Totals {
         }
     }
 
-    pub fn recall(&self) -> f64 {
-        let d = self.tp + self.fn_;
-        if d == 0 {
-            0.0
-        } else {
-            self.tp as f64 / d as f64
-        }
-    }
-
     fn add_frame(&mut self, c: &FrameCount) {
         self.tp += c.tp;
         self.fp += c.fp;
@@ -242,10 +237,10 @@ impl Totals {
     }
 }
 
-/// Each track's mean score in a sequence.
-fn track_means(seq: &SequenceData) -> HashMap<i64, f64> {
+/// Each track's mean score over a sequence's frames.
+fn track_means(frames: &[FrameData]) -> HashMap<i64, f64> {
     let mut sums: HashMap<i64, (f64, u32)> = HashMap::new();
-    for f in &seq.frames {
+    for f in frames {
         for (id, s, _) in &f.hyp {
             let e = sums.entry(*id).or_default();
             e.0 += s;
@@ -263,17 +258,16 @@ pub fn pass(seqs: &[SequenceData], threshold: f64, rules: &Rules) -> (Totals, Ve
     let mut totals = Totals::default();
     let mut scores = Vec::new();
     for seq in seqs {
-        let means = track_means(seq);
         let mut trajectories: BTreeMap<i64, Vec<(i64, bool)>> = BTreeMap::new();
         for f in &seq.frames {
             let keep: Vec<usize> = (0..f.hyp.len())
-                .filter(|&t| means[&f.hyp[t].0] >= threshold)
+                .filter(|&t| f.hyp[t].1 >= threshold)
                 .collect();
             let hyp: Vec<Hypothesis> = keep
                 .iter()
                 .map(|&t| Hypothesis {
                     id: f.hyp[t].0,
-                    score: means[&f.hyp[t].0],
+                    score: f.hyp[t].1,
                     ignorable: f.hyp[t].2,
                 })
                 .collect();

@@ -123,8 +123,8 @@ pub async fn run_remote(
     }
     let mut v = std::mem::take(&mut *results.lock().unwrap());
     // Whatever no lane could finish (every server given up) fails with its last error, or,
-    // never sent, with why the servers were given up.
-    // After a full disk the frames left are not attempted, not failed.
+    // never sent, with why the servers were given up; after a full disk the frames left are
+    // not attempted, not failed.
     let left = if out.full().is_some() {
         Vec::new()
     } else {
@@ -198,12 +198,17 @@ impl Lane {
         self.queue.push(p);
     }
 
+    /// Every frame is finished, or a full disk stopped the run.
+    fn nothing_left(&self) -> bool {
+        self.queue.unfinished.load(Ordering::SeqCst) == 0 || self.out.full().is_some()
+    }
+
     /// Streams until the work is done (`None`) or the server is given up (why).
     async fn run(self) -> Option<String> {
         let mut broken = 0u32;
         let mut backoff = self.cfg.backoff;
         loop {
-            if self.queue.unfinished.load(Ordering::SeqCst) == 0 || self.out.full().is_some() {
+            if self.nothing_left() {
                 return None;
             }
             let mut answered = 0;
@@ -252,7 +257,7 @@ impl Lane {
                 break Err(e);
             }
             if inflight.is_empty() {
-                if self.queue.unfinished.load(Ordering::SeqCst) == 0 || self.out.full().is_some() {
+                if self.nothing_left() {
                     break Ok(());
                 }
                 // Other lanes hold the rest, or a retry is backing off: look again soon.

@@ -157,6 +157,37 @@ pub struct Box3d {
     /// guessed (the one nearer the line of sight). Front and back are never known.
     #[serde(default)]
     pub heading_ambiguous: bool,
+    /// Whether some cue told the front from the back (`facing_evidence`); when not,
+    /// `rotation_y` is the likelier of the axis's two directions.
+    #[serde(default)]
+    pub facing_known: bool,
+    /// What set the facing direction.
+    #[serde(default)]
+    pub facing_evidence: FacingEvidence,
+}
+
+/// What told a 3D box's front from its back.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum FacingEvidence {
+    /// No cue: the likelier direction for where the object stands (`facing_known` false).
+    #[default]
+    Prior,
+    /// The LiDAR's height profile along the length: a car's bonnet is lower than the rear of
+    /// its roof or its boot.
+    Profile,
+    /// The track's motion over the ground (`ryolo label --track`).
+    Motion,
+}
+
+impl FacingEvidence {
+    pub fn name(self) -> &'static str {
+        match self {
+            FacingEvidence::Prior => "prior",
+            FacingEvidence::Profile => "profile",
+            FacingEvidence::Motion => "motion",
+        }
+    }
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]

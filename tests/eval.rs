@@ -1,7 +1,8 @@
 //! `ryolo eval`'s protocol on the shared frames: the two folds cover every labelled frame
 //! once, AP is monotone in the score threshold (adding lower-ranked detections may only
-//! extend the precision-recall curve), car headings agree with `label_2`, and R-YOLO is not
-//! worse than the gated full-image baseline on any class or on small objects.
+//! extend the precision-recall curve) in every mode on each fold, car headings and facing
+//! directions agree with `label_2`, and R-YOLO is not worse than the gated full-image baseline
+//! on any class or on small objects.
 
 mod common;
 
@@ -25,28 +26,27 @@ fn the_folds_split_the_shared_frames() {
     assert!(fold("c").is_none());
 }
 
-#[test]
-fn ap_at_a_low_threshold_is_at_least_ap_at_the_operating_one() {
-    let Some(a) = common::assets() else { return };
+/// The evaluation of `runs` on `frames` at the default thresholds (0.05 for AP, 0.3).
+fn evaluate_runs(a: &common::Assets, frames: &[String], runs: &[&str]) -> ryolo::eval::Report {
     let mut p = a.pipeline();
-    let frames = ryolo::frame::kitti_frame_ids(&a.kitti).unwrap();
-    let runs: Vec<Run> = ["ryolo", "full-native+gate"]
-        .iter()
-        .map(|s| s.parse().unwrap())
-        .collect();
+    let runs: Vec<Run> = runs.iter().map(|s| s.parse().unwrap()).collect();
     let thresholds = Thresholds::default();
     assert_eq!((thresholds.ap, thresholds.operating), (0.05, 0.3));
     let evaluation = Evaluation {
         dir: &a.kitti,
-        frames: &frames,
+        frames,
         runs: &runs,
         base: Options::default(),
         thresholds,
         explain: false,
         limits: Limits::default(),
     };
-    let report = evaluate(&mut p, &evaluation, |_, _, _| {}).unwrap();
-    assert_eq!(report.frames, 22);
+    evaluate(&mut p, &evaluation, |_, _, _| {}).unwrap()
+}
+
+/// Every (run, class, difficulty) of a report: the AP of the whole curve (from 0.05) is at
+/// least the AP of the curve cut at 0.3. Returns how many were checked.
+fn assert_monotone(report: &ryolo::eval::Report, what: &str) -> usize {
     let mut checked = 0;
     for (run, m) in &report.modes {
         for (class, by_diff) in &m.ap_curve {
@@ -54,19 +54,52 @@ fn ap_at_a_low_threshold_is_at_least_ap_at_the_operating_one() {
                 let high = m.ap_curve_operating[class][diff];
                 assert!(
                     low + 1e-3 >= high,
-                    "{run} {class} {diff}: AP {low:.1} at 0.05 < {high:.1} at 0.3"
+                    "{what} {run} {class} {diff}: AP {low:.1} at 0.05 < {high:.1} at 0.3"
                 );
                 checked += 1;
             }
         }
     }
-    assert_eq!(checked, 2 * 3 * 3);
+    checked
+}
+
+#[test]
+fn ap_is_monotone_in_the_threshold_in_every_mode_on_each_fold() {
+    let Some(a) = common::assets() else { return };
+    let modes = [
+        "ryolo",
+        "full",
+        "full-native",
+        "full-native+gate",
+        "full+gate",
+    ];
+    for (name, _) in FOLDS {
+        let report = evaluate_runs(&a, &fold(name).unwrap(), &modes);
+        assert_eq!(report.frames, 11);
+        assert_eq!(assert_monotone(&report, name), modes.len() * 3 * 3);
+    }
+}
+
+#[test]
+fn ap_at_a_low_threshold_is_at_least_ap_at_the_operating_one() {
+    let Some(a) = common::assets() else { return };
+    let frames = ryolo::frame::kitti_frame_ids(&a.kitti).unwrap();
+    let report = evaluate_runs(&a, &frames, &["ryolo", "full-native+gate"]);
+    assert_eq!(report.frames, 22);
+    assert_eq!(assert_monotone(&report, "pooled"), 2 * 3 * 3);
     // 3D boxes against label_2: the headings of matched cars with 50 points or more, within
     // 30 degrees of the label's axis for at least 80% of them; half of all 3D car matches
     // with a bird's-eye-view IoU of 0.5.
     let cars = &report.modes["ryolo"].boxes_3d["car"];
     assert!(cars.heading_count >= 25, "{cars:?}");
     assert!(cars.heading_within_30 >= 80.0, "{cars:?}");
+    // Over the whole turn (front and back told apart), the same cars: 80% within 30 degrees,
+    // and where the box says its facing is known, three in four.
+    assert!(cars.direction_within_30 >= 80.0, "{cars:?}");
+    assert!(
+        cars.facing_known >= 20 && 4 * cars.facing_known_within_30 >= 3 * cars.facing_known,
+        "{cars:?}"
+    );
     assert!(2 * cars.bev_iou_50 >= cars.matched, "{cars:?}");
     // KITTI's truncated and occluded fields, estimated: most labelled-visible objects are
     // estimated visible and most labelled-occluded ones occluded; no whole object is truncated.

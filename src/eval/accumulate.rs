@@ -43,8 +43,8 @@ pub(super) struct Acc {
     pub small_tp: usize,
     pub small_fp: usize,
     pub center_err: Vec<f32>,
-    /// By class key: (matched, BEV matches, heading errors).
-    pub boxes: BTreeMap<&'static str, (usize, usize, Vec<f32>)>,
+    /// By class key.
+    pub boxes: BTreeMap<&'static str, BoxTally>,
     pub visibility: Visibility,
     pub truncation_errors: Vec<f32>,
     pub inside: usize,
@@ -55,6 +55,18 @@ pub(super) struct Acc {
     pub detector_pixels: u64,
     pub detector_runs: usize,
     pub timings: BTreeMap<String, Vec<f64>>,
+}
+
+/// One class's 3D boxes against their labels.
+#[derive(Default)]
+pub(super) struct BoxTally {
+    pub matched: usize,
+    pub bev: usize,
+    /// Of the objects with `HEADING_MIN_POINTS`: the axis error (folded) ...
+    pub axis: Vec<f32>,
+    /// ... the direction error over the whole turn, and whether the object said its facing
+    /// was known.
+    pub direction: Vec<(f32, bool)>,
 }
 
 fn small_objects(acc: &mut Acc, gt: &[LabelObject], dets: &[EvalDet]) {
@@ -126,12 +138,16 @@ fn boxes_3d(acc: &mut Acc, gt: &[LabelObject], r: &DetectResult) {
         let [x, _, z] = b.location_cam;
         let seen = bev::footprint(x, z, b.size[0], b.size[1], b.rotation_y);
         let entry = acc.boxes.entry(class.key()).or_default();
-        entry.0 += 1;
-        entry.1 += (bev::iou(&truth, &seen) >= BEV_IOU) as usize;
+        entry.matched += 1;
+        entry.bev += (bev::iou(&truth, &seen) >= BEV_IOU) as usize;
         if o.num_points >= HEADING_MIN_POINTS {
             entry
-                .2
+                .axis
                 .push(bev::axis_error_deg(b.rotation_y, g.rotation_y));
+            entry.direction.push((
+                bev::direction_error_deg(b.rotation_y, g.rotation_y),
+                b.facing_known,
+            ));
         }
     }
 }

@@ -81,6 +81,13 @@ pub fn axis_error_deg(a: f32, b: f32) -> f32 {
     d.min(std::f32::consts::PI - d).to_degrees()
 }
 
+/// The angle between two facing directions over the whole turn, degrees (0..=180): a box
+/// pi off its label faces backwards.
+pub fn direction_error_deg(a: f32, b: f32) -> f32 {
+    let d = (a - b).rem_euclid(std::f32::consts::TAU);
+    d.min(std::f32::consts::TAU - d).to_degrees()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -112,5 +119,15 @@ mod tests {
         assert!((axis_error_deg(1.95, 0.10) - 74.0).abs() < 0.01);
         assert!((axis_error_deg(0.0, std::f32::consts::FRAC_PI_2) - 90.0).abs() < 1e-3);
         assert!((axis_error_deg(-0.2, 0.2) - 0.4f32.to_degrees()).abs() < 1e-3);
+    }
+
+    #[test]
+    fn direction_errors_span_the_whole_turn() {
+        let pi = std::f32::consts::PI;
+        assert!((direction_error_deg(0.1, 0.1 + pi) - 180.0).abs() < 1e-3);
+        // Across the wrap: -170 and +170 degrees are 20 apart.
+        let (a, b) = (-170f32.to_radians(), 170f32.to_radians());
+        assert!((direction_error_deg(a, b) - 20.0).abs() < 1e-3);
+        assert!((direction_error_deg(-0.2, 0.2) - 0.4f32.to_degrees()).abs() < 1e-3);
     }
 }

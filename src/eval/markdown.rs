@@ -120,6 +120,14 @@ fn box_rows(t: &mut Rows) {
         t.row(&format!("{name} heading error median deg"), |m| {
             format!("{:.1}", m.boxes_3d[k].heading_median_deg)
         });
+        t.row(
+            &format!("{name} facing within 30 deg over the whole turn % (same n)"),
+            |m| format!("{:.0}", m.boxes_3d[k].direction_within_30),
+        );
+        t.row(&format!("{name} facing known: within 30 deg / said"), |m| {
+            let b = &m.boxes_3d[k];
+            format!("{}/{}", b.facing_known_within_30, b.facing_known)
+        });
     }
 }
 

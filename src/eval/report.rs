@@ -51,6 +51,13 @@ pub struct Boxes3d {
     pub heading_median_deg: f32,
     /// Share (percent) within `HEADING_OK_DEG`.
     pub heading_within_30: f32,
+    /// Of the same objects, the share (percent) whose facing direction (`rotation_y` over the
+    /// whole turn) is within `HEADING_OK_DEG` of the label's ...
+    pub direction_within_30: f32,
+    /// ... how many said their facing was known (`facing_known`) ...
+    pub facing_known: usize,
+    /// ... and how many of those were within `HEADING_OK_DEG`.
+    pub facing_known_within_30: usize,
 }
 
 /// The truncation and occlusion estimates against `label_2`'s fields, over the same matches
@@ -213,16 +220,22 @@ fn ap_tables(m: &mut ModeReport, ap: &[EvalFrame], operating: &[EvalFrame]) {
 fn boxes_3d_report(acc: &mut Acc) -> BTreeMap<String, Boxes3d> {
     let mut out = BTreeMap::new();
     for class in Evaluated::ALL {
-        let (matched, bev, mut heading) = acc.boxes.remove(class.key()).unwrap_or_default();
-        let within = heading.iter().filter(|&&e| e <= HEADING_OK_DEG).count();
+        let mut t = acc.boxes.remove(class.key()).unwrap_or_default();
+        let ok = |e: f32| e <= HEADING_OK_DEG;
+        let within = t.axis.iter().filter(|&&e| ok(e)).count();
+        let facing = t.direction.iter().filter(|d| ok(d.0)).count();
+        let known = t.direction.iter().filter(|d| d.1);
         out.insert(
             class.key().into(),
             Boxes3d {
-                matched,
-                bev_iou_50: bev,
-                heading_count: heading.len(),
-                heading_median_deg: quantile(&mut heading, 0.5),
-                heading_within_30: 100.0 * ratio(within, heading.len()),
+                matched: t.matched,
+                bev_iou_50: t.bev,
+                heading_count: t.axis.len(),
+                heading_median_deg: quantile(&mut t.axis, 0.5),
+                heading_within_30: 100.0 * ratio(within, t.axis.len()),
+                direction_within_30: 100.0 * ratio(facing, t.direction.len()),
+                facing_known: known.clone().count(),
+                facing_known_within_30: known.filter(|d| ok(d.0)).count(),
             },
         );
     }

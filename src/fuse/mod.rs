@@ -6,7 +6,8 @@
 //! - `classify`: where the LiDAR or a rider box corrects the COCO class;
 //! - `claim`: which clusters and points each detection takes, best first, and what is left
 //!   over as `obstacle`s (never dropped);
-//! - `shape`: the footprint's L-shape, heading and completed 3D box;
+//! - `shape`: the footprint's L-shape, heading and completed 3D box; `facing`: which end is
+//!   the front;
 //! - `verify`: the score moved in log-odds by the LiDAR's agreement with the class;
 //! - `hidden`, `visibility`: car sides hidden by nearer clusters, KITTI truncation and
 //!   occlusion;
@@ -23,6 +24,7 @@ use crate::segment::{ClusterId, Segmentation};
 
 mod claim;
 mod classify;
+mod facing;
 pub mod far;
 mod gate;
 mod hidden;

@@ -82,6 +82,28 @@ crate::params! {
         pub cyclist_length_m: f32 = 1.76,
         /// ... and width.
         pub cyclist_width_m: f32 = 0.6,
+        // Which end is the front (facing.rs).
+        /// Tell a car's front from its back by the LiDAR's height profile along its length: of
+        /// the two ends, the lower is the front (a bonnet); with one end seen, its top against
+        /// the car's height (off: every direction is the likelier one, `facing_known` false).
+        pub facing_profile: bool = true,
+        /// An end of the length is the points within this many metres of it (a bonnet is
+        /// 0.9-1.3 m long, so its end zone holds no windscreen).
+        pub facing_end_m: f32 = 0.6,
+        /// An end is seen when at least this many points lie in it.
+        pub facing_end_min_points: usize = 5,
+        /// With both ends seen, the lower is the front when their tops differ by this much.
+        pub facing_min_step_m: f32 = 0.15,
+        /// The near end alone, its top at least this share of the car's height, is the rear
+        /// (a hatch, a roof's rear edge, a van's back) ...
+        pub facing_rear_share: f32 = 0.85,
+        /// ... and at most this share, the front (a bonnet stands at 0.6-0.7 of a car's
+        /// height); between them (a saloon's boot) the profile does not say.
+        pub facing_front_share: f32 = 0.72,
+        /// Without a cue, a car along the road whose centre is more than this many metres
+        /// left of the sensor comes towards it, others drive ahead (right-hand traffic);
+        /// 0: away from the sensor.
+        pub facing_oncoming_left_m: f32 = 2.0,
         // LiDAR verification of scores (verify.rs), with the class heights.
         /// Weigh each detection by the LiDAR's agreement with its class (gated runs): the
         /// object's score is the camera's moved in log-odds, up where its points and box agree

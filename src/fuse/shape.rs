@@ -2,8 +2,8 @@
 //! side is the length, the heading, and the 3D box completed to the class's size away from the
 //! sensor.
 
-use super::FuseParams;
-use crate::api::{Box3d, Class};
+use super::{facing, FuseParams};
+use crate::api::{Box3d, Class, FacingEvidence};
 use crate::frame::Calib;
 use crate::segment::{Segmentation, ViewIdx};
 
@@ -51,6 +51,8 @@ fn closeness(pts: &[[f32; 2]]) -> f32 {
 /// The 3D extent of a set of clusters.
 pub(super) struct Geometry {
     pub xy: Vec<[f32; 2]>,
+    /// The points' heights, in the order of `xy`.
+    pub z: Vec<f32>,
     pub z_max: f32,
     /// Sum of the points' heights (for their mean).
     pub z_sum: f32,
@@ -64,6 +66,7 @@ impl Geometry {
     pub fn of(points: &[ViewIdx], seg: &Segmentation, ground_z: f32) -> Geometry {
         let mut g = Geometry {
             xy: Vec::with_capacity(points.len()),
+            z: Vec::with_capacity(points.len()),
             z_max: f32::NEG_INFINITY,
             z_sum: 0.0,
             ground_z,
@@ -75,6 +78,7 @@ impl Geometry {
             let vp = seg.at(vi);
             reflectance.push(vp.reflectance);
             g.xy.push([vp.x, vp.y]);
+            g.z.push(vp.z);
             g.z_max = g.z_max.max(vp.z);
             g.z_sum += vp.z;
             g.distance = g.distance.min(vp.range);
@@ -175,7 +179,8 @@ impl Geometry {
                 }
             }
         }
-        let la = axes[len_axis];
+        let (sign, evidence) = facing::facing(self, class, center, axes[len_axis], size[0], p);
+        let la = [axes[len_axis][0] * sign, axes[len_axis][1] * sign];
         let h = (self.z_max - self.ground_z).max(0.1);
         Box3d {
             center: [center[0], center[1], self.ground_z + h / 2.0],
@@ -184,6 +189,8 @@ impl Geometry {
             location_cam: calib.velo_to_cam([center[0], center[1], self.ground_z]),
             rotation_y: rotation_y(calib, la),
             heading_ambiguous: guessed,
+            facing_known: evidence != FacingEvidence::Prior,
+            facing_evidence: evidence,
         }
     }
 }
@@ -215,19 +222,11 @@ fn length_axis(
     (axis, guessed)
 }
 
-/// KITTI's rotation_y of a length axis (Velodyne x, y): about the camera's y (down) axis, 0
-/// along the camera's x (right). The axis has no front or back from the LiDAR alone, so it is
-/// kept in (-pi/2, pi/2].
-fn rotation_y(calib: &Calib, axis: [f32; 2]) -> f32 {
-    let d = calib.velo_dir_to_cam([axis[0], axis[1], 0.0]);
-    let ry = -d[2].atan2(d[0]);
-    if ry > std::f32::consts::FRAC_PI_2 {
-        ry - std::f32::consts::PI
-    } else if ry <= -std::f32::consts::FRAC_PI_2 {
-        ry + std::f32::consts::PI
-    } else {
-        ry
-    }
+/// KITTI's rotation_y of a facing direction (Velodyne x, y): about the camera's y (down)
+/// axis, 0 along the camera's x (right), in (-pi, pi].
+fn rotation_y(calib: &Calib, facing: [f32; 2]) -> f32 {
+    let d = calib.velo_dir_to_cam([facing[0], facing[1], 0.0]);
+    -d[2].atan2(d[0])
 }
 
 #[cfg(test)]

@@ -27,6 +27,8 @@ impl SceneBox {
             location_cam: [0.0; 3],
             rotation_y: 0.0,
             heading_ambiguous: false,
+            facing_known: false,
+            facing_evidence: Default::default(),
         }
     }
 

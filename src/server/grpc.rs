@@ -62,6 +62,8 @@ fn to_proto(frame_id: String, r: &api::DetectResult) -> proto::DetectResponse {
                     location_cam: b.location_cam.to_vec(),
                     rotation_y: b.rotation_y,
                     heading_ambiguous: b.heading_ambiguous,
+                    facing_known: b.facing_known,
+                    facing_evidence: b.facing_evidence.name().into(),
                 }),
                 distance_m: o.distance_m,
                 camera_score: o.camera_score,

@@ -224,6 +224,39 @@ pub struct Object {
     /// (KITTI `occluded` 0-2); `None` for camera-only objects.
     #[serde(default)]
     pub occlusion: Option<Occlusion>,
+    /// What decided the class (`ClassEvidence`).
+    #[serde(default)]
+    pub class_evidence: ClassEvidence,
+}
+
+/// What decided an object's class.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum ClassEvidence {
+    /// The detector's class as it is (a LiDAR obstacle: the LiDAR alone).
+    #[default]
+    Camera,
+    /// A bicycle box and a person box on it, joined: a cyclist.
+    RiderBox,
+    /// A person whose points are a bicycle's length across the line of sight, as tall as a
+    /// rider: a cyclist seen side-on whose bicycle the detector missed.
+    Footprint,
+    /// A bicycle with a rider's head and shoulders over it in the points: a cyclist.
+    RiderPoints,
+    /// A car whose footprint no car has (longer or wider): a truck.
+    Size,
+}
+
+impl ClassEvidence {
+    pub fn name(self) -> &'static str {
+        match self {
+            ClassEvidence::Camera => "camera",
+            ClassEvidence::RiderBox => "rider_box",
+            ClassEvidence::Footprint => "footprint",
+            ClassEvidence::RiderPoints => "rider_points",
+            ClassEvidence::Size => "size",
+        }
+    }
 }
 
 /// KITTI's occlusion levels, as the LiDAR sees them: of the non-ground returns inside an

@@ -4,7 +4,8 @@
 use super::kitti_ap::{EvalDet, EvalFrame, Evaluated};
 use super::report::Visibility;
 use super::{
-    bev, explain, BEV_IOU, BOX_FLOOR_M, HEADING_MIN_POINTS, MATCH_IOU, OUTSIDE_MARGIN_M, SMALL_PX,
+    bev, confusion, explain, BEV_IOU, BOX_FLOOR_M, HEADING_MIN_POINTS, MATCH_IOU, OUTSIDE_MARGIN_M,
+    SMALL_PX,
 };
 use crate::api::{Class, DetectResult};
 use crate::frame::{Frame, LabelObject};
@@ -46,6 +47,7 @@ pub(super) struct Acc {
     /// By class key.
     pub boxes: BTreeMap<&'static str, BoxTally>,
     pub visibility: Visibility,
+    pub confusion: confusion::Confusion,
     pub truncation_errors: Vec<f32>,
     pub inside: usize,
     pub inside_ok: usize,
@@ -248,6 +250,10 @@ impl Gathered {
         let acc = &mut self.acc;
         small_objects(acc, gt, &dets);
         boxes_3d(acc, gt, &out.result);
+        if acc.confusion.is_empty() {
+            acc.confusion = confusion::empty();
+        }
+        confusion::add(&mut acc.confusion, gt, &out.result.objects);
         point_labels(acc, gt, frame, &out.labels);
         for (k, v) in out.result.timings_ms.stages() {
             acc.timings.entry(k.to_string()).or_default().push(v);

@@ -19,6 +19,11 @@ pub fn markdown(r: &Report) -> String {
     box_rows(&mut t);
     visibility_rows(&mut t);
     cost_rows(&mut t);
+    for (run, m) in &r.modes {
+        t.text.push('\n');
+        t.text
+            .push_str(&super::confusion::markdown(run, &m.confusion));
+    }
     t.text
 }
 

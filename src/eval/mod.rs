@@ -14,6 +14,7 @@
 
 mod accumulate;
 pub mod bev;
+pub mod confusion;
 pub mod explain;
 pub mod kitti_ap;
 mod markdown;

@@ -98,6 +98,8 @@ pub struct ModeReport {
     /// By class (`car`, `pedestrian`, `cyclist`).
     pub boxes_3d: BTreeMap<String, Boxes3d>,
     pub visibility: Visibility,
+    /// Labelled type x written class (`confusion.rs`), at the operating threshold.
+    pub confusion: super::confusion::Confusion,
     pub point_labels: PointLabels,
     pub detector: DetectorCost,
     pub timings_ms: BTreeMap<String, f64>,
@@ -164,6 +166,7 @@ fn mode_report(g: Gathered) -> ModeReport {
         truncation_error_median: quantile(&mut acc.truncation_errors, 0.5),
         ..acc.visibility.clone()
     };
+    m.confusion = std::mem::take(&mut acc.confusion);
     m.point_labels = PointLabels {
         inside_correct: 100.0 * ratio(acc.inside_ok, acc.inside),
         outside_as_object: 100.0 * ratio(acc.outside_obj, acc.outside),

@@ -188,6 +188,7 @@ pub(super) fn leftover_obstacles<'a>(
             num_points: rest.len() as u32,
             box_3d: Some(geom.box3d(Class::Obstacle, input.calib, p, false)),
             distance_m: Some(geom.distance),
+            class_evidence: Default::default(),
         })
     })
 }

@@ -1,11 +1,12 @@
 //! Class rules: where the LiDAR or a second detection corrects the COCO class. A bicycle
-//! detection joins the person riding it (union box); a bicycle alone is a cyclist only when its
-//! points stand as tall as a rider; a "person" whose points are long on the ground is a
-//! cyclist.
+//! detection joins the person riding it (union box); a bicycle alone is a cyclist only when a
+//! rider's head and shoulders stand over it in the points; a "person" whose points are a
+//! bicycle's length across the line of sight is a cyclist seen side-on; a "car" longer and
+//! taller than any car is a truck.
 
 use super::shape::Geometry;
 use super::{Candidate, FuseParams};
-use crate::api::{Box2, Class};
+use crate::api::{Box2, Class, ClassEvidence};
 
 /// A bicycle seen with a person on it is one cyclist: the union of both boxes, the better
 /// score. (This COCO model rarely sees the bicycle of a small cyclist; the LiDAR rule in
@@ -40,54 +41,89 @@ pub(super) fn join_bicycles_and_riders(dets: &mut Vec<Candidate>, p: &FuseParams
     }
 }
 
-/// The class the LiDAR agrees with: a person long on the ground is a cyclist, unless another
-/// person detection touches this one (two people side by side are long too: 000142, two
-/// people 35 m away at IoU 0.18, were a "cyclist"); a bicycle alone is a cyclist only when
-/// its points stand as tall as a rider.
+/// The class the LiDAR agrees with, and what decided it. The image decides where it can (a
+/// bicycle box with its rider, joined before); the LiDAR only where it is decisive:
+/// - a person whose footprint is a bicycle's length across the line of sight (seen side-on),
+///   as tall as a rider, is a cyclist, unless another person detection touches this one (two
+///   people side by side are as long). Along the line of sight it says nothing: a walker's
+///   far, sparse returns spread 1-2 m along the ray as a bicycle's do;
+/// - a car whose points are longer and taller than any car is a truck (a tanker is one
+///   `car` box to this detector);
+/// - a bicycle alone is a cyclist when a rider's head and shoulders stand over it: points as
+///   high as a rider, no wider than one (a wall or a sign behind a parked bicycle is as high,
+///   and wide).
 pub(super) fn classify(
     d: &Candidate,
     dets: &[Candidate],
     geom: &Geometry,
     p: &FuseParams,
-) -> Class {
+) -> (Class, ClassEvidence) {
+    let joined = d.evidence();
     if d.lone_bicycle() {
-        return if geom.height() >= p.rider_min_height_m {
-            Class::Cyclist
+        return if rider_over_bicycle(geom, p) {
+            (Class::Cyclist, ClassEvidence::RiderPoints)
         } else {
-            d.class
+            (d.class, joined)
         };
     }
+    if d.class == Class::Car && p.car_size_check && too_big_for_a_car(geom, p) {
+        return (Class::Truck, ClassEvidence::Size);
+    }
     if d.class != Class::Pedestrian {
-        return d.class;
+        return (d.class, joined);
     }
     let crowd = dets.iter().any(|o| {
         o.class == Class::Pedestrian && !std::ptr::eq(o, d) && o.bbox.intersection(&d.bbox) > 0.0
     });
-    if !crowd && looks_like_bicycle(geom, &d.bbox, p) {
-        Class::Cyclist
+    if !crowd && side_on_bicycle(geom, p) {
+        (Class::Cyclist, ClassEvidence::Footprint)
     } else {
-        d.class
+        (d.class, joined)
     }
 }
 
-/// A person's points long on the ground are a bicycle under them, if the long side runs
-/// along the line of sight (a cyclist seen from behind or ahead) or the image box is as wide
-/// as tall (seen from the side). Two people side by side are long across the line of sight
-/// with a narrow box.
-fn looks_like_bicycle(geom: &Geometry, b: &Box2, p: &FuseParams) -> bool {
+/// The footprint's long side: its length and its direction (radians, Velodyne frame).
+fn long_side(geom: &Geometry) -> ([f32; 2], f32, f32) {
     let (center, ext, th) = geom.rectangle();
-    let (long, axis) = if ext[0] >= ext[1] {
-        (ext[0], th)
+    if ext[0] >= ext[1] {
+        (center, ext[0], th)
     } else {
-        (ext[1], th + std::f32::consts::FRAC_PI_2)
-    };
-    if long < p.cyclist_min_length_m || long > p.cyclist_max_length_m {
-        return false;
+        (center, ext[1], th + std::f32::consts::FRAC_PI_2)
     }
+}
+
+/// Points longer than any car and taller than one: a truck, a bus, a tanker. Length alone
+/// is no proof: a car and what stands behind it along the line of sight (a hedge, the next
+/// parked car) make a footprint as long, at a car's height. Widths are not read: a partly
+/// seen corner makes a footprint as wide as long.
+fn too_big_for_a_car(geom: &Geometry, p: &FuseParams) -> bool {
+    let (_, ext, _) = geom.rectangle();
+    ext[0].max(ext[1]) > p.car_max_length_m && geom.height() >= p.truck_min_height_m
+}
+
+/// A person's points a bicycle's length long across the line of sight, as tall as a rider.
+fn side_on_bicycle(geom: &Geometry, p: &FuseParams) -> bool {
+    let (center, long, axis) = long_side(geom);
     let ray = center[1].atan2(center[0]);
-    let radial = (axis - ray).cos().abs() > p.cyclist_radial_cos;
-    let aspect = b.width() / b.height().max(1.0);
-    radial || aspect >= p.cyclist_min_aspect
+    (p.cyclist_min_length_m..=p.cyclist_max_length_m).contains(&long)
+        && (axis - ray).cos().abs() < p.cyclist_across_cos
+        && geom.height() >= p.rider_min_height_m
+}
+
+/// Points over a bicycle as high as a rider's head, and no wider along the bicycle than a
+/// rider's shoulders.
+fn rider_over_bicycle(geom: &Geometry, p: &FuseParams) -> bool {
+    let (_, _, axis) = long_side(geom);
+    let (s, c) = axis.sin_cos();
+    let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+    for (q, z) in geom.xy.iter().zip(&geom.z) {
+        if z - geom.ground_z >= p.rider_min_height_m {
+            let t = c * q[0] + s * q[1];
+            lo = lo.min(t);
+            hi = hi.max(t);
+        }
+    }
+    hi >= lo && hi - lo <= p.rider_max_spread_m
 }
 
 #[cfg(test)]
@@ -96,13 +132,14 @@ mod tests {
     use crate::api::Object;
     use crate::class::CocoClass;
     use crate::detect::RawDetection;
-    use crate::fuse::fixtures::{fuse_one, one};
-    use crate::segment::synthetic::SceneBox;
+    use crate::fuse::fixtures::{fuse_one, fuse_points, one};
+    use crate::segment::synthetic::{flat, scan, SceneBox};
 
-    /// A box seen side-on 10 m ahead (1.7 m long across the line of sight, 0.5 m deep), `h`
-    /// tall; a bicycle detection on its cluster's image box, and a person box from `top`
-    /// bicycle heights above that box's top down to its middle.
-    fn fuse_bicycle(h: f32, rider_top: Option<f32>) -> Vec<Object> {
+    /// A bicycle seen side-on 10 m ahead (1.7 m long across the line of sight, 0.5 m deep),
+    /// `h` tall, with `more` boxes in the same cluster; a bicycle detection on the cluster's
+    /// image box, and a person box from `top` bicycle heights above that box's top down to its
+    /// middle.
+    fn fuse_bicycle_with(h: f32, more: &[SceneBox], rider_top: Option<f32>) -> Vec<Object> {
         let b = SceneBox {
             cx: 10.0,
             cy: 1.0,
@@ -111,7 +148,13 @@ mod tests {
             h,
             bottom: -1.73,
         };
-        fuse_one(b, |bbox| {
+        let mut boxes = vec![b];
+        boxes.extend_from_slice(more);
+        let p = FuseParams {
+            verify: true,
+            ..FuseParams::default()
+        };
+        fuse_points(&scan(flat, &boxes, 2000), false, 0.3, &p, |bbox| {
             let mut detections = vec![RawDetection {
                 bbox,
                 score: 0.8,
@@ -130,6 +173,30 @@ mod tests {
         })
     }
 
+    fn fuse_bicycle(h: f32, rider_top: Option<f32>) -> Vec<Object> {
+        fuse_bicycle_with(h, &[], rider_top)
+    }
+
+    /// A rider's body over the bicycle's middle: 0.5 m wide, from 1.0 m to 1.75 m.
+    const RIDER: SceneBox = SceneBox {
+        cx: 10.0,
+        cy: 1.0,
+        l: 0.4,
+        w: 0.5,
+        h: 0.75,
+        bottom: -0.73,
+    };
+
+    /// A shop sign 0.5 m behind the bicycle, as wide, from 1.3 m to 1.9 m.
+    const SIGN: SceneBox = SceneBox {
+        cx: 10.55,
+        cy: 1.0,
+        l: 0.1,
+        w: 1.7,
+        h: 0.6,
+        bottom: -0.43,
+    };
+
     #[test]
     fn a_parked_bicycle_is_a_bicycle_not_a_cyclist() {
         let objects = fuse_bicycle(1.05, None);
@@ -142,18 +209,70 @@ mod tests {
     }
 
     #[test]
-    fn a_bicycle_as_tall_as_a_rider_or_under_a_person_box_is_a_cyclist() {
+    fn a_bicycle_with_a_rider_in_the_points_or_under_a_person_box_is_a_cyclist() {
         // A rider's head 0.6 m over a 1.05 m bicycle: 0.57 of its box's height above it.
-        for (h, rider_top) in [(1.75, None), (1.05, Some(0.57)), (1.75, Some(0.57))] {
-            let objects = fuse_bicycle(h, rider_top);
-            assert_eq!(
-                objects.len(),
-                1,
-                "{h} m, rider box {rider_top:?}: {objects:?}"
-            );
-            assert_eq!(objects[0].class_id, Class::Cyclist, "{h} m, {rider_top:?}");
+        for (more, rider_top, evidence) in [
+            (&[RIDER][..], None, ClassEvidence::RiderPoints),
+            (&[][..], Some(0.57), ClassEvidence::RiderBox),
+            (&[RIDER][..], Some(0.57), ClassEvidence::RiderBox),
+        ] {
+            let objects = fuse_bicycle_with(1.05, more, rider_top);
+            let what = format!("rider points {}, rider box {rider_top:?}", more.len());
+            assert_eq!(objects.len(), 1, "{what}: {objects:?}");
+            assert_eq!(objects[0].class_id, Class::Cyclist, "{what}");
             assert_eq!(objects[0].class, "cyclist");
+            assert_eq!(objects[0].class_evidence, evidence, "{what}");
         }
+    }
+
+    #[test]
+    fn a_parked_bicycle_under_a_sign_is_a_bicycle() {
+        // The sign stands as high as a rider's head, but across the whole bicycle.
+        let objects = fuse_bicycle_with(1.05, &[SIGN], None);
+        assert!(!objects.is_empty());
+        assert!(
+            objects.iter().all(|o| o.class_id != Class::Cyclist),
+            "{objects:?}"
+        );
+        assert!(objects.iter().any(|o| o.class == "bicycle"), "{objects:?}");
+        // A bicycle block as tall as a rider all along (no head over the middle) is no rider.
+        let block = fuse_bicycle(1.75, None);
+        assert!(
+            block.iter().all(|o| o.class_id != Class::Cyclist),
+            "{block:?}"
+        );
+    }
+
+    #[test]
+    fn a_bicycle_along_the_line_of_sight_under_a_person_box_is_a_cyclist() {
+        // A cyclist seen from behind 10 m ahead: 1.7 m along the ray, 0.6 m wide, 1.6 m
+        // tall, a footprint a walker's spread returns also have; the image decides.
+        let b = SceneBox {
+            cx: 10.0,
+            cy: 0.5,
+            l: 1.7,
+            w: 0.6,
+            h: 1.6,
+            bottom: -1.73,
+        };
+        let objects = fuse_one(b, |bbox| {
+            let y1 = bbox.y1 - 0.57 * bbox.height();
+            vec![
+                RawDetection {
+                    bbox,
+                    score: 0.6,
+                    coco: CocoClass::BICYCLE,
+                },
+                RawDetection {
+                    bbox: Box2::new(bbox.x1, y1, bbox.x2, (bbox.y1 + bbox.y2) / 2.0),
+                    score: 0.8,
+                    coco: CocoClass::PERSON,
+                },
+            ]
+        });
+        assert_eq!(objects.len(), 1, "{objects:?}");
+        assert_eq!(objects[0].class_id, Class::Cyclist);
+        assert_eq!(objects[0].class_evidence, ClassEvidence::RiderBox);
     }
 
     #[test]
@@ -198,27 +317,63 @@ mod tests {
         }
     }
 
-    /// A person detection on a rider-tall box `l` long along the line of sight, 2 m to the
-    /// left at 12 m, so that the LiDAR sees its side: the class fusion gives it.
-    fn person_on_footprint(l: f32) -> Class {
+    /// A person detection on a rider-tall footprint `along` x `across` the line of sight,
+    /// 12 m ahead and `cy` to the left: the class fusion gives it, and why.
+    fn person_on_footprint(along: f32, across: f32, cy: f32) -> (Class, ClassEvidence) {
         let b = SceneBox {
             cx: 12.0,
-            cy: 2.0,
-            l,
-            w: 0.6,
+            cy,
+            l: along,
+            w: across,
             h: 1.75,
             bottom: -1.73,
         };
         let objects = fuse_one(b, |bbox| one(CocoClass::PERSON, bbox, 0.8));
-        assert_eq!(objects.len(), 1, "{l} m: {objects:?}");
-        objects[0].class_id
+        assert_eq!(objects.len(), 1, "{along} x {across} m: {objects:?}");
+        (objects[0].class_id, objects[0].class_evidence)
     }
 
     #[test]
-    fn a_person_on_a_bicycle_long_footprint_is_a_cyclist_two_people_long_are_not() {
-        assert_eq!(person_on_footprint(1.7), Class::Cyclist);
-        // 2.5 m is longer than any bicycle: two people one behind the other (000011).
-        assert_eq!(person_on_footprint(2.5), Class::Pedestrian);
-        assert_eq!(person_on_footprint(0.6), Class::Pedestrian);
+    fn a_person_a_bicycle_long_across_the_line_of_sight_is_a_cyclist() {
+        let cyclist = (Class::Cyclist, ClassEvidence::Footprint);
+        let walker = (Class::Pedestrian, ClassEvidence::Camera);
+        assert_eq!(person_on_footprint(0.5, 1.7, 0.0), cyclist);
+        // 2.5 m is longer than any bicycle: two people side by side.
+        assert_eq!(person_on_footprint(0.5, 2.5, 0.0), walker);
+        assert_eq!(person_on_footprint(0.6, 0.6, 0.0), walker);
+    }
+
+    #[test]
+    fn a_walker_whose_returns_spread_along_the_line_of_sight_stays_a_pedestrian() {
+        // Far, sparse returns of a walker (or a group walking ahead) 1.5-1.7 m along the ray.
+        let walker = (Class::Pedestrian, ClassEvidence::Camera);
+        for along in [1.5, 1.7] {
+            assert_eq!(person_on_footprint(along, 0.6, 2.0), walker, "{along} m");
+            assert_eq!(person_on_footprint(along, 0.6, 0.0), walker, "{along} m");
+        }
+    }
+
+    #[test]
+    fn a_car_box_on_a_footprint_no_car_has_is_a_truck() {
+        // A tanker 6.8 m long and 2.4 m wide, 2.1 m tall, 5 m to the right: its side is seen.
+        let side_on = |l: f32, w: f32, h: f32| {
+            let b = SceneBox {
+                cx: 9.0,
+                cy: -5.0,
+                l,
+                w,
+                h,
+                bottom: -1.73,
+            };
+            let objects = fuse_one(b, |bbox| one(CocoClass::CAR, bbox, 0.6));
+            assert_eq!(objects.len(), 1, "{l} x {w}: {objects:?}");
+            (objects[0].class_id, objects[0].class_evidence)
+        };
+        assert_eq!(side_on(6.8, 2.4, 2.1), (Class::Truck, ClassEvidence::Size));
+        // A long van (5.9 x 2.0 m, 2.0 m tall) stays a car, as does a car; and so do points as
+        // long as a tanker at a car's height (a car and the next one behind it).
+        assert_eq!(side_on(5.9, 2.0, 2.0), (Class::Car, ClassEvidence::Camera));
+        assert_eq!(side_on(4.2, 1.8, 1.5), (Class::Car, ClassEvidence::Camera));
+        assert_eq!(side_on(7.4, 1.8, 1.5), (Class::Car, ClassEvidence::Camera));
     }
 }

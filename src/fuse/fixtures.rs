@@ -22,6 +22,7 @@ pub fn fused(b: &SceneBox, class: Class, box_2d: Box2) -> Found {
         num_points: 100,
         box_3d: Some(b.box3d()),
         distance_m: Some(b.cx - b.l / 2.0),
+        class_evidence: Default::default(),
     }
 }
 

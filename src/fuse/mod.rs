@@ -16,7 +16,7 @@
 //! This module is the stage itself: its input and output, the candidates, and the one place
 //! an `Object` is built.
 
-use crate::api::{Box2, Box3d, Class, ImageSize, Object, Source};
+use crate::api::{Box2, Box3d, Class, ClassEvidence, ImageSize, Object, Source};
 use crate::class::CocoClass;
 use crate::detect::RawDetection;
 use crate::frame::Calib;
@@ -98,6 +98,15 @@ impl Candidate {
         }
     }
 
+    /// What set the candidate's class: a bicycle joined with its rider, or the detector.
+    fn evidence(&self) -> ClassEvidence {
+        if self.class == Class::Cyclist && self.coco == CocoClass::BICYCLE {
+            ClassEvidence::RiderBox
+        } else {
+            ClassEvidence::Camera
+        }
+    }
+
     /// A bicycle no person box was joined with.
     fn lone_bicycle(&self) -> bool {
         self.coco == CocoClass::BICYCLE && self.class != Class::Cyclist
@@ -118,6 +127,7 @@ pub(crate) struct Found {
     pub num_points: u32,
     pub box_3d: Option<Box3d>,
     pub distance_m: Option<f32>,
+    pub class_evidence: ClassEvidence,
 }
 
 impl Found {
@@ -135,13 +145,14 @@ impl Found {
             num_points: 0,
             box_3d: None,
             distance_m: None,
+            class_evidence: d.evidence(),
         }
     }
 
     /// The object a detection makes with the points it claimed, as `class` at `score`.
     fn fused(
         d: &Candidate,
-        class: Class,
+        (class, class_evidence): (Class, ClassEvidence),
         score: f32,
         claim: claim::Claim,
         geom: &shape::Geometry,
@@ -163,6 +174,7 @@ impl Found {
             clusters: claim.members,
             box_3d: Some(geom.box3d(class, input.calib, p, p.complete_boxes)),
             distance_m: Some(geom.distance),
+            class_evidence,
         }
     }
 
@@ -181,6 +193,7 @@ impl Found {
             distance_m: self.distance_m,
             truncation: seen.truncation,
             occlusion: seen.occlusion,
+            class_evidence: self.class_evidence,
         }
     }
 }
@@ -204,15 +217,22 @@ pub fn fuse(input: &FuseInput, p: &FuseParams) -> Fused {
         let clusters = claim.members.iter().map(|&i| seg.cluster(i));
         let geom = shape::Geometry::of(&claim.points, seg, claim::weighted_ground(clusters));
         let class = classify::classify(d, &dets, &geom, p);
+        // A car the size rule made a truck is still weighed as the car it was detected as:
+        // what contradicts a car (a building's height) contradicts this detection.
+        let weighed_as = if class.1 == ClassEvidence::Size {
+            d.class
+        } else {
+            class.0
+        };
         let score = if verify {
-            verify::verified_score(d, class, &geom, input, p)
+            verify::verified_score(d, weighed_as, &geom, input, p)
         } else {
             d.score
         };
         if score < input.score_threshold {
             continue;
         }
-        claims.take(&claim, class, seg, &mut labels);
+        claims.take(&claim, class.0, seg, &mut labels);
         found.push(Found::fused(d, class, score, claim, &geom, input, p));
     }
     if p.hidden_sides && p.complete_boxes {

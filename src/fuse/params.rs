@@ -46,18 +46,28 @@ crate::params! {
         /// a part of the bicycle or something parked beside it).
         pub rider_above_share: f32 = 0.35,
         /// A bicycle detection with no person box on it is a cyclist only when its points
-        /// reach this high above the ground (a bicycle stands ~1.1 m, a rider's head ~1.6 m);
-        /// else it is a bicycle.
+        /// reach this high above the ground (a bicycle stands ~1.1 m, a rider's head ~1.6 m) ...
         pub rider_min_height_m: f32 = 1.35,
-        /// A person whose footprint is at least this long (metres) rides a bicycle ...
-        pub cyclist_min_length_m: f32 = 1.1,
-        /// ... and at most this long (a bicycle is 1.6-1.9 m; longer is two people, one
-        /// behind the other) ...
-        pub cyclist_max_length_m: f32 = 2.2,
-        /// ... when the long side runs within acos(this) of the line of sight ...
-        pub cyclist_radial_cos: f32 = 0.7,
-        /// ... or the image box is at least this wide for its height (seen from the side).
-        pub cyclist_min_aspect: f32 = 0.9,
+        /// ... and those high points span at most this much along the bicycle (a rider's
+        /// shoulders; a wall or a sign behind a parked bicycle is as high and wider); else it
+        /// is a bicycle. A person this tall is a cyclist when ...
+        pub rider_max_spread_m: f32 = 0.8,
+        /// ... its footprint is at least this long (metres; a bicycle is 1.6-1.9 m, partly
+        /// seen from 1.2) ...
+        pub cyclist_min_length_m: f32 = 1.2,
+        /// ... and at most this long (longer is two people) ...
+        pub cyclist_max_length_m: f32 = 2.0,
+        /// ... across the line of sight: the long side's cosine with the ray under this (a
+        /// walker's far returns spread along the ray as a bicycle's do, never across it).
+        pub cyclist_across_cos: f32 = 0.5,
+        /// A car detection whose points are longer and taller than any car's is a truck (the
+        /// output classes have no van; a van is a car) ...
+        pub car_size_check: bool = true,
+        /// ... longer than this (the longest vans are 5.9-6.0 m) ...
+        pub car_max_length_m: f32 = 6.2,
+        /// ... and at least this tall above the ground (cars stand 1.4-1.7 m; a car and a
+        /// hedge or the next car behind it are as long, at a car's height).
+        pub truck_min_height_m: f32 = 1.8,
         // Footprint, heading and 3D box (shape.rs), with the class sizes.
         /// A footprint thinner than this is one face seen: if it runs across the line of sight
         /// it is the object's back or front, not its side (classes without a size prior).

@@ -71,6 +71,7 @@ fn to_proto(frame_id: String, r: &api::DetectResult) -> proto::DetectResponse {
                 occlusion: o
                     .occlusion
                     .map_or_else(String::new, |v| v.name().to_string()),
+                class_evidence: o.class_evidence.name().into(),
             })
             .collect(),
         timings_ms: r

@@ -227,6 +227,13 @@ pub struct Object {
     /// What decided the class (`ClassEvidence`).
     #[serde(default)]
     pub class_evidence: ClassEvidence,
+    /// The track holding the object over its drive (`ryolo label --track`'s tracked files).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub track_id: Option<u32>,
+    /// The track's velocity over the ground, m/s, in this frame's camera axes (x right, y
+    /// down, z forward), the sensor's own motion taken out.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub velocity: Option<[f32; 3]>,
 }
 
 /// What decided an object's class.

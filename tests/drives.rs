@@ -420,3 +420,108 @@ async fn raw_calibration_pair_over_http_and_grpc() {
     assert_eq!(resp.objects.len(), body.objects.len());
     server.stop().await;
 }
+
+/// `ryolo label --track` on the raw drive: one KITTI tracking file for the drive whose ids
+/// each keep one class, the tracked per-frame files agreeing with it, and the car the drive
+/// follows (the preceding vehicle of the SFND time-to-collision drive, its rear seen in every
+/// frame) one track over all 20 frames, facing away from the sensor.
+#[test]
+fn a_tracked_drive_keeps_the_car_ahead_one_track_facing_away() {
+    let Some(a) = common::assets() else { return };
+    let Some(date) = raw_date(&a) else { return };
+    let out = tmp("track");
+    let o = bin(&a)
+        .args(["label", "--quiet", "--track", "--input"])
+        .arg(&date)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains(&format!("tracked {DRIVE}: ")), "{err}");
+    let drive = out.join(DRIVE);
+    let text = std::fs::read_to_string(drive.join("label_02.txt")).unwrap();
+    let mut class_of = std::collections::BTreeMap::new();
+    let mut frames_of: std::collections::BTreeMap<u32, Vec<u32>> = Default::default();
+    let mut seen = std::collections::BTreeSet::new();
+    for line in text.lines() {
+        let f: Vec<&str> = line.split(' ').collect();
+        assert_eq!(f.len(), 18, "{line}");
+        let (frame, id): (u32, u32) = (f[0].parse().unwrap(), f[1].parse().unwrap());
+        assert!(frame < 20, "{line}");
+        assert!(
+            seen.insert((frame, id)),
+            "one line per track and frame: {line}"
+        );
+        let class = class_of.entry(id).or_insert(f[2].to_string());
+        assert_eq!(class, f[2], "track {id} keeps one class");
+        frames_of.entry(id).or_default().push(frame);
+    }
+    // Each tracked frame's JSON carries the ids the file does, frame by frame.
+    for k in 0..20u32 {
+        let json = std::fs::read(drive.join(format!("tracked/json/{k:010}.json"))).unwrap();
+        let r: DetectResult = serde_json::from_slice(&json).unwrap();
+        let mut ids: Vec<u32> = r
+            .objects
+            .iter()
+            .filter(|o| o.class_id.kitti_type().is_some() && o.score.is_some())
+            .filter_map(|o| o.track_id)
+            .collect();
+        ids.sort();
+        let want: Vec<u32> = seen
+            .iter()
+            .filter(|(f, _)| *f == k)
+            .map(|(_, i)| *i)
+            .collect();
+        assert_eq!(ids, want, "frame {k}");
+        assert!(drive.join(format!("tracked/label_2/{k:010}.txt")).is_file());
+    }
+    // The car ahead in the sensor's lane (within 1.5 m of its axis, 5-15 m ahead, frame 0).
+    let first: DetectResult =
+        serde_json::from_slice(&std::fs::read(drive.join("tracked/json/0000000000.json")).unwrap())
+            .unwrap();
+    let ahead = first
+        .objects
+        .iter()
+        .find(|o| {
+            let l = o.box_3d.as_ref().map(|b| b.location_cam);
+            o.class_id == Class::Car
+                && l.is_some_and(|l| l[0].abs() < 1.5 && (5.0..15.0).contains(&l[2]))
+        })
+        .expect("a car ahead in frame 0");
+    let id = ahead.track_id.expect("the car ahead is tracked");
+    assert_eq!(
+        frames_of[&id],
+        (0..20).collect::<Vec<u32>>(),
+        "one id, 20 frames"
+    );
+    for k in 0..20u32 {
+        let json = std::fs::read(drive.join(format!("tracked/json/{k:010}.json"))).unwrap();
+        let r: DetectResult = serde_json::from_slice(&json).unwrap();
+        let o = r.objects.iter().find(|o| o.track_id == Some(id)).unwrap();
+        let ry = o.box_3d.as_ref().unwrap().rotation_y;
+        // Facing away: KITTI rotation_y -pi/2, within 30 degrees.
+        let off = (ry + std::f32::consts::FRAC_PI_2).abs().to_degrees();
+        assert!(off < 30.0, "frame {k}: rotation_y {ry}");
+        assert!(o.velocity.is_some());
+    }
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(drive.join("tracks.json")).unwrap()).unwrap();
+    assert_eq!(report["frames"], 20);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn track_needs_drives() {
+    let Some(a) = common::assets() else { return };
+    let o = bin(&a)
+        .args(["label", "--track", "--kitti"])
+        .arg(&a.kitti)
+        .args(["--out", "/tmp/ryolo-track-needs-drives"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("--track needs --input"), "{err}");
+}

@@ -73,6 +73,13 @@ pub struct LabelArgs {
     /// (0: none).
     #[arg(long, default_value_t = 0)]
     render_every: usize,
+    /// Then track each drive's objects over its frames (needs --input): OUT/<drive>/
+    /// label_02.txt, tracked/{label_2,json}/, tracks.json; shards are whole drives.
+    #[arg(long)]
+    track: bool,
+    /// With --track: a track faster than this over the ground (m/s) faces the way it moves.
+    #[arg(long, default_value_t = 2.0)]
+    track_min_speed: f64,
     /// No progress bar, only errors and the summary.
     #[arg(long)]
     quiet: bool,
@@ -135,7 +142,16 @@ pub struct LabelSetup {
 
 fn label_setup(a: &LabelArgs) -> anyhow::Result<LabelSetup> {
     let shard = label_shard(a)?;
-    let jobs = shard.select(label_jobs(a)?);
+    if a.track && a.input.is_none() {
+        anyhow::bail!(
+            "--track needs --input (drives in recording order), not --kitti or a frame list"
+        );
+    }
+    let jobs = if a.track {
+        shard.select_drives(label_jobs(a)?)
+    } else {
+        shard.select(label_jobs(a)?)
+    };
     let out = ryolo::label::OutDir::create(&a.out)?;
     let config = a.model.config()?;
     let options = Options {
@@ -179,6 +195,7 @@ pub fn label(a: LabelArgs) -> anyhow::Result<ExitCode> {
     let report = outcome_reporter(bar.clone(), a.log_json, a.quiet);
     let t0 = std::time::Instant::now();
     let total = s.jobs.len();
+    let track_jobs = if a.track { s.jobs.clone() } else { Vec::new() };
     let (todo, mut outcomes) = lb::pending(s.jobs, &s.out, a.force, &report);
     let backend = if a.servers.is_empty() {
         let pipelines = match label_pipelines(&a, &s.config, todo.len()) {
@@ -214,7 +231,29 @@ pub fn label(a: LabelArgs) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::from(2));
     }
     write_summary(&s.out, s.shard, &summary, a.quiet)?;
-    Ok(if summary.totals.failed > 0 {
+    let mut untracked = false;
+    if a.track {
+        let o = lb::track::TrackOptions {
+            min_speed_mps: a.track_min_speed,
+            limits: s.config.limits,
+            ..Default::default()
+        };
+        for (drive, r) in lb::track::track_drives(&s.out, &track_jobs, &o) {
+            match r {
+                Ok(t) => eprintln!(
+                    "tracked {drive}: {} tracks over {} frames, {} objects; {} classes changed, \
+                     {} facings set by motion ({} turned); ego path {:.1} m, fit rms median {:.3} m",
+                    t.tracks, t.frames, t.tracked_objects, t.classes_changed,
+                    t.facing_from_motion, t.facing_turned, t.ego_path_m, t.ego_rms_median_m
+                ),
+                Err(e) => {
+                    untracked = true;
+                    eprintln!("error: tracking {drive}: {e}");
+                }
+            }
+        }
+    }
+    Ok(if summary.totals.failed > 0 || untracked {
         ExitCode::FAILURE
     } else {
         ExitCode::SUCCESS

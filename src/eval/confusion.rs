@@ -119,6 +119,8 @@ mod tests {
             truncation: None,
             occlusion: None,
             class_evidence: Default::default(),
+            track_id: None,
+            velocity: None,
         }
     }
 

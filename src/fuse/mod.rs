@@ -194,6 +194,8 @@ impl Found {
             truncation: seen.truncation,
             occlusion: seen.occlusion,
             class_evidence: self.class_evidence,
+            track_id: None,
+            velocity: None,
         }
     }
 }

@@ -200,6 +200,18 @@ impl Shard {
         self.index * n / self.count..(self.index + 1) * n / self.count
     }
 
+    /// This shard's whole drives: the sorted drive names cut into N contiguous ranges (with
+    /// `--track`, a drive is tracked by the one worker that labels all of it).
+    pub fn select_drives(&self, mut jobs: Vec<Job>) -> Vec<Job> {
+        let mut names: Vec<String> = jobs.iter().map(|j| j.drive.clone()).collect();
+        names.sort();
+        names.dedup();
+        let mine: HashSet<&String> = names[self.range(names.len())].iter().collect();
+        jobs.retain(|j| mine.contains(&j.drive));
+        jobs.sort_by(|a, b| (&a.drive, a.id()).cmp(&(&b.drive, b.id())));
+        jobs
+    }
+
     /// This shard's jobs of the list sorted by (drive, frame) (every worker sorts alike,
     /// whatever order its list came in).
     pub fn select(&self, mut jobs: Vec<Job>) -> Vec<Job> {

@@ -29,6 +29,7 @@ mod local;
 mod out;
 mod remote;
 mod report;
+pub mod track;
 
 pub use jobs::{drive_jobs, kitti_jobs, list_jobs, Job, Shard};
 pub use kitti::kitti_lines;

@@ -62,6 +62,23 @@ impl OutDir {
         };
         base.join(kind).join(format!("{}.{ext}", job.id()))
     }
+    /// `OUT/<drive>/`, or `OUT/` outside drives.
+    pub fn drive_dir(&self, job: &Job) -> PathBuf {
+        if job.drive.is_empty() {
+            self.root.clone()
+        } else {
+            self.root.join(&job.drive)
+        }
+    }
+
+    /// `OUT/<drive>/tracked/<kind>/<frame>.<ext>`: a frame's outputs after its drive's tracks.
+    pub fn tracked_path(&self, job: &Job, kind: &str, ext: &str) -> PathBuf {
+        self.drive_dir(job)
+            .join("tracked")
+            .join(kind)
+            .join(format!("{}.{ext}", job.id()))
+    }
+
     pub fn label_path(&self, job: &Job) -> PathBuf {
         self.path(job, "label_2", "txt")
     }

@@ -3,6 +3,7 @@
 //! (`tracker`); the KITTI tracking benchmark's files (`kitti`) and its evaluation (`eval`).
 
 pub mod assign;
+pub mod ego;
 pub mod eval;
 pub mod geometry;
 pub mod kalman;

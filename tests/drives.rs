@@ -431,7 +431,14 @@ fn a_tracked_drive_keeps_the_car_ahead_one_track_facing_away() {
     let Some(date) = raw_date(&a) else { return };
     let out = tmp("track");
     let o = bin(&a)
-        .args(["label", "--quiet", "--track", "--input"])
+        .args([
+            "label",
+            "--quiet",
+            "--track",
+            "--render-every",
+            "10",
+            "--input",
+        ])
         .arg(&date)
         .arg("--out")
         .arg(&out)
@@ -506,6 +513,15 @@ fn a_tracked_drive_keeps_the_car_ahead_one_track_facing_away() {
         assert!(off < 30.0, "frame {k}: rotation_y {ry}");
         assert!(o.velocity.is_some());
     }
+    // Renders after the tracks, every 10th frame: a picture as tall as the photo and the
+    // bird's-eye view below it.
+    for k in [0, 10] {
+        let png = drive.join(format!("tracked/render/{k:010}.png"));
+        let (w, h) = image::image_dimensions(&png).unwrap();
+        assert_eq!(w, 1242, "{}", png.display());
+        assert!(h > 375, "{}", png.display());
+    }
+    assert!(!drive.join("tracked/render/0000000005.png").exists());
     let report: serde_json::Value =
         serde_json::from_slice(&std::fs::read(drive.join("tracks.json")).unwrap()).unwrap();
     assert_eq!(report["frames"], 20);

@@ -236,6 +236,7 @@ pub fn label(a: LabelArgs) -> anyhow::Result<ExitCode> {
         let o = lb::track::TrackOptions {
             min_speed_mps: a.track_min_speed,
             limits: s.config.limits,
+            render_every: a.render_every,
             ..Default::default()
         };
         for (drive, r) in lb::track::track_drives(&s.out, &track_jobs, &o) {

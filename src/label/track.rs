@@ -46,6 +46,9 @@ pub struct TrackOptions {
     /// A track faster than this over the ground (m/s) faces the way it moves.
     pub min_speed_mps: f64,
     pub limits: Limits,
+    /// Render every Nth frame of the drive after its tracks (ids at the boxes) to
+    /// `OUT/<drive>/tracked/render/` (0: none).
+    pub render_every: usize,
 }
 
 impl Default for TrackOptions {
@@ -55,6 +58,7 @@ impl Default for TrackOptions {
             ego: EgoParams::default(),
             min_speed_mps: 2.0,
             limits: Limits::default(),
+            render_every: 0,
         }
     }
 }
@@ -127,11 +131,7 @@ fn read_frame(
     let (points, _, calib_text) = job.frame.read(&o.limits)?;
     let cloud = PointCloud::from_kitti_bin(&points, o.limits.max_points)?;
     let calib = Calib::parse(&calib_text)?;
-    let road_user = |i: usize| {
-        labels
-            .get(i)
-            .is_some_and(|&l| l >= Class::Obstacle.id())
-    };
+    let road_user = |i: usize| labels.get(i).is_some_and(|&l| l >= Class::Obstacle.id());
     Ok((
         result,
         calib,
@@ -231,6 +231,11 @@ pub fn track_drive(out: &OutDir, jobs: &[Job], o: &TrackOptions) -> Result<Drive
     }
     report.tracked_objects = ids.len();
     write_outputs(out, jobs, &mut frames, &ids)?;
+    if o.render_every > 0 {
+        for (job, f) in jobs.iter().zip(&frames).step_by(o.render_every) {
+            render_tracked(out, job, &f.result, o)?;
+        }
+    }
     Ok(report)
 }
 
@@ -392,6 +397,23 @@ fn facing_vote(frames: &[FrameIn], members: &[Member]) -> Option<(f64, FacingEvi
         },
         evidence,
     ))
+}
+
+/// The rendered view of a frame after its tracks, from its files and point labels.
+fn render_tracked(out: &OutDir, job: &Job, result: &DetectResult, o: &TrackOptions) -> Result<()> {
+    let frame = job.frame.load(&o.limits)?;
+    let path = out.points_path(job);
+    let bytes = std::fs::read(&path).map_err(|e| Error::io(path.display().to_string(), e))?;
+    let labels: Vec<Class> = bytes
+        .iter()
+        .map(|&b| Class::from_id(b).unwrap_or(Class::None))
+        .collect();
+    let picture = crate::render::render(&frame, result, &labels);
+    let mut png = Vec::new();
+    picture
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .map_err(|e| Error::setup_from(format!("encoding {}", job.key()), e))?;
+    out.atomic_write(&out.tracked_path(job, "render", "png"), &png)
 }
 
 /// `label_02.txt` and the tracked per-frame files.

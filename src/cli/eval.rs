@@ -100,6 +100,9 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         if let Some(e) = &report.explain {
             println!("{}", ryolo::eval::explain::markdown(e));
         }
+        if let Some(p) = &report.paired {
+            println!("{}", ryolo::eval::paired::markdown(p));
+        }
     }
     Ok(())
 }

@@ -32,7 +32,8 @@ pub enum Stage {
     /// A detection of its class overlaps it by half, but not by the class's KITTI overlap
     /// (0.7 for cars): the box is too loose or off.
     LooseBox,
-    /// Detected, as another class only.
+    /// Written as another class (an object of another road-user class on it, whichever rule
+    /// or detection made it), or detected as another class only.
     WrongClass,
     /// Detected as its class, but no object came out of fusion for it (gate or fusion rule).
     DroppedInFusion,
@@ -247,8 +248,10 @@ struct Seeing<'a> {
     best: Option<(f32, &'a crate::api::Detection)>,
     /// The best IoU of a detection of its class (a cyclist's: a person or a bicycle).
     class_iou: f32,
-    /// An object of its class overlaps it by the class's KITTI overlap.
+    /// An object of its class overlaps it by the class's KITTI overlap ...
     found: bool,
+    /// ... or one of another road-user class does (a class rule changed it, or the detector).
+    written_other: bool,
 }
 
 fn seeing<'a>(g: &LabelObject, class: Evaluated, out: &'a Output) -> Seeing<'a> {
@@ -271,6 +274,11 @@ fn seeing<'a>(g: &LabelObject, class: Evaluated, out: &'a Output) -> Seeing<'a> 
             .objects
             .iter()
             .any(|o| o.class_id == wanted && o.box_2d.iou(&g.bbox) >= class.min_overlap()),
+        written_other: r.objects.iter().any(|o| {
+            o.class_id != wanted
+                && o.class_id.kitti_type().is_some()
+                && o.box_2d.iou(&g.bbox) >= class.min_overlap()
+        }),
     }
 }
 
@@ -286,6 +294,8 @@ fn stage(n: &Returns, region: Option<(usize, f32)>, s: &Seeing, overlap: f32) ->
         Stage::NoCluster
     } else if region.is_none() {
         Stage::NotInRegion
+    } else if s.written_other {
+        Stage::WrongClass
     } else if s.class_iou >= overlap {
         Stage::DroppedInFusion
     } else if s.best.is_some_and(|(iou, _)| iou >= overlap) {
@@ -559,5 +569,31 @@ mod tests {
         assert!(e.labelled[2].points > 0 && e.labelled[2].clustered_points == 0);
         assert_eq!(e.stages["no_points"], (1, 0));
         assert!(e.false_positive_list.is_empty());
+    }
+
+    #[test]
+    fn a_label_written_as_another_class_is_wrong_class_not_dropped() {
+        // A walker whose person detection fits (IoU 0.8) but whose object a class rule made a
+        // cyclist: the class is what was lost, not the detection.
+        let n = Returns {
+            points: 40,
+            ground: 0,
+            clustered: 40,
+            cluster: Some(0),
+        };
+        let seen = |written_other| Seeing {
+            best: None,
+            class_iou: 0.8,
+            found: false,
+            written_other,
+        };
+        assert_eq!(
+            stage(&n, Some((0, 1.0)), &seen(true), 0.5),
+            Stage::WrongClass
+        );
+        assert_eq!(
+            stage(&n, Some((0, 1.0)), &seen(false), 0.5),
+            Stage::DroppedInFusion
+        );
     }
 }

@@ -18,6 +18,7 @@ pub mod confusion;
 pub mod explain;
 pub mod kitti_ap;
 mod markdown;
+pub mod paired;
 mod report;
 
 pub use accumulate::eval_dets;

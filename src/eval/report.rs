@@ -115,6 +115,10 @@ pub struct Report {
     /// sat on (at the operating threshold).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub explain: Option<BTreeMap<String, explain::Explanation>>,
+    /// `--explain` with a `ryolo` run: the objects it and each other run find that the other
+    /// loses (`paired.rs`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub paired: Option<super::paired::Paired>,
 }
 
 /// The report of `frames` evaluated frames from what each run gathered.
@@ -129,6 +133,7 @@ pub(super) fn of(
         thresholds,
         modes: BTreeMap::new(),
         explain: explain.then(BTreeMap::new),
+        paired: None,
     };
     for (run, mut g) in evals {
         if let Some(e) = report.explain.as_mut() {
@@ -136,6 +141,7 @@ pub(super) fn of(
         }
         report.modes.insert(run.label(), mode_report(g));
     }
+    report.paired = report.explain.as_ref().map(super::paired::paired);
     report
 }
 

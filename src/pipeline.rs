@@ -70,6 +70,11 @@ fn timed<T>(slot: &mut f64, f: impl FnOnce() -> T) -> T {
 }
 
 impl Pipeline {
+    /// Gives back what the detector keeps between runs (an idle server worker calls it).
+    pub fn release_memory(&mut self) {
+        self.detector.release_memory();
+    }
+
     pub fn new(detector: Box<dyn Detector>, config: Config) -> Pipeline {
         Pipeline {
             detector,

@@ -65,9 +65,10 @@ pub struct ModelArgs {
     /// Threads ONNX Runtime uses inside one inference.
     #[arg(long, env = "RYOLO_INTRA_THREADS", default_value_t = 1)]
     intra_threads: usize,
-    /// ONNX Runtime's CPU memory arena: `shrink` (kept, shrunk after every run), `off`, or
-    /// `keep` (a worker then keeps the peak memory of its largest input).
-    #[arg(long, env = "RYOLO_ORT_ARENA", default_value = "shrink")]
+    /// ONNX Runtime's CPU memory arena: `large` (kept, shrunk after an input over 1248 x 384
+    /// tensor pixels), `shrink` (shrunk after every run), `off`, or `keep` (a worker then
+    /// keeps the peak memory of its largest input).
+    #[arg(long, env = "RYOLO_ORT_ARENA", default_value = "large")]
     ort_arena: ryolo::detect::yolox::Arena,
     /// Override a pipeline parameter, NAME=VALUE (repeatable; `--set help` lists them).
     #[arg(long = "set", value_name = "NAME=VALUE")]

@@ -62,6 +62,9 @@ pub trait Detector: Send {
         shape: TensorShape,
         score_threshold: f32,
     ) -> Result<Vec<RawDetection>>;
+    /// Gives back the memory the detector keeps between runs for speed (an idle server
+    /// worker calls it); nothing by default.
+    fn release_memory(&mut self) {}
 }
 
 /// The spatial size of a detector input tensor, in tensor pixels.

@@ -69,12 +69,19 @@ pub struct YoloxConfig {
     pub arena: Arena,
 }
 
+/// Inputs up to this many tensor pixels are the usual sizes (KITTI's whole frame padded to the
+/// stride, 1248 x 384): `Arena::Large` keeps the arena after them.
+pub const USUAL_MAX_PIXELS: usize = 1248 * 384;
+
 /// ONNX Runtime's CPU memory arena.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Arena {
-    /// Kept, and shrunk back after every run: one large input does not pin its peak for the
-    /// life of the worker.
+    /// Kept after inputs of the usual sizes (up to `USUAL_MAX_PIXELS`), shrunk back after a
+    /// larger one and when the worker goes idle (`Detector::release_memory`): traffic reuses
+    /// it, and neither one large input nor a burst pins its peak for the life of the worker.
     #[default]
+    Large,
+    /// Kept, and shrunk back after every run.
     Shrink,
     /// No arena: every run allocates from the system.
     Off,
@@ -86,10 +93,11 @@ impl std::str::FromStr for Arena {
     type Err = String;
     fn from_str(s: &str) -> std::result::Result<Arena, String> {
         match s {
+            "large" => Ok(Arena::Large),
             "shrink" => Ok(Arena::Shrink),
             "off" => Ok(Arena::Off),
             "keep" => Ok(Arena::Keep),
-            o => Err(format!("arena {o:?}: expected shrink, off or keep")),
+            o => Err(format!("arena {o:?}: expected large, shrink, off or keep")),
         }
     }
 }
@@ -109,7 +117,10 @@ pub struct Yolox {
     session: Session,
     name: String,
     sha256: String,
+    /// Run options that keep the arena, and (for `Shrink`, `Large`) ones that shrink it.
     run_options: RunOptions,
+    shrink_options: Option<RunOptions>,
+    arena: Arena,
 }
 
 fn sha256_hex(bytes: &[u8]) -> String {
@@ -187,17 +198,23 @@ impl Yolox {
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| "yolox".into());
-        let mut run_options = RunOptions::new().map_err(setup)?;
-        if cfg.arena == Arena::Shrink {
-            run_options
-                .set("memory.enable_memory_arena_shrinkage", "cpu:0")
-                .map_err(setup)?;
-        }
+        let run_options = RunOptions::new().map_err(setup)?;
+        let shrink_options = match cfg.arena {
+            Arena::Shrink | Arena::Large => {
+                let mut o = RunOptions::new().map_err(setup)?;
+                o.set("memory.enable_memory_arena_shrinkage", "cpu:0")
+                    .map_err(setup)?;
+                Some(o)
+            }
+            Arena::Off | Arena::Keep => None,
+        };
         let mut me = Yolox {
             session,
             name,
             sha256,
             run_options,
+            shrink_options,
+            arena: cfg.arena,
         };
         // One small run proves the graph works at a non-native size, and warms it up.
         let probe = vec![114.0f32; 3 * 64 * 96];
@@ -237,9 +254,18 @@ impl Detector for Yolox {
         }
         let input = TensorRef::from_array_view(([1usize, 3, height, width], chw))
             .map_err(|e| Error::detector_from("input tensor", e))?;
+        let shrink = match self.arena {
+            Arena::Shrink => true,
+            Arena::Large => width * height > USUAL_MAX_PIXELS,
+            Arena::Off | Arena::Keep => false,
+        };
+        let options = match (&self.shrink_options, shrink) {
+            (Some(o), true) => o,
+            _ => &self.run_options,
+        };
         let outputs = self
             .session
-            .run_with_options(ort::inputs![INPUT => input], &self.run_options)
+            .run_with_options(ort::inputs![INPUT => input], options)
             .map_err(|e| Error::detector_from("inference", e))?;
         let (out_shape, data) = outputs[OUTPUT]
             .try_extract_tensor::<f32>()
@@ -251,6 +277,24 @@ impl Detector for Yolox {
             )));
         }
         Ok(decode(data, height, width, score_threshold))
+    }
+
+    /// With `Arena::Large`, a run on the smallest input with shrinkage on: ONNX Runtime shrinks
+    /// its arena only at the end of a run, and an idle worker need not hold the arena of the
+    /// last burst.
+    fn release_memory(&mut self) {
+        if self.arena != Arena::Large {
+            return;
+        }
+        let Some(shrink) = &self.shrink_options else {
+            return;
+        };
+        let probe = vec![114.0f32; 3 * 32 * 32];
+        if let Ok(input) = TensorRef::from_array_view(([1usize, 3, 32, 32], &probe[..])) {
+            let _ = self
+                .session
+                .run_with_options(ort::inputs![INPUT => input], shrink);
+        }
     }
 }
 

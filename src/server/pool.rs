@@ -281,6 +281,8 @@ const LAST_TRIM_AFTER: Duration = Duration::from_secs(64);
 fn worker(pipeline: &mut Pipeline, queue: &FairQueue<Job>, metrics: &Metrics, trim: bool) {
     // No trimming while jobs keep coming, nor long after the last.
     let mut next_trim: Option<Duration> = None;
+    // The detector's own memory is given back once per idle spell, before the heap's.
+    let mut detector_used = false;
     loop {
         match queue.next(next_trim) {
             Next::Job(caller, job) => {
@@ -288,8 +290,12 @@ fn worker(pipeline: &mut Pipeline, queue: &FairQueue<Job>, metrics: &Metrics, tr
                 serve(pipeline, job, metrics);
                 queue.done(&caller);
                 next_trim = trim.then_some(IDLE_BEFORE_TRIM);
+                detector_used = true;
             }
             Next::Idle => {
+                if std::mem::take(&mut detector_used) {
+                    pipeline.release_memory();
+                }
                 release_free_memory();
                 next_trim = next_trim.map(|d| d * 2).filter(|d| *d <= LAST_TRIM_AFTER);
             }

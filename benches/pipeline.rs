@@ -56,6 +56,23 @@ fn bench(c: &mut Criterion) {
     g.bench_function("png", |b| {
         b.iter(|| decode_image(black_box(&png), 16_000_000).unwrap())
     });
+    // The same picture as a JPEG at quality 90, as a client that sends JPEG would.
+    let jpeg = {
+        let img = decode_image(&png, 16_000_000).unwrap();
+        let mut out = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 90)
+            .encode_image(&img)
+            .unwrap();
+        out
+    };
+    eprintln!(
+        "decode: png {} bytes, jpeg q90 {} bytes",
+        png.len(),
+        jpeg.len()
+    );
+    g.bench_function("jpeg_q90", |b| {
+        b.iter(|| decode_image(black_box(&jpeg), 16_000_000).unwrap())
+    });
     let bin = std::fs::read(&paths.velodyne).unwrap();
     g.bench_function("velodyne_bin", |b| {
         b.iter(|| ryolo::frame::PointCloud::from_kitti_bin(black_box(&bin), 1_000_000).unwrap())

@@ -85,7 +85,7 @@ struct FrameIn {
     pose: Pose2,
 }
 
-/// The frame's pose in the drive's first frame's axes, as a camera-frame map.
+/// A point in the frame's camera axes, in the drive's first frame's camera axes.
 fn to_world(f: &FrameIn, p: [f32; 3]) -> [f32; 3] {
     let v = f.calib.cam_to_velo(p);
     let [x, y] = f.pose.apply([v[0] as f64, v[1] as f64]);
@@ -128,7 +128,10 @@ fn read_frame(
     let result: DetectResult = serde_json::from_slice(&json)
         .map_err(|e| Error::setup_from(format!("reading {}", out.json_path(job).display()), e))?;
     let labels = read(out.points_path(job))?;
-    let (points, _, calib_text) = job.frame.read(&o.limits)?;
+    // The scan and the calibration only: the image is not needed here.
+    let points =
+        crate::frame::read_bounded(&job.frame.points, o.limits.max_scan_file_bytes(), "points")?;
+    let calib_text = job.frame.calib_text()?;
     let cloud = PointCloud::from_kitti_bin(&points, o.limits.max_points)?;
     let calib = Calib::parse(&calib_text)?;
     let road_user = |i: usize| labels.get(i).is_some_and(|&l| l >= Class::Obstacle.id());

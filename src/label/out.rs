@@ -114,11 +114,16 @@ impl OutDir {
 
     /// Writes the rendered view of a frame (`--render-every`).
     pub fn write_render(&self, job: &Job, picture: &image::RgbImage) -> Result<()> {
+        self.write_png(&self.render_path(job), job, picture)
+    }
+
+    /// A picture of `job` as PNG at `dest`, atomically.
+    pub fn write_png(&self, dest: &Path, job: &Job, picture: &image::RgbImage) -> Result<()> {
         let mut png = Vec::new();
         picture
             .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
             .map_err(|e| Error::setup_from(format!("encoding {}", job.key()), e))?;
-        self.atomic_write(&self.render_path(job), &png)
+        self.atomic_write(dest, &png)
     }
 
     /// Why the run must stop, once a write found no space: the folder and the error.

@@ -412,11 +412,7 @@ fn render_tracked(out: &OutDir, job: &Job, result: &DetectResult, o: &TrackOptio
         .map(|&b| Class::from_id(b).unwrap_or(Class::None))
         .collect();
     let picture = crate::render::render(&frame, result, &labels);
-    let mut png = Vec::new();
-    picture
-        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-        .map_err(|e| Error::setup_from(format!("encoding {}", job.key()), e))?;
-    out.atomic_write(&out.tracked_path(job, "render", "png"), &png)
+    out.write_png(&out.tracked_path(job, "render", "png"), job, &picture)
 }
 
 /// `label_02.txt` and the tracked per-frame files.

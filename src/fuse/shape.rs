@@ -60,7 +60,12 @@ pub(super) struct Geometry {
     pub distance: f32,
     /// The points' median reflectance.
     pub median_reflectance: f32,
+    /// `rectangle()`, searched once: the class rules and the 3D box both read it.
+    rect: std::cell::OnceCell<Rectangle>,
 }
+
+/// A footprint's rectangle: centre, (a, b) side lengths, angle of side a.
+type Rectangle = ([f32; 2], [f32; 2], f32);
 
 impl Geometry {
     pub fn of(points: &[ViewIdx], seg: &Segmentation, ground_z: f32) -> Geometry {
@@ -72,6 +77,7 @@ impl Geometry {
             ground_z,
             distance: f32::INFINITY,
             median_reflectance: 0.0,
+            rect: std::cell::OnceCell::new(),
         };
         let mut reflectance = Vec::with_capacity(points.len());
         for &vi in points {
@@ -109,7 +115,11 @@ impl Geometry {
     /// the L-shape search of Zhang et al. (2017), closeness criterion: a LiDAR sees the one
     /// or two faces that look at it, so the right rectangle is the one whose nearer edges the
     /// points hug, not the one of least area (partly seen cars come out a quarter turn off).
-    pub fn rectangle(&self) -> ([f32; 2], [f32; 2], f32) {
+    pub fn rectangle(&self) -> Rectangle {
+        *self.rect.get_or_init(|| self.search_rectangle())
+    }
+
+    fn search_rectangle(&self) -> Rectangle {
         let step = (self.xy.len() / 256).max(1);
         let pts: Vec<[f32; 2]> = self.xy.iter().step_by(step).copied().collect();
         let mut along = vec![[0.0f32; 2]; pts.len()];

@@ -294,6 +294,15 @@ impl Calib {
         [v.x as f32, v.y as f32, v.z as f32]
     }
 
+    /// A direction in the camera frame expressed in the Velodyne frame (`velo_dir_to_cam`
+    /// undone).
+    pub fn cam_dir_to_velo(&self, d: [f32; 3]) -> [f32; 3] {
+        let r: Matrix3<f64> = self.velo_to_rect.fixed_view::<3, 3>(0, 0).into_owned();
+        let inv = r.try_inverse().unwrap_or_else(Matrix3::identity);
+        let v = inv * Vector3::new(d[0] as f64, d[1] as f64, d[2] as f64);
+        [v.x as f32, v.y as f32, v.z as f32]
+    }
+
     /// KITTI calib text with the three matrices (the other keys are not needed here).
     pub fn to_kitti_text(&self) -> String {
         let row = |m: &[f64]| {

@@ -271,11 +271,7 @@ fn run_trackers(frames: &[FrameIn], o: &TrackOptions) -> BTreeMap<u32, Vec<Membe
                 index.push(i);
             }
             for t in tracker.step(k as u32, &dets, &mut next_id) {
-                if t.missed > 0 {
-                    continue;
-                }
-                // The tracked box carries its detection's image box: that names the object.
-                let Some(j) = dets.iter().position(|d| d.box2 == t.box2) else {
+                let Some(j) = t.detection else {
                     continue;
                 };
                 let obj = &f.result.objects[index[j]];
@@ -322,13 +318,9 @@ fn decide(frames: &mut [FrameIn], members: &[Member], o: &TrackOptions, r: &mut 
             median(&mut v)
         })
         .collect();
-    let settled = if members.len() > WARM_UP {
-        &members[WARM_UP..]
-    } else {
-        members
-    };
+    let settled = members.get(WARM_UP..).unwrap_or_default();
     let speed = |m: &Member| m.velocity[0].hypot(m.velocity[2]);
-    let moving = members.len() >= WARM_UP + MIN_SETTLED
+    let moving = settled.len() >= MIN_SETTLED
         && median(&mut settled.iter().map(speed).collect()).unwrap_or(0.0) >= o.min_speed_mps;
     let facing = if moving {
         let (vx, vz) = settled.iter().fold((0.0, 0.0), |a, m| {
@@ -430,12 +422,10 @@ fn write_outputs(
             };
             obj.track_id = Some(id);
             // The velocity in this frame's camera axes.
-            let w = f.calib.cam_to_velo([v[0] as f32, v[1] as f32, v[2] as f32]);
-            let w0 = f.calib.cam_to_velo([0.0; 3]);
-            let d = f
-                .pose
-                .inverse()
-                .turn([(w[0] - w0[0]) as f64, (w[1] - w0[1]) as f64]);
+            let w = f
+                .calib
+                .cam_dir_to_velo([v[0] as f32, v[1] as f32, v[2] as f32]);
+            let d = f.pose.inverse().turn([w[0] as f64, w[1] as f64]);
             let c = f.calib.velo_dir_to_cam([d[0] as f32, d[1] as f32, 0.0]);
             obj.velocity = Some(c);
         }

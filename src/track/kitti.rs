@@ -203,6 +203,7 @@ mod tests {
             score: det.score,
             velocity: [0.0; 3],
             missed: 0,
+            detection: Some(0),
         };
         let back = parse_labels(&result_line(3, TrackClass::Car, &t), "r").unwrap();
         assert_eq!(

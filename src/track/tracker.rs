@@ -31,6 +31,8 @@ pub struct Tracked {
     pub velocity: [f64; 3],
     /// Frames since the track last had a detection (0: this frame).
     pub missed: u32,
+    /// The index, in this frame's detections, of the one the track took (when `missed` is 0).
+    pub detection: Option<usize>,
 }
 
 struct Track {
@@ -39,6 +41,8 @@ struct Track {
     hits: u32,
     missed: u32,
     last: Detection,
+    /// This frame's detection it took, if any.
+    taken: Option<usize>,
 }
 
 pub struct Tracker {
@@ -84,6 +88,7 @@ impl Tracker {
         for t in &mut self.tracks {
             t.filter.predict(dt, &self.p);
             t.missed += gap;
+            t.taken = None;
         }
         let pairs = self.associate(dets);
         let mut used = vec![false; dets.len()];
@@ -94,16 +99,18 @@ impl Tracker {
             t.hits += 1;
             t.missed = 0;
             t.last = d.clone();
+            t.taken = Some(di);
             used[di] = true;
         }
         self.tracks.retain(|t| t.missed <= self.p.max_age);
-        for (d, _) in dets.iter().zip(&used).filter(|(_, u)| !**u) {
+        for (di, d) in dets.iter().enumerate().filter(|(di, _)| !used[*di]) {
             self.tracks.push(Track {
                 id: *next_id,
                 filter: Filter::new(&d.box3, &self.p),
                 hits: 1,
                 missed: 0,
                 last: d.clone(),
+                taken: Some(di),
             });
             *next_id += 1;
         }
@@ -118,6 +125,7 @@ impl Tracker {
                 score: t.last.score,
                 velocity: t.filter.velocity(),
                 missed: t.missed,
+                detection: t.taken,
             })
             .collect()
     }

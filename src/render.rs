@@ -141,6 +141,13 @@ pub fn render(frame: &Frame, result: &DetectResult, labels: &[Class]) -> RgbImag
     }
     let rows = frame.calib.image_rows();
     let cx = w as f32 / 2.0;
+    // Bird's-eye pixel of a Velodyne (x, y): x forward is up, y left is left.
+    let to_bev = |x: f32, y: f32| {
+        (
+            cx - y * BEV_PX_PER_M,
+            h as f32 + bev_h as f32 - x * BEV_PX_PER_M,
+        )
+    };
     for (i, pt) in frame.points.points.iter().enumerate() {
         let l = labels.get(i).copied().unwrap_or(Class::None);
         if l == Class::None {
@@ -152,9 +159,7 @@ pub fn render(frame: &Frame, result: &DetectResult, labels: &[Class]) -> RgbImag
                 put(&mut out, u as i64, v as i64, c);
             }
         }
-        // Bird's-eye: x forward is up, y left is left.
-        let bx = cx - pt[1] * BEV_PX_PER_M;
-        let by = h as f32 + bev_h as f32 - pt[0] * BEV_PX_PER_M;
+        let (bx, by) = to_bev(pt[0], pt[1]);
         if by >= h as f32 {
             put(&mut out, bx as i64, by as i64, c);
         }
@@ -175,26 +180,15 @@ pub fn render(frame: &Frame, result: &DetectResult, labels: &[Class]) -> RgbImag
             rect(&mut out, o.box_2d, c, 2);
         }
         if let Some(b) = &o.box_3d {
-            let corners = b.footprint().map(|[x, y]| {
-                (
-                    cx - y * BEV_PX_PER_M,
-                    h as f32 + bev_h as f32 - x * BEV_PX_PER_M,
-                )
-            });
+            let corners = b.footprint().map(|[x, y]| to_bev(x, y));
             for k in 0..4 {
                 line(&mut out, corners[k], corners[(k + 1) % 4], c);
             }
             // A tick from the centre to the front: the facing direction.
             let (s, co) = b.yaw.sin_cos();
-            let to_px = |x: f32, y: f32| {
-                (
-                    cx - y * BEV_PX_PER_M,
-                    h as f32 + bev_h as f32 - x * BEV_PX_PER_M,
-                )
-            };
             let half = b.size[0] / 2.0;
-            let front = to_px(b.center[0] + co * half, b.center[1] + s * half);
-            line(&mut out, to_px(b.center[0], b.center[1]), front, c);
+            let front = to_bev(b.center[0] + co * half, b.center[1] + s * half);
+            line(&mut out, to_bev(b.center[0], b.center[1]), front, c);
         }
     }
     // Captions last, so no box or point covers them: above the box, or inside it at the top.

@@ -24,30 +24,28 @@ pub fn tracking_lines(frame: usize, r: &DetectResult) -> String {
 /// One object's `label_2` line (with its newline); `None` for LiDAR-only obstacles, which
 /// have no KITTI type and stay in the JSON and the point labels.
 fn kitti_line(o: &Object) -> Option<String> {
-    {
-        let (Some(kind), Some(score)) = (o.class_id.kitti_type(), o.score) else {
-            return None;
-        };
-        let b = o.box_2d;
-        let (alpha, hwl, loc, ry) = match &o.box_3d {
-            Some(b3) => {
-                let [x, _, z] = b3.location_cam;
-                let mut alpha = b3.rotation_y - x.atan2(z);
-                if alpha > std::f32::consts::PI {
-                    alpha -= std::f32::consts::TAU;
-                } else if alpha < -std::f32::consts::PI {
-                    alpha += std::f32::consts::TAU;
-                }
-                let [l, w, h] = b3.size;
-                (alpha, [h, w, l], b3.location_cam, b3.rotation_y)
+    let (Some(kind), Some(score)) = (o.class_id.kitti_type(), o.score) else {
+        return None;
+    };
+    let b = o.box_2d;
+    let (alpha, hwl, loc, ry) = match &o.box_3d {
+        Some(b3) => {
+            let [x, _, z] = b3.location_cam;
+            let mut alpha = b3.rotation_y - x.atan2(z);
+            if alpha > std::f32::consts::PI {
+                alpha -= std::f32::consts::TAU;
+            } else if alpha < -std::f32::consts::PI {
+                alpha += std::f32::consts::TAU;
             }
-            None => (-10.0, [-1.0; 3], [-1000.0; 3], -10.0),
-        };
-        let truncated = o.truncation.unwrap_or(0.0);
-        let occluded = o.occlusion.map_or(3, |v| v.kitti());
-        Some(format!(
-            "{kind} {truncated:.2} {occluded} {alpha:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {ry:.2} {score:.4}\n",
-            b.x1, b.y1, b.x2, b.y2, hwl[0], hwl[1], hwl[2], loc[0], loc[1], loc[2]
-        ))
-    }
+            let [l, w, h] = b3.size;
+            (alpha, [h, w, l], b3.location_cam, b3.rotation_y)
+        }
+        None => (-10.0, [-1.0; 3], [-1000.0; 3], -10.0),
+    };
+    let truncated = o.truncation.unwrap_or(0.0);
+    let occluded = o.occlusion.map_or(3, |v| v.kitti());
+    Some(format!(
+        "{kind} {truncated:.2} {occluded} {alpha:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {ry:.2} {score:.4}\n",
+        b.x1, b.y1, b.x2, b.y2, hwl[0], hwl[1], hwl[2], loc[0], loc[1], loc[2]
+    ))
 }

@@ -55,12 +55,9 @@ impl OutDir {
 
     /// `OUT/<drive>/<kind>/<frame>.<ext>` (`OUT/<kind>/...` outside drives).
     fn path(&self, job: &Job, kind: &str, ext: &str) -> PathBuf {
-        let base = if job.drive.is_empty() {
-            self.root.clone()
-        } else {
-            self.root.join(&job.drive)
-        };
-        base.join(kind).join(format!("{}.{ext}", job.id()))
+        self.drive_dir(job)
+            .join(kind)
+            .join(format!("{}.{ext}", job.id()))
     }
     /// `OUT/<drive>/`, or `OUT/` outside drives.
     pub fn drive_dir(&self, job: &Job) -> PathBuf {
@@ -73,10 +70,7 @@ impl OutDir {
 
     /// `OUT/<drive>/tracked/<kind>/<frame>.<ext>`: a frame's outputs after its drive's tracks.
     pub fn tracked_path(&self, job: &Job, kind: &str, ext: &str) -> PathBuf {
-        self.drive_dir(job)
-            .join("tracked")
-            .join(kind)
-            .join(format!("{}.{ext}", job.id()))
+        self.path(job, &format!("tracked/{kind}"), ext)
     }
 
     pub fn label_path(&self, job: &Job) -> PathBuf {

@@ -67,15 +67,20 @@ pub fn read_detections(dir: &Path, seq: &str) -> Result<SequenceDetections> {
         );
     }
     if out.is_empty() {
-        return Err(Error::invalid(
-            "detections",
-            format!(
-                "no {seq}.txt under {}/{{Car,Pedestrian,Cyclist}}",
-                dir.display()
-            ),
-        ));
+        return Err(none_under(dir, &format!("{seq}.txt")));
     }
     Ok(out)
+}
+
+/// A detections folder with no `file` in any class's folder.
+fn none_under(dir: &Path, file: &str) -> Error {
+    Error::invalid(
+        "detections",
+        format!(
+            "no {file} under {}/{{Car,Pedestrian,Cyclist}}",
+            dir.display()
+        ),
+    )
 }
 
 /// The sequences under a detections folder, with their frame counts from the detections.
@@ -95,13 +100,7 @@ pub fn discover(dir: &Path) -> Result<Vec<(String, u32)>> {
         }
     }
     if seqs.is_empty() {
-        return Err(Error::invalid(
-            "detections",
-            format!(
-                "no SSSS.txt under {}/{{Car,Pedestrian,Cyclist}}",
-                dir.display()
-            ),
-        ));
+        return Err(none_under(dir, "SSSS.txt"));
     }
     seqs.into_iter()
         .map(|s| {

@@ -117,9 +117,9 @@ pub struct Yolox {
     session: Session,
     name: String,
     sha256: String,
-    /// Run options that keep the arena, and (for `Shrink`, `Large`) ones that shrink it.
+    /// Run options that keep the arena, and ones that shrink it at the end of the run.
     run_options: RunOptions,
-    shrink_options: Option<RunOptions>,
+    shrink_options: RunOptions,
     arena: Arena,
 }
 
@@ -199,15 +199,10 @@ impl Yolox {
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| "yolox".into());
         let run_options = RunOptions::new().map_err(setup)?;
-        let shrink_options = match cfg.arena {
-            Arena::Shrink | Arena::Large => {
-                let mut o = RunOptions::new().map_err(setup)?;
-                o.set("memory.enable_memory_arena_shrinkage", "cpu:0")
-                    .map_err(setup)?;
-                Some(o)
-            }
-            Arena::Off | Arena::Keep => None,
-        };
+        let mut shrink_options = RunOptions::new().map_err(setup)?;
+        shrink_options
+            .set("memory.enable_memory_arena_shrinkage", "cpu:0")
+            .map_err(setup)?;
         let mut me = Yolox {
             session,
             name,
@@ -259,9 +254,10 @@ impl Detector for Yolox {
             Arena::Large => width * height > USUAL_MAX_PIXELS,
             Arena::Off | Arena::Keep => false,
         };
-        let options = match (&self.shrink_options, shrink) {
-            (Some(o), true) => o,
-            _ => &self.run_options,
+        let options = if shrink {
+            &self.shrink_options
+        } else {
+            &self.run_options
         };
         let outputs = self
             .session
@@ -286,14 +282,11 @@ impl Detector for Yolox {
         if self.arena != Arena::Large {
             return;
         }
-        let Some(shrink) = &self.shrink_options else {
-            return;
-        };
         let probe = vec![114.0f32; 3 * 32 * 32];
         if let Ok(input) = TensorRef::from_array_view(([1usize, 3, 32, 32], &probe[..])) {
             let _ = self
                 .session
-                .run_with_options(ort::inputs![INPUT => input], shrink);
+                .run_with_options(ort::inputs![INPUT => input], &self.shrink_options);
         }
     }
 }

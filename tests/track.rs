@@ -89,6 +89,9 @@ fn the_labels_as_detections_are_tracked_without_a_switch_and_scored_by_eval_trac
         &s,
         "--out",
         &o.display().to_string(),
+        // Exact boxes end when the object leaves: a coasted box past the end would be false.
+        "--set",
+        "track.pedestrian.write_missed=0",
     ]))
     .unwrap();
     assert_eq!(run["detections"], n);

@@ -46,6 +46,7 @@ impl ClassTrack {
             min_affinity: -0.3,
             min_hits: 3,
             max_age: 1,
+            write_missed: 1,
             accel_sd: 2.0,
             yaw_rate_sd: 1.5,
             ..ClassTrack::default()

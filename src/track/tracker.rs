@@ -195,6 +195,29 @@ mod tests {
     }
 
     #[test]
+    fn a_confirmed_track_is_written_at_its_prediction_for_write_missed_frames() {
+        let p = ClassTrack {
+            write_missed: 1,
+            max_age: 3,
+            ..ClassTrack::default()
+        };
+        let mut t = Tracker::new(p, 0.1);
+        let mut next = 0;
+        // 1 m a frame (10 m/s) for 6 frames, then nothing.
+        for f in 0..6u32 {
+            t.step(f, &[car(10.0 + f as f64, 0.0)], &mut next);
+        }
+        let coasted = t.step(6, &[], &mut next);
+        assert_eq!(coasted.len(), 1);
+        assert_eq!((coasted[0].missed, coasted[0].detection), (1, None));
+        assert!((coasted[0].box3.z - 16.0).abs() < 0.2, "{:?}", coasted[0]);
+        assert!(
+            t.step(7, &[], &mut next).is_empty(),
+            "a second miss is not written"
+        );
+    }
+
+    #[test]
     fn a_track_dies_after_max_age_and_two_cars_get_two_ids() {
         let p = ClassTrack::default();
         let mut t = Tracker::new(p.clone(), 0.1);

@@ -215,6 +215,21 @@ fn tracking_sequence_gives_the_object_frames_result() {
         ("0000", Layout::Tracking)
     );
     let (_, files) = find_frame(&drives, "0000/000001").unwrap();
+    assert_eq!(files.oxts, None, "no oxts/ folder");
+    // With `oxts/0000.txt`, frame 000001 is its second line, the calibration its IMU's.
+    std::fs::create_dir_all(root.join("oxts")).unwrap();
+    std::fs::write(
+        root.join("oxts/0000.txt"),
+        "49.0 8.4 113 0 0 0.1\n49.00001 8.4 113 0 0 0.2\n",
+    )
+    .unwrap();
+    let with = discover(&root).unwrap();
+    let (_, f1) = find_frame(&with, "0000/000001").unwrap();
+    let r = f1.oxts.as_ref().expect("an OXTS record");
+    assert_eq!((r.line, &r.imu_to_velo), (1, &root.join("calib/0000.txt")));
+    assert_eq!(ryolo::frame::read_record(r).unwrap().yaw, 0.2);
+    let calib = std::fs::read_to_string(&r.imu_to_velo).unwrap();
+    ryolo::frame::parse_imu_to_velo(&calib, "calib/0000.txt").unwrap();
     let mut p = a.pipeline();
     let opts = Options {
         mode: Mode::Ryolo,
@@ -540,4 +555,77 @@ fn track_needs_drives() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("--track needs --input"), "{err}");
+}
+
+/// The shared drive with OXTS records beside it (hand-made: heading north at 0.25 m a frame,
+/// the IMU 0.81 m behind the Velodyne), the way a KITTI raw download has them: the tracking
+/// pass takes its motion from them, 19 steps of 0.25 m, and says how far the scans'
+/// registration strays from it; a record that does not parse fails the drive, naming its file.
+#[test]
+fn oxts_records_give_the_drive_its_motion_and_a_bad_one_is_named() {
+    let Some(a) = common::assets() else { return };
+    let Some(date) = raw_date(&a) else { return };
+    let root = tmp("oxts");
+    let day = root.join("2011_09_26");
+    let drive = day.join(DRIVE);
+    std::fs::create_dir_all(drive.join("oxts/data")).unwrap();
+    for f in ["calib_cam_to_cam.txt", "calib_velo_to_cam.txt"] {
+        std::fs::copy(date.join(f), day.join(f)).unwrap();
+    }
+    std::fs::write(
+        day.join("calib_imu_to_velo.txt"),
+        "R: 1 0 0 0 1 0 0 0 1\nT: -0.81 0.32 -0.80\n",
+    )
+    .unwrap();
+    for d in ["velodyne_points", "image_02"] {
+        std::os::unix::fs::symlink(date.join(DRIVE).join(d), drive.join(d)).unwrap();
+    }
+    let earth = 6_378_137.0f64;
+    let record = |k: usize| {
+        let lat = 49.0 + (0.25 * k as f64 / earth).to_degrees();
+        let rest = vec!["0"; 24].join(" ");
+        format!(
+            "{lat:.12} 8.4 113.0 0 0 {:.9} {rest}\n",
+            std::f64::consts::FRAC_PI_2
+        )
+    };
+    for k in 0..20 {
+        std::fs::write(drive.join(format!("oxts/data/{k:010}.txt")), record(k)).unwrap();
+    }
+    let run = |out: &Path| {
+        bin(&a)
+            .args(["label", "--quiet", "--track", "--input"])
+            .arg(&day)
+            .arg("--out")
+            .arg(out)
+            .output()
+            .unwrap()
+    };
+    let out = root.join("out");
+    let o = run(&out);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains("from oxts") && err.contains("scans against OXTS"),
+        "{err}"
+    );
+    let t: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join(DRIVE).join("tracks.json")).unwrap())
+            .unwrap();
+    assert_eq!(t["ego_source"], "oxts", "{t}");
+    let path = t["ego_path_m"].as_f64().unwrap();
+    assert!((path - 19.0 * 0.25).abs() < 0.01, "{t}");
+    let e = &t["ego_scan_error"];
+    assert!(
+        e["step_median_m"].as_f64().is_some_and(f64::is_finite),
+        "{t}"
+    );
+    assert!(e["end_m"].as_f64().is_some_and(|m| m >= 0.0), "{t}");
+    // One record broken: the drive is not tracked, and the message names the file.
+    std::fs::write(drive.join("oxts/data/0000000005.txt"), "49.0 8.4 x\n").unwrap();
+    let o = run(&root.join("out2"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{err}");
+    assert!(err.contains("0000000005.txt"), "{err}");
+    std::fs::remove_dir_all(&root).unwrap();
 }

@@ -71,6 +71,7 @@ pub fn detect(a: DetectArgs) -> anyhow::Result<()> {
             points: p.clone(),
             image: a.image.clone().unwrap_or_default(),
             calib: a.calib.iter().chain(&a.calib_velo).cloned().collect(),
+            oxts: None,
         }
         .load(&config.limits)?,
         _ => anyhow::bail!(

@@ -241,12 +241,29 @@ pub fn label(a: LabelArgs) -> anyhow::Result<ExitCode> {
         };
         for (drive, r) in lb::track::track_drives(&s.out, &track_jobs, &o) {
             match r {
-                Ok(t) => eprintln!(
-                    "tracked {drive}: {} tracks over {} frames, {} objects; {} classes changed, \
-                     {} facings set by motion ({} turned); ego path {:.1} m, fit rms median {:.3} m",
-                    t.tracks, t.frames, t.tracked_objects, t.classes_changed,
-                    t.facing_from_motion, t.facing_turned, t.ego_path_m, t.ego_rms_median_m
-                ),
+                Ok(t) => {
+                    let against = t.ego_scan_error.map_or(String::new(), |e| {
+                        format!(
+                            "; scans against OXTS: step error median {:.3} m, worst {:.3} m, \
+                             end {:.2} m apart",
+                            e.step_median_m, e.step_max_m, e.end_m
+                        )
+                    });
+                    eprintln!(
+                        "tracked {drive}: {} tracks over {} frames, {} objects; {} classes \
+                         changed, {} facings set by motion, {} boxes turned to their track's; ego path {:.1} m from \
+                         {}, scan fit rms median {:.3} m{against}",
+                        t.tracks,
+                        t.frames,
+                        t.tracked_objects,
+                        t.classes_changed,
+                        t.facing_from_motion,
+                        t.facing_turned,
+                        t.ego_path_m,
+                        t.ego_source,
+                        t.ego_rms_median_m
+                    )
+                }
                 Err(e) => {
                     untracked = true;
                     eprintln!("error: tracking {drive}: {e}");

@@ -9,7 +9,7 @@
 //!   a drive per sequence.
 
 use super::{
-    image_file, join_calib, kitti_frame_ids, kitti_root, read_bounded, Frame, Limits,
+    image_file, join_calib, kitti_frame_ids, kitti_root, read_bounded, Frame, Limits, OxtsRef,
     MAX_CALIB_FILE_BYTES,
 };
 use crate::error::{Error, Result};
@@ -33,6 +33,8 @@ pub struct FrameFiles {
     pub points: PathBuf,
     pub image: PathBuf,
     pub calib: Vec<PathBuf>,
+    /// The frame's GPS/IMU record, where the recording has OXTS data and the IMU's calibration.
+    pub oxts: Option<OxtsRef>,
 }
 
 impl FrameFiles {
@@ -116,6 +118,7 @@ fn frames_in(scans: &Path, images: &Path, calib: &[PathBuf]) -> Result<Vec<Frame
             points: scans.join(format!("{name}.bin")),
             image: image_file(images, &name),
             calib: calib.to_vec(),
+            oxts: None,
             name,
         })
         .collect())
@@ -123,6 +126,7 @@ fn frames_in(scans: &Path, images: &Path, calib: &[PathBuf]) -> Result<Vec<Frame
 
 const CAM_TO_CAM: &str = "calib_cam_to_cam.txt";
 const VELO_TO_CAM: &str = "calib_velo_to_cam.txt";
+const IMU_TO_VELO: &str = "calib_imu_to_velo.txt";
 
 fn raw_calib_in(dir: &Path) -> Option<Vec<PathBuf>> {
     let pair = vec![dir.join(CAM_TO_CAM), dir.join(VELO_TO_CAM)];
@@ -134,11 +138,27 @@ fn is_raw_drive(dir: &Path) -> bool {
 }
 
 fn raw_drive(dir: &Path, calib: Vec<PathBuf>) -> Result<Drive> {
-    let frames = frames_in(
+    let mut frames = frames_in(
         &dir.join("velodyne_points/data"),
         &dir.join("image_02/data"),
         &calib,
     )?;
+    // OXTS records (`oxts/data/NAME.txt`) with the IMU's calibration beside the others.
+    let imu = calib
+        .first()
+        .and_then(|c| c.parent())
+        .map(|d| d.join(IMU_TO_VELO))
+        .filter(|p| p.is_file());
+    if let Some(imu) = imu {
+        for f in &mut frames {
+            let file = dir.join("oxts/data").join(format!("{}.txt", f.name));
+            f.oxts = file.is_file().then(|| OxtsRef {
+                file,
+                line: 0,
+                imu_to_velo: imu.clone(),
+            });
+        }
+    }
     Ok(Drive {
         name: name_of(dir),
         layout: Layout::RawDrive,
@@ -243,8 +263,20 @@ fn tracking_drives(dir: &Path) -> Option<Result<Vec<Drive>>> {
                 let name = name_of(seq);
                 let images = root.join("image_02").join(&name);
                 let calib = [root.join("calib").join(format!("{name}.txt"))];
+                let mut frames = frames_in(seq, &images, &calib)?;
+                // A line a frame in `oxts/SSSS.txt`; the calibration holds `Tr_imu_velo`.
+                let oxts = root.join("oxts").join(format!("{name}.txt"));
+                if oxts.is_file() {
+                    for f in &mut frames {
+                        f.oxts = f.name.parse::<usize>().ok().map(|line| OxtsRef {
+                            file: oxts.clone(),
+                            line,
+                            imu_to_velo: calib[0].clone(),
+                        });
+                    }
+                }
                 Ok(Drive {
-                    frames: frames_in(seq, &images, &calib)?,
+                    frames,
                     name,
                     layout: Layout::Tracking,
                 })

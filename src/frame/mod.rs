@@ -6,12 +6,14 @@ mod cloud;
 mod drive;
 mod image_io;
 mod labels;
+mod oxts;
 
 pub use calib::{join_calib, Calib, CalibForm};
 pub use cloud::PointCloud;
 pub use drive::{discover, find_frame, Drive, FrameFiles, Layout};
 pub use image_io::{decode_image, image_header};
 pub use labels::{parse_labels, LabelObject};
+pub use oxts::{parse_imu_to_velo, parse_record, read_record, velo_poses, OxtsRecord, OxtsRef};
 
 use crate::error::{Error, Result};
 use std::path::{Path, PathBuf};
@@ -159,6 +161,7 @@ impl KittiPaths {
             points: self.velodyne,
             image: self.image,
             calib: vec![self.calib],
+            oxts: None,
         }
     }
 
@@ -227,6 +230,7 @@ pub fn load_files(points: &Path, image: &Path, calib: &Path, limits: &Limits) ->
         points: points.to_path_buf(),
         image: image.to_path_buf(),
         calib: vec![calib.to_path_buf()],
+        oxts: None,
     }
     .load(limits)
 }

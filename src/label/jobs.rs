@@ -112,6 +112,7 @@ pub fn list_jobs(text: &str, base: &Path, kitti: Option<&Path>) -> Result<Vec<Jo
                         points,
                         image: base.join(i),
                         calib: vec![base.join(c)],
+                        oxts: None,
                     },
                 )
             }
@@ -232,6 +233,7 @@ pub(super) fn tests_job(id: &str) -> Job {
             points: PathBuf::new(),
             image: PathBuf::new(),
             calib: vec![],
+            oxts: None,
         },
     )
 }

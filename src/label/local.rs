@@ -108,6 +108,7 @@ mod tests {
             points: f("bin"),
             image: f("png"),
             calib: vec![f("txt")],
+            oxts: None,
         }
     }
 

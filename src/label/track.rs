@@ -36,6 +36,74 @@ pub struct DriveTracks {
     pub ego_path_m: f64,
     pub ego_rms_median_m: f64,
     pub ego_rms_max_m: f64,
+    /// Where the sensor's motion came from: `oxts` (every frame has a GPS/IMU record) or
+    /// `scans` (the registration above).
+    pub ego_source: &'static str,
+    /// With OXTS: how far the scans' registration strays from it.
+    pub ego_scan_error: Option<EgoError>,
+}
+
+/// The scan registration's error against the OXTS poses over a drive.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct EgoError {
+    /// Per frame-to-frame step: the median and worst distance between the two steps' shifts
+    /// (metres) and the worst difference of their turns (degrees) ...
+    pub step_median_m: f64,
+    pub step_max_m: f64,
+    pub step_yaw_max_deg: f64,
+    /// ... and where the two paths end apart (metres).
+    pub end_m: f64,
+}
+
+/// The drive's OXTS poses in the first frame's Velodyne axes, when every frame has a record.
+fn oxts_poses(jobs: &[Job]) -> Result<Option<Vec<Pose2>>> {
+    let Some(refs) = jobs
+        .iter()
+        .map(|j| j.frame.oxts.as_ref())
+        .collect::<Option<Vec<_>>>()
+    else {
+        return Ok(None);
+    };
+    let Some(first) = refs.first() else {
+        return Ok(None);
+    };
+    let calib = crate::frame::read_bounded(
+        &first.imu_to_velo,
+        crate::frame::MAX_CALIB_FILE_BYTES,
+        "oxts",
+    )?;
+    let imu_to_velo = crate::frame::parse_imu_to_velo(
+        &String::from_utf8_lossy(&calib),
+        &first.imu_to_velo.display().to_string(),
+    )?;
+    let records = refs
+        .iter()
+        .map(|r| crate::frame::read_record(r))
+        .collect::<Result<Vec<_>>>()?;
+    Ok(Some(crate::frame::velo_poses(&records, &imu_to_velo)))
+}
+
+/// How far the scans' poses stray from the OXTS ones, step by step and at the end.
+fn scan_error(scans: &[Pose2], oxts: &[Pose2]) -> EgoError {
+    let step = |p: &[Pose2], k: usize| p[k - 1].inverse().compose(&p[k]);
+    let mut shift: Vec<f64> = Vec::new();
+    let mut turn: f64 = 0.0;
+    for k in 1..scans.len().min(oxts.len()) {
+        let (a, b) = (step(scans, k), step(oxts, k));
+        shift.push((a.x - b.x).hypot(a.y - b.y));
+        turn = turn.max(wrap(a.yaw - b.yaw).abs().to_degrees());
+    }
+    shift.sort_by(f64::total_cmp);
+    let end = match (scans.last(), oxts.last()) {
+        (Some(a), Some(b)) => (a.x - b.x).hypot(a.y - b.y),
+        _ => 0.0,
+    };
+    EgoError {
+        step_median_m: shift.get(shift.len() / 2).copied().unwrap_or(0.0),
+        step_max_m: shift.last().copied().unwrap_or(0.0),
+        step_yaw_max_deg: turn,
+        end_m: end,
+    }
 }
 
 /// The settings of the pass.
@@ -219,8 +287,23 @@ pub fn track_drive(out: &OutDir, jobs: &[Job], o: &TrackOptions) -> Result<Drive
     rms.sort_by(f64::total_cmp);
     report.ego_rms_median_m = rms.get(rms.len() / 2).copied().unwrap_or(0.0);
     report.ego_rms_max_m = rms.last().copied().unwrap_or(0.0);
-    report.ego_path_m = poses.iter().map(|p| p.1.step.x.hypot(p.1.step.y)).sum();
-    for (f, (pose, _)) in frames.iter_mut().zip(&poses) {
+    let scans: Vec<Pose2> = poses.iter().map(|p| p.0).collect();
+    let chosen = match oxts_poses(jobs)? {
+        Some(oxts) => {
+            report.ego_source = "oxts";
+            report.ego_scan_error = Some(scan_error(&scans, &oxts));
+            oxts
+        }
+        None => {
+            report.ego_source = "scans";
+            scans
+        }
+    };
+    report.ego_path_m = chosen
+        .windows(2)
+        .map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y))
+        .sum();
+    for (f, pose) in frames.iter_mut().zip(&chosen) {
         f.pose = *pose;
     }
     let tracks = run_trackers(&frames, o);

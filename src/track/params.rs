@@ -8,6 +8,9 @@ crate::params! {
         /// Lowest 3D GIoU (-1..1) between a track's predicted box and a detection for them to
         /// be one object (GIoU, unlike IoU, still ranks boxes that do not touch).
         pub min_affinity: f64 = -0.1,
+        /// Above 0: a detection joins a track by the distance of their centres instead, up to
+        /// this many metres (small, fast objects whose boxes miss each other between frames).
+        pub max_centre_m: f64 = 0.0,
         /// Matched detections a track needs before it is written out (a track is written from
         /// the first frame in a sequence's first `min_hits` frames).
         pub min_hits: u32 = 2,
@@ -47,6 +50,7 @@ impl ClassTrack {
             min_hits: 3,
             max_age: 1,
             write_missed: 1,
+            max_centre_m: 1.0,
             accel_sd: 2.0,
             yaw_rate_sd: 1.5,
             ..ClassTrack::default()

@@ -137,9 +137,15 @@ impl Tracker {
         for (i, t) in self.tracks.iter().enumerate() {
             let predicted = t.filter.boxed();
             for (j, d) in dets.iter().enumerate() {
-                let a = giou_3d(&predicted, &d.box3);
-                if a >= self.p.min_affinity {
-                    w[i * cols + j] = ((a - self.p.min_affinity) * SCALE) as i64 + 1;
+                let (a, floor) = if self.p.max_centre_m > 0.0 {
+                    let b = &d.box3;
+                    let apart = (predicted.x - b.x).hypot(predicted.z - b.z);
+                    (-apart.hypot(predicted.y - b.y), -self.p.max_centre_m)
+                } else {
+                    (giou_3d(&predicted, &d.box3), self.p.min_affinity)
+                };
+                if a >= floor {
+                    w[i * cols + j] = ((a - floor) * SCALE) as i64 + 1;
                 }
             }
         }
@@ -215,6 +221,37 @@ mod tests {
             t.step(7, &[], &mut next).is_empty(),
             "a second miss is not written"
         );
+    }
+
+    #[test]
+    fn by_centre_distance_a_detection_joins_within_max_centre_m_only() {
+        let p = ClassTrack {
+            max_centre_m: 1.0,
+            min_hits: 1,
+            ..ClassTrack::default()
+        };
+        let walker = |x: f64| Detection {
+            box3: Box3 {
+                x,
+                y: 1.7,
+                z: 12.0,
+                h: 1.7,
+                w: 0.6,
+                l: 0.8,
+                ry: 0.0,
+            },
+            box2: [0.0, 0.0, 20.0, 50.0],
+            score: 3.0,
+        };
+        let mut t = Tracker::new(p, 0.1);
+        let mut next = 0;
+        t.step(0, &[walker(0.0)], &mut next);
+        // 0.9 m on: the boxes (0.8 m long) no longer touch, but the centres are within 1 m.
+        let o = t.step(1, &[walker(0.9)], &mut next);
+        assert_eq!((next, o[0].id), (1, 0), "{o:?}");
+        // 1.6 m past the prediction: another walker.
+        t.step(2, &[walker(0.9 + 0.9 + 1.6)], &mut next);
+        assert_eq!(next, 2);
     }
 
     #[test]

@@ -251,8 +251,8 @@ pub fn label(a: LabelArgs) -> anyhow::Result<ExitCode> {
                     });
                     eprintln!(
                         "tracked {drive}: {} tracks over {} frames, {} objects; {} classes \
-                         changed, {} facings set by motion, {} boxes turned to their track's; ego path {:.1} m from \
-                         {}, scan fit rms median {:.3} m{against}",
+                         changed, {} facings set by motion, {} boxes turned to their track's; \
+                         ego path {:.1} m from {}, scan fit rms median {:.3} m{against}",
                         t.tracks,
                         t.frames,
                         t.tracked_objects,

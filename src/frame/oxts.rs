@@ -7,7 +7,7 @@
 use crate::error::{Error, Result};
 use crate::track::ego::Pose2;
 use nalgebra::{Matrix3, Matrix4, Rotation3, Vector3};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Where a frame's OXTS record is.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -75,17 +75,41 @@ pub fn parse_record(line: &str, what: &str) -> Result<OxtsRecord> {
     })
 }
 
-/// The record of `r`: its file read (bounded) and its line taken.
+/// A text file, bounded at `max` bytes, refused unless UTF-8.
+fn read_text(path: &Path, max: u64) -> Result<String> {
+    String::from_utf8(super::read_bounded(path, max, "oxts")?)
+        .map_err(|_| Error::invalid("oxts", format!("{} is not UTF-8 text", path.display())))
+}
+
+/// The records of `refs`, in order; a file that holds several (a tracking sequence's, a line a
+/// frame) is read once.
+pub fn read_records(refs: &[&OxtsRef]) -> Result<Vec<OxtsRecord>> {
+    let mut open: Option<(&Path, Vec<String>)> = None;
+    refs.iter()
+        .map(|r| {
+            if open.as_ref().is_none_or(|(p, _)| *p != r.file.as_path()) {
+                let text = read_text(&r.file, MAX_OXTS_FILE_BYTES)?;
+                open = Some((&r.file, text.lines().map(str::to_owned).collect()));
+            }
+            let lines = open.as_ref().map_or(&[][..], |(_, l)| l.as_slice());
+            let what = format!("{} line {}", r.file.display(), r.line + 1);
+            let line = lines.get(r.line).ok_or_else(|| {
+                Error::invalid("oxts", format!("{what}: the file has no such line"))
+            })?;
+            parse_record(line, &what)
+        })
+        .collect()
+}
+
+/// The record of `r`.
 pub fn read_record(r: &OxtsRef) -> Result<OxtsRecord> {
-    let what = format!("{} line {}", r.file.display(), r.line + 1);
-    let bytes = super::read_bounded(&r.file, MAX_OXTS_FILE_BYTES, "oxts")?;
-    let text = String::from_utf8(bytes)
-        .map_err(|_| Error::invalid("oxts", format!("{} is not UTF-8 text", r.file.display())))?;
-    let line = text
-        .lines()
-        .nth(r.line)
-        .ok_or_else(|| Error::invalid("oxts", format!("{what}: the file has no such line")))?;
-    parse_record(line, &what)
+    Ok(read_records(&[r])?[0])
+}
+
+/// The IMU-to-Velodyne transform of the calibration file at `path` (`parse_imu_to_velo`).
+pub fn read_imu_to_velo(path: &Path) -> Result<Matrix4<f64>> {
+    let text = read_text(path, super::MAX_CALIB_FILE_BYTES)?;
+    parse_imu_to_velo(&text, &path.display().to_string())
 }
 
 fn numbers(text: &str, key: &str) -> Option<Vec<f64>> {

@@ -67,19 +67,8 @@ fn oxts_poses(jobs: &[Job]) -> Result<Option<Vec<Pose2>>> {
     let Some(first) = refs.first() else {
         return Ok(None);
     };
-    let calib = crate::frame::read_bounded(
-        &first.imu_to_velo,
-        crate::frame::MAX_CALIB_FILE_BYTES,
-        "oxts",
-    )?;
-    let imu_to_velo = crate::frame::parse_imu_to_velo(
-        &String::from_utf8_lossy(&calib),
-        &first.imu_to_velo.display().to_string(),
-    )?;
-    let records = refs
-        .iter()
-        .map(|r| crate::frame::read_record(r))
-        .collect::<Result<Vec<_>>>()?;
+    let imu_to_velo = crate::frame::read_imu_to_velo(&first.imu_to_velo)?;
+    let records = crate::frame::read_records(&refs)?;
     Ok(Some(crate::frame::velo_poses(&records, &imu_to_velo)))
 }
 

@@ -138,9 +138,10 @@ impl Tracker {
             let predicted = t.filter.boxed();
             for (j, d) in dets.iter().enumerate() {
                 let (a, floor) = if self.p.max_centre_m > 0.0 {
-                    let b = &d.box3;
-                    let apart = (predicted.x - b.x).hypot(predicted.z - b.z);
-                    (-apart.hypot(predicted.y - b.y), -self.p.max_centre_m)
+                    let (p, b) = (&predicted, &d.box3);
+                    let apart = [p.x - b.x, p.y - b.y, p.z - b.z];
+                    let apart = apart.iter().map(|v| v * v).sum::<f64>().sqrt();
+                    (-apart, -self.p.max_centre_m)
                 } else {
                     (giou_3d(&predicted, &d.box3), self.p.min_affinity)
                 };

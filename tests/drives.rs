@@ -227,7 +227,7 @@ fn tracking_sequence_gives_the_object_frames_result() {
     let (_, f1) = find_frame(&with, "0000/000001").unwrap();
     let r = f1.oxts.as_ref().expect("an OXTS record");
     assert_eq!((r.line, &r.imu_to_velo), (1, &root.join("calib/0000.txt")));
-    assert_eq!(ryolo::frame::read_record(r).unwrap().yaw, 0.2);
+    assert_eq!(ryolo::frame::read_records(&[r]).unwrap()[0].yaw, 0.2);
     let calib = std::fs::read_to_string(&r.imu_to_velo).unwrap();
     ryolo::frame::parse_imu_to_velo(&calib, "calib/0000.txt").unwrap();
     let mut p = a.pipeline();

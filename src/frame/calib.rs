@@ -54,7 +54,7 @@ pub fn join_calib(calib: String, calib_velo: Option<String>) -> String {
 }
 
 /// `KEY: n n n`, `KEY:n n n` or `KEY n n n` -> (key, rest).
-fn split_key(line: &str) -> Option<(&str, &str)> {
+pub(crate) fn split_key(line: &str) -> Option<(&str, &str)> {
     let line = line.trim();
     let first = line.split_whitespace().next()?;
     let key = first.split(':').next().unwrap_or(first);

@@ -14,8 +14,8 @@ pub use drive::{discover, find_frame, Drive, FrameFiles, Layout};
 pub use image_io::{decode_image, image_header};
 pub use labels::{parse_labels, LabelObject};
 pub use oxts::{
-    parse_imu_to_velo, parse_record, read_imu_to_velo, read_record, read_records, velo_poses,
-    OxtsRecord, OxtsRef,
+    parse_imu_to_velo, parse_record, read_imu_to_velo, read_records, velo_poses, OxtsRecord,
+    OxtsRef,
 };
 
 use crate::error::{Error, Result};

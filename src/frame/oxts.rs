@@ -101,27 +101,25 @@ pub fn read_records(refs: &[&OxtsRef]) -> Result<Vec<OxtsRecord>> {
         .collect()
 }
 
-/// The record of `r`.
-pub fn read_record(r: &OxtsRef) -> Result<OxtsRecord> {
-    Ok(read_records(&[r])?[0])
-}
-
 /// The IMU-to-Velodyne transform of the calibration file at `path` (`parse_imu_to_velo`).
 pub fn read_imu_to_velo(path: &Path) -> Result<Matrix4<f64>> {
     let text = read_text(path, super::MAX_CALIB_FILE_BYTES)?;
     parse_imu_to_velo(&text, &path.display().to_string())
 }
 
+/// The numbers after `key` (whole: `R0_rect` is no `R`), with or without a colon.
 fn numbers(text: &str, key: &str) -> Option<Vec<f64>> {
     let rest = text
         .lines()
-        .find_map(|l| l.trim().strip_prefix(key))?
-        .trim_start_matches(':');
+        .find_map(|l| super::calib::split_key(l).filter(|(k, _)| *k == key))?
+        .1;
     rest.split_whitespace().map(|t| t.parse().ok()).collect()
 }
 
 /// The IMU-to-Velodyne transform (`p_velo = T p_imu`): a raw `calib_imu_to_velo.txt` (`R:` 9
-/// numbers, `T:` 3) or a tracking calibration's `Tr_imu_velo` (12, row-major 3 x 4).
+/// numbers, `T:` 3) or a tracking calibration's `Tr_imu_velo` (12, row-major 3 x 4). Its
+/// rotation must be one (`R^T R = I` and `det R = 1` within `RIGID_TOLERANCE`): a zero, scaled
+/// or mirrored one would move every pose.
 pub fn parse_imu_to_velo(text: &str, what: &str) -> Result<Matrix4<f64>> {
     let bad = |m: &str| Error::invalid("oxts", format!("{what}: {m}"));
     let mut t = Matrix4::identity();
@@ -149,7 +147,28 @@ pub fn parse_imu_to_velo(text: &str, what: &str) -> Result<Matrix4<f64>> {
     if !t.iter().all(|x| x.is_finite()) {
         return Err(bad("a number is not finite"));
     }
+    let rot: Matrix3<f64> = t.fixed_view::<3, 3>(0, 0).into_owned();
+    let off = (rot.transpose() * rot - Matrix3::identity()).abs().max();
+    let det = rot.determinant();
+    if off > RIGID_TOLERANCE || (det - 1.0).abs() > RIGID_TOLERANCE {
+        return Err(bad(&format!(
+            "the rotation is not one (R^T R off the identity by {off:.3}, det {det:.3})"
+        )));
+    }
     Ok(t)
+}
+
+/// How far a calibration's rotation may be from orthonormal (KITTI writes 6-7 digits).
+const RIGID_TOLERANCE: f64 = 1e-3;
+
+/// The inverse of a rigid transform: `[R^T | -R^T t]`.
+fn rigid_inverse(m: &Matrix4<f64>) -> Matrix4<f64> {
+    let rt: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).transpose();
+    let t: Vector3<f64> = m.fixed_view::<3, 1>(0, 3).into_owned();
+    let mut inv = Matrix4::identity();
+    inv.fixed_view_mut::<3, 3>(0, 0).copy_from(&rt);
+    inv.fixed_view_mut::<3, 1>(0, 3).copy_from(&(-(rt * t)));
+    inv
 }
 
 /// The IMU's pose in the Mercator world of scale `scale` (the devkit's `convertOxtsToPose`).
@@ -174,10 +193,8 @@ pub fn velo_poses(records: &[OxtsRecord], imu_to_velo: &Matrix4<f64>) -> Vec<Pos
         return Vec::new();
     };
     let scale = first.lat.to_radians().cos();
-    let velo_to_imu = imu_to_velo.try_inverse().unwrap_or_else(Matrix4::identity);
-    let first_inv = imu_pose(first, scale)
-        .try_inverse()
-        .unwrap_or_else(Matrix4::identity);
+    let velo_to_imu = rigid_inverse(imu_to_velo);
+    let first_inv = rigid_inverse(&imu_pose(first, scale));
     records
         .iter()
         .map(|r| {
@@ -267,6 +284,10 @@ mod tests {
             let e = parse_imu_to_velo(bad, "f").unwrap_err().to_string();
             assert!(e.contains("f:"), "{e}");
         }
+        // A key is matched whole: a tracking file's `R0_rect` is no `R`.
+        let r0 = "R0_rect: 1 0 0 0 1 0 0 0 1\nT: 0 0 0\n";
+        let e = parse_imu_to_velo(r0, "f").unwrap_err().to_string();
+        assert!(e.contains("neither"), "{e}");
         let line = "49.011 8.422 112.9 0.02 -0.01 1.57 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23 24";
         let r = parse_record(line, "x").unwrap();
         assert_eq!((r.lat, r.yaw), (49.011, 1.57));
@@ -278,5 +299,45 @@ mod tests {
         ] {
             assert!(parse_record(bad, "x").is_err(), "{bad}");
         }
+    }
+
+    #[test]
+    fn a_rotation_that_is_none_is_refused() {
+        // Zero, scaled and mirrored: each would move every pose silently.
+        for r in [
+            "0 0 0 0 0 0 0 0 0",
+            "2 0 0 0 2 0 0 0 2",
+            "1 0 0 0 1 0 0 0 -1",
+        ] {
+            let text = format!("R: {r}\nT: 0.1 0.2 0.3\n");
+            let e = parse_imu_to_velo(&text, "calib_imu_to_velo.txt").unwrap_err();
+            let e = e.to_string();
+            assert!(
+                e.contains("calib_imu_to_velo.txt") && e.contains("rotation"),
+                "{e}"
+            );
+        }
+        // A rotation of 30 deg about z, written to KITTI's 6 digits, is one.
+        let (c, s) = (0.866025, 0.5);
+        let text = format!("R: {c} {} 0 {s} {c} 0 0 0 1\nT: 1 2 3\n", -s);
+        parse_imu_to_velo(&text, "f").unwrap();
+    }
+
+    #[test]
+    fn the_shared_drives_calibration_is_rigid_and_inverts_exactly() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../shared/data/kitti-raw/2011_09_26/calib_imu_to_velo.txt");
+        let Ok(text) = std::fs::read_to_string(&path) else {
+            assert!(
+                std::env::var_os("CI").is_none(),
+                "{} missing",
+                path.display()
+            );
+            eprintln!("skipped: {} missing", path.display());
+            return;
+        };
+        let t = parse_imu_to_velo(&text, "calib_imu_to_velo.txt").unwrap();
+        let round = t * rigid_inverse(&t) - Matrix4::identity();
+        assert!(round.abs().max() < 1e-5, "{round}");
     }
 }

@@ -154,7 +154,7 @@ pub struct Box3d {
     /// KITTI `rotation_y` (camera frame).
     pub rotation_y: f32,
     /// No seen side was longer than the class's width, so which side is the length was
-    /// guessed (the one nearer the line of sight). Front and back are never known.
+    /// guessed (the one nearer the line of sight). Which end is the front is `facing_known`'s.
     #[serde(default)]
     pub heading_ambiguous: bool,
     /// Whether some cue told the front from the back (`facing_evidence`); when not,

@@ -104,17 +104,22 @@ fn raw_drive_projects_and_finds_road_users() {
 }
 
 /// Frames 11, 12, 15, 17 and 18 of the raw drive show a silver car 4 m ahead on the left, cut
-/// by the image's left edge (seen in the images; its cluster is 4 m away). Too low and cut to
-/// look like a whole road user, it is the first the pixel budget leaves out of the regions;
-/// the coarse look at the left-out near ROIs is what names it a car.
+/// by the image's left edge (seen in the images; its cluster is 4 m away). With the ground
+/// climbing from the seed over a full `ground_max_gap_m` (`ground_seed_gap_m` 5, as before
+/// that parameter) its underside is ground, the car floats, and too low and cut to look like
+/// a whole road user it is the first the pixel budget leaves out of the regions: the coarse
+/// look at the left-out near ROIs is what names it a car. (With the default seed gap it stands
+/// on the road and is found either way.)
 #[test]
 fn a_near_car_the_budget_leaves_out_is_seen_coarsely() {
     let Some(a) = common::assets() else { return };
     let Some(date) = raw_date(&a) else { return };
     let drive = &discover(&date).unwrap()[0];
-    let mut off = ryolo::pipeline::Config::default();
+    let mut on = ryolo::pipeline::Config::default();
+    on.segment.ground_seed_gap_m = on.segment.ground_max_gap_m;
+    let mut off = on.clone();
     off.regions.coarse_pixel_budget = 0.0;
-    let mut on = a.pipeline();
+    let mut on = ryolo::pipeline::Pipeline::load(&a.yolox(), on).unwrap();
     let mut off = ryolo::pipeline::Pipeline::load(&a.yolox(), off).unwrap();
     let near_left_car = |r: &DetectResult| {
         r.objects.iter().any(|o| {
@@ -171,6 +176,34 @@ fn a_car_rising_past_the_image_top_within_6_m_is_contradicted() {
         near_tall >= 10,
         "{near_tall} objects reach the top row within 6 m"
     );
+}
+
+/// Near vehicles stand on the road: the road beside the sensor lies `sensor_height_m` (KITTI's
+/// 1.73 m) under it on this flat street, so a car's or truck's 3D box within 12 m starts within
+/// 0.2 m of that. Where a vehicle beside the sensor hides the near road (the parked car on the
+/// left, the tanker passing on the right), the first return in view is its underside; taken for
+/// ground, the vehicle floated 0.4-0.8 m up (frames 5-8, 11-19).
+#[test]
+fn near_vehicles_stand_on_the_road() {
+    let Some(a) = common::assets() else { return };
+    let Some(date) = raw_date(&a) else { return };
+    let drive = &discover(&date).unwrap()[0];
+    let mut p = a.pipeline();
+    let mut seen = 0;
+    for f in &drive.frames {
+        let r = p.run(&f.load(&Limits::default()).unwrap(), &Options::default());
+        for o in &r.unwrap().result.objects {
+            let Some(b) = &o.box_3d else { continue };
+            let near = b.center[0].hypot(b.center[1]) < 12.0;
+            if !(near && o.num_points >= 300 && matches!(o.class_id, Class::Car | Class::Truck)) {
+                continue;
+            }
+            seen += 1;
+            let bottom = b.center[2] - b.size[2] / 2.0;
+            assert!((bottom + 1.73).abs() < 0.2, "{}: {o:?}", f.name);
+        }
+    }
+    assert!(seen >= 40, "{seen} near vehicles in 20 frames");
 }
 
 /// A tracking sequence (`velodyne/0000/`, `image_02/0000/`, `calib/0000.txt` with `R_rect` and
@@ -439,7 +472,8 @@ async fn raw_calibration_pair_over_http_and_grpc() {
 /// `ryolo label --track` on the raw drive: one KITTI tracking file for the drive whose ids
 /// each keep one class, the tracked per-frame files agreeing with it, and the car the drive
 /// follows (the preceding vehicle of the SFND time-to-collision drive, its rear seen in every
-/// frame) one track over all 20 frames, facing away from the sensor.
+/// frame) one track over all 20 frames, facing away from the sensor, as is the car parked
+/// beside the sensor.
 #[test]
 fn a_tracked_drive_keeps_the_car_ahead_one_track_facing_away() {
     let Some(a) = common::assets() else { return };
@@ -528,6 +562,25 @@ fn a_tracked_drive_keeps_the_car_ahead_one_track_facing_away() {
         assert!(off < 30.0, "frame {k}: rotation_y {ry}");
         assert!(o.velocity.is_some());
     }
+    // The car parked beside the sensor on the left (3.5-7.5 m ahead, 2.3-4.2 m left), in view
+    // in every frame: one track.
+    let mut parked = std::collections::BTreeSet::new();
+    for k in 0..20u32 {
+        let json = std::fs::read(drive.join(format!("tracked/json/{k:010}.json"))).unwrap();
+        let r: DetectResult = serde_json::from_slice(&json).unwrap();
+        let here: Vec<_> = r
+            .objects
+            .iter()
+            .filter(|o| {
+                let c = o.box_3d.as_ref().map_or([0.0; 3], |b| b.center);
+                (3.5..7.5).contains(&c[0]) && (2.3..4.2).contains(&c[1]) && o.num_points >= 200
+            })
+            .collect();
+        assert_eq!(here.len(), 1, "frame {k}: {here:?}");
+        parked.insert(here[0].track_id);
+    }
+    assert_eq!(parked.len(), 1, "the parked car's ids: {parked:?}");
+    assert!(parked.first().unwrap().is_some());
     // Renders after the tracks, every 10th frame: a picture as tall as the photo and the
     // bird's-eye view below it.
     for k in [0, 10] {

@@ -172,15 +172,22 @@ fn follow_the_grade(
     for s in sectors {
         let (mut g, mut r) = (-p.sensor_height_m, 0.0f32);
         let mut last_slope = 0.0f32;
+        let mut accepted_any = false;
         for b in 0..n_bins {
             let c = s * n_bins + b;
             let (z, rz) = low[c];
             // The grade is followed over at most `ground_max_gap_m`: behind an occluder the next return
             // may be a wall's upper part far away, which a long gap would let pass as a climb.
+            // Until a return is accepted the ground is the seed, known only under the sensor.
+            let max_gap = if accepted_any {
+                p.ground_max_gap_m
+            } else {
+                p.ground_seed_gap_m.min(p.ground_max_gap_m)
+            };
             let slack = if face[c] > p.ground_face_height_m {
                 p.ground_face_step_m
             } else {
-                grade * (rz - r).clamp(0.0, p.ground_max_gap_m) + p.ground_noise_m
+                grade * (rz - r).clamp(0.0, max_gap) + p.ground_noise_m
             };
             if z.is_finite() && (z - g).abs() <= slack {
                 if rz - r > 0.5 {
@@ -189,6 +196,7 @@ fn follow_the_grade(
                 g = z;
                 r = rz;
                 accepted[c] = true;
+                accepted_any = true;
             }
             grid.height[c] = g;
             slope[c] = last_slope;

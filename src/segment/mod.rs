@@ -37,6 +37,10 @@ crate::params! {
         /// Longest stretch over which the ground may climb at the steepest grade without a
         /// return in between (behind an occluder the next return may be far).
         pub ground_max_gap_m: f32 = 5.0,
+        /// ... and over at most this for a sector's first climb from the seed under the sensor
+        /// (0.4 m at 10 deg): where a vehicle beside the sensor hides the near road, its
+        /// underside is the sector's first return in view and must not pass for ground.
+        pub ground_seed_gap_m: f32 = 2.0,
         /// Most a cell's ground may stand above that of the sectors beside it (a curb is
         /// ~0.15 m).
         pub ground_step_m: f32 = 0.2,

@@ -228,30 +228,33 @@ fn merge_rings(
 }
 
 /// The joined segments' points as components, numbered by first appearance, in one flat list
-/// (a counting sort).
+/// (a counting sort). Segments are numbered in walk order, so a component's first segment is
+/// where it first appears: the roots are found once per segment, not once per return.
 fn grouped(order: &[u32], seg: &[u32], n_seg: u32, uf: &mut UnionFind) -> Components {
     let mut comp_of_root = vec![u32::MAX; n_seg as usize];
-    let mut comp_of = vec![0u32; order.len()];
-    let mut sizes: Vec<usize> = Vec::new();
-    for k in 0..order.len() {
-        let root = uf.find(seg[k]) as usize;
+    let mut comp_of_seg = vec![0u32; n_seg as usize];
+    let mut n_comp = 0u32;
+    for s in 0..n_seg {
+        let root = uf.find(s) as usize;
         if comp_of_root[root] == u32::MAX {
-            comp_of_root[root] = sizes.len() as u32;
-            sizes.push(0);
+            comp_of_root[root] = n_comp;
+            n_comp += 1;
         }
-        comp_of[k] = comp_of_root[root];
-        sizes[comp_of[k] as usize] += 1;
+        comp_of_seg[s as usize] = comp_of_root[root];
     }
-    let mut start = Vec::with_capacity(sizes.len() + 1);
-    start.push(0usize);
-    for s in &sizes {
-        start.push(start.last().unwrap() + s);
+    let mut start = vec![0usize; n_comp as usize + 1];
+    for &s in seg {
+        start[comp_of_seg[s as usize] as usize + 1] += 1;
+    }
+    for c in 0..n_comp as usize {
+        start[c + 1] += start[c];
     }
     let mut fill = start.clone();
     let mut members = vec![0u32; order.len()];
-    for (k, &c) in comp_of.iter().enumerate() {
-        members[fill[c as usize]] = order[k];
-        fill[c as usize] += 1;
+    for (&i, &s) in order.iter().zip(seg) {
+        let c = comp_of_seg[s as usize] as usize;
+        members[fill[c]] = i;
+        fill[c] += 1;
     }
     Components { members, start }
 }

@@ -112,19 +112,29 @@ pub fn remove_ground(view: &mut [ViewPoint], p: &Params) -> GroundGrid {
     grid
 }
 
-/// The lowest return of each cell, with its range, and each view point's cell.
+/// The lowest return of each cell, with its range, and each view point's cell. Consecutive
+/// returns of a ring mostly share a cell: the run's lowest is kept and stored once.
 fn lowest_returns(view: &[ViewPoint], grid: &GroundGrid) -> (Vec<(f32, f32)>, Vec<u32>) {
     let mut low = vec![(f32::INFINITY, 0.0f32); grid.height.len()];
-    let cells = view
-        .iter()
-        .map(|vp| {
-            let c = grid.cell(vp.azimuth, vp.range);
-            if vp.z < low[c].0 {
-                low[c] = (vp.z, vp.range);
-            }
-            c as u32
-        })
-        .collect();
+    let mut cells = Vec::with_capacity(view.len());
+    let mut run = (usize::MAX, (f32::INFINITY, 0.0f32));
+    let store = |(c, m): (usize, (f32, f32)), low: &mut [(f32, f32)]| {
+        if c != usize::MAX && m.0 < low[c].0 {
+            low[c] = m;
+        }
+    };
+    for vp in view {
+        let c = grid.cell(vp.azimuth, vp.range);
+        cells.push(c as u32);
+        if c != run.0 {
+            store(run, &mut low);
+            run = (c, (f32::INFINITY, 0.0));
+        }
+        if vp.z < run.1 .0 {
+            run.1 = (vp.z, vp.range);
+        }
+    }
+    store(run, &mut low);
     (low, cells)
 }
 
@@ -142,14 +152,14 @@ fn face_heights(view: &[ViewPoint], cells: &[u32], low: &[(f32, f32)], p: &Param
     face
 }
 
-/// Only the sectors the view covers (a camera sees about half of them).
+/// Only the sectors the view covers (a camera sees about half of them). Cells are numbered
+/// sector by sector, so the extreme cells give the extreme sectors.
 fn sectors_in_view(cells: &[u32], n_bins: usize) -> Range<usize> {
-    let (s_lo, s_hi) = cells.iter().fold((usize::MAX, 0), |(lo, hi), &c| {
-        let s = c as usize / n_bins;
-        (lo.min(s), hi.max(s))
-    });
-    if s_lo <= s_hi {
-        s_lo..s_hi + 1
+    let (lo, hi) = cells
+        .iter()
+        .fold((u32::MAX, 0), |(lo, hi), &c| (lo.min(c), hi.max(c)));
+    if lo <= hi {
+        lo as usize / n_bins..hi as usize / n_bins + 1
     } else {
         0..0
     }

@@ -79,6 +79,40 @@ impl Projector {
     }
 }
 
+/// `view_point`'s range, azimuth and pixel for a whole group, computed alike in SIMD lanes.
+struct Lanes {
+    range: [f32; LANES],
+    azimuth: [f32; LANES],
+    u: [f32; LANES],
+    v: [f32; LANES],
+}
+
+impl Projector {
+    /// The same numbers `view_point` gives each return, for a group at once (every lane, in
+    /// view or not: branch-free is cheaper than one at a time for the few in view).
+    #[inline]
+    fn lanes(&self, group: &[[f32; 4]; LANES]) -> Lanes {
+        let m = &self.m;
+        let mut l = Lanes {
+            range: [0.0; LANES],
+            azimuth: [0.0; LANES],
+            u: [0.0; LANES],
+            v: [0.0; LANES],
+        };
+        for (k, pt) in group.iter().enumerate() {
+            let [x, y, z, _] = *pt;
+            let inv = 1.0 / (m[2][0] * x + m[2][1] * y + m[2][2] * z + m[2][3]);
+            let nu = m[0][0] * x + m[0][1] * y + m[0][2] * z + m[0][3];
+            let nv = m[1][0] * x + m[1][1] * y + m[1][2] * z + m[1][3];
+            l.range[k] = (x * x + y * y).sqrt();
+            l.azimuth[k] = fast_atan2(y, x);
+            l.u[k] = (nu * inv).min(self.w_below);
+            l.v[k] = (nv * inv).min(self.h_below);
+        }
+        l
+    }
+}
+
 /// Projects every point once with `P2 · R0_rect · Tr_velo_to_cam` and keeps those with positive
 /// depth, inside the image, and within the configured range.
 pub fn crop(
@@ -126,6 +160,10 @@ pub fn crop_with_rings(
         let Some(seen) = lanes_in_view(group, &proj, &mut tracker) else {
             continue;
         };
+        let lanes = <&[[f32; 4]; LANES]>::try_from(group)
+            .ok()
+            .filter(|_| seen.contains(&true))
+            .map(|g| proj.lanes(g));
         for (k, pt) in group.iter().enumerate() {
             let i = g * LANES + k;
             let ring = tracker.step(i, pt[0], pt[1]);
@@ -136,7 +174,22 @@ pub fn crop_with_rings(
                 last_ring = ring;
             }
             if seen[k] {
-                let vp = proj.view_point(i, pt, ring);
+                let vp = match &lanes {
+                    Some(l) => ViewPoint {
+                        idx: CloudIdx(i as u32),
+                        x: pt[0],
+                        y: pt[1],
+                        z: pt[2],
+                        range: l.range[k],
+                        azimuth: l.azimuth[k],
+                        ring,
+                        ground: false,
+                        u: l.u[k],
+                        v: l.v[k],
+                        reflectance: pt[3],
+                    },
+                    None => proj.view_point(i, pt, ring),
+                };
                 if vp.azimuth >= 0.0 {
                     left.push(vp);
                 } else {

@@ -359,6 +359,7 @@ impl Segmentation {
 }
 
 /// atan2 to about 2e-6 rad at a fraction of libm's cost: it runs once per point in view.
+/// Branch-free (selects only), so a loop over a group of returns runs it in SIMD lanes.
 #[inline]
 #[allow(clippy::excessive_precision)]
 pub fn fast_atan2(y: f32, x: f32) -> f32 {
@@ -366,9 +367,7 @@ pub fn fast_atan2(y: f32, x: f32) -> f32 {
     let ax = x.abs();
     let ay = y.abs();
     let mx = ax.max(ay);
-    if mx == 0.0 {
-        return 0.0;
-    }
+    // NaN when mx is 0, replaced by 0 at the end.
     let a = ax.min(ay) / mx;
     let s = a * a;
     // Minimax odd polynomial of degree 11 for atan on [0, 1]: |error| <= 1.7e-6 rad.
@@ -377,15 +376,12 @@ pub fn fast_atan2(y: f32, x: f32) -> f32 {
     let p = 0.193_543_46 + s * p;
     let p = -0.332_623_47 + s * p;
     let p = 0.999_977_26 + s * p;
-    let mut r = a * p;
-    if ay > ax {
-        r = FRAC_PI_2 - r;
-    }
-    if x < 0.0 {
-        r = PI - r;
-    }
-    if y < 0.0 {
-        -r
+    let r = a * p;
+    let r = if ay > ax { FRAC_PI_2 - r } else { r };
+    let r = if x < 0.0 { PI - r } else { r };
+    let r = if y < 0.0 { -r } else { r };
+    if mx == 0.0 {
+        0.0
     } else {
         r
     }
@@ -537,10 +533,15 @@ mod tests {
         assert!(one
             .windows(2)
             .all(|w| (w[0].ring, w[0].azimuth) <= (w[1].ring, w[1].azimuth)));
-        // ... and holds the same returns with the same rings as the two-pass one.
-        let mut one: Vec<(CloudIdx, u16)> = one.iter().map(|v| (v.idx, v.ring)).collect();
+        // ... and holds the same returns with the same rings, ranges, azimuths and pixels as
+        // the two-pass one (computed a group at a time there, one at a time here), to the bit.
+        let key = |v: &ViewPoint| {
+            let bits = [v.x, v.y, v.z, v.range, v.azimuth, v.u, v.v, v.reflectance];
+            (v.idx, v.ring, bits.map(f32::to_bits))
+        };
+        let mut one: Vec<_> = one.iter().map(key).collect();
         one.sort_unstable();
-        let two: Vec<(CloudIdx, u16)> = two.iter().map(|v| (v.idx, v.ring)).collect();
+        let two: Vec<_> = two.iter().map(key).collect();
         assert_eq!(one, two);
     }
 

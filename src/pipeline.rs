@@ -14,6 +14,10 @@ use crate::roi::{plan, Canvas, PlannedRegion, RegionParams, RoiInput};
 use crate::segment::{self, Segmentation};
 use std::time::Instant;
 
+/// The largest `regions.upscale` or `downscale`: a crop resized past it would not fit a tensor
+/// (and `limits.max_detector_pixels` shrinks any region set back anyway).
+pub const MAX_REGION_SCALE: f32 = 16.0;
+
 /// Every tunable of the pipeline, with documented defaults (`--set help`, the README table).
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -85,11 +89,20 @@ impl Pipeline {
 
     /// Loads YOLOX from `model` (see `YoloxConfig`) and builds the pipeline.
     pub fn load(model: &YoloxConfig, config: Config) -> Result<Pipeline> {
+        config.check()?;
         Ok(Pipeline::new(Box::new(Yolox::load(model)?), config))
     }
 
     pub fn config(&self) -> &Config {
         &self.config
+    }
+
+    /// Runs on with `config` from the next frame (the model stays loaded), once it passes
+    /// `Config::check`.
+    pub fn set_config(&mut self, config: Config) -> Result<()> {
+        config.check()?;
+        self.config = config;
+        Ok(())
     }
 
     pub fn model_info(&self) -> ModelInfo {
@@ -451,10 +464,43 @@ impl Config {
         if let Some(moved) = Config::moved(key) {
             return Err(Error::invalid("set", moved));
         }
-        *self = crate::params::set_field(self, key, value, || {
+        let set = crate::params::set_field(self, key, value, || {
             Config::params().into_iter().map(|p| p.key).collect()
         })?;
+        set.check()?;
+        *self = set;
         Ok(())
+    }
+
+    /// Refuses values the stages cannot run with, naming the parameter: a negative length,
+    /// angle, share or scale in the geometric stages (segmentation, ROIs, regions), a range
+    /// past what the ground grid holds, a scale past what a crop can be resized to.
+    pub fn check(&self) -> Result<()> {
+        let tree = serde_json::to_value(self).expect("parameters serialise");
+        for stage in ["segment", "roi", "regions"] {
+            let fields = tree[stage].as_object().into_iter().flatten();
+            for (name, v) in fields {
+                if v.as_f64().is_some_and(|x| x < 0.0) {
+                    let key = format!("{stage}.{name}");
+                    return Err(Error::invalid(key, format!("{v} is negative")));
+                }
+            }
+        }
+        let over = |key: &str, v: f32, max: f32| {
+            (v > max).then(|| Error::invalid(key, format!("{v} is over {max}")))
+        };
+        let s = &self.segment;
+        let r = &self.regions;
+        [
+            over("segment.max_range_m", s.max_range_m, segment::MAX_RANGE_M),
+            over("segment.max_ground_slope_deg", s.max_ground_slope_deg, 89.0),
+            over("regions.upscale", r.upscale, MAX_REGION_SCALE),
+            over("regions.downscale", r.downscale, MAX_REGION_SCALE),
+        ]
+        .into_iter()
+        .flatten()
+        .next()
+        .map_or(Ok(()), Err)
     }
 
     /// Why a parameter name of an earlier release is refused, naming what replaced it.

@@ -532,3 +532,47 @@ fn setup_errors_are_clear() {
         "{e}"
     );
 }
+
+/// Every numeric parameter at -1, 0 and 1e30: refused naming it (by `Config::set`, or by
+/// `set_config`'s check for a config built in code), or the frame runs to an answer; never a
+/// panic or a hang (the ground's slope and gaps once panicked at -1, `max_range_m` 1e30 built
+/// a grid of 1e29 cells, `regions.upscale` 1e30 overflowed a crop's size).
+#[test]
+fn every_parameter_at_its_extremes_is_refused_or_runs() {
+    let Some(a) = common::assets() else { return };
+    let frame = a.paths("000008").load(&Limits::default()).unwrap();
+    let mut p = a.pipeline();
+    let (mut refused, mut ran) = (0, 0);
+    for param in ryolo::pipeline::Config::params() {
+        if param.default == "true" || param.default == "false" {
+            continue;
+        }
+        for v in ["-1", "0", "1e30"] {
+            let mut c = ryolo::pipeline::Config::default();
+            if let Err(e) = c.set(&param.key, v) {
+                assert!(e.to_string().contains(&param.key), "{}={v}: {e}", param.key);
+                refused += 1;
+                continue;
+            }
+            p.set_config(c).unwrap();
+            let t = std::time::Instant::now();
+            let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                p.run(&frame, &Options::default()).map(|_| ())
+            }));
+            assert!(run.is_ok(), "{}={v} panicked", param.key);
+            assert!(
+                t.elapsed().as_secs() < 20,
+                "{}={v} ran for {:?}",
+                param.key,
+                t.elapsed()
+            );
+            ran += 1;
+        }
+    }
+    assert!(refused > 0 && ran > 0, "refused {refused}, ran {ran}");
+    // A config built in code is checked too, naming the parameter.
+    let mut c = ryolo::pipeline::Config::default();
+    c.segment.ground_max_gap_m = -1.0;
+    let e = p.set_config(c).unwrap_err().to_string();
+    assert!(e.contains("segment.ground_max_gap_m"), "{e}");
+}

@@ -32,12 +32,13 @@ impl GroundGrid {
     fn new(p: &Params) -> GroundGrid {
         let mut edges = vec![0.0f32];
         let mut r = 0.0f32;
-        while r < p.max_range_m {
+        let max_range = p.max_range_m.min(super::MAX_RANGE_M);
+        while r < max_range {
             // Ring spacing on the ground grows roughly with range: 0.5 m cells near, 4 m far.
             r += (r * 0.08).clamp(0.5, 4.0);
             edges.push(r);
         }
-        let n_lut = (p.max_range_m * 4.0).ceil() as usize + 2;
+        let n_lut = (max_range * 4.0).ceil() as usize + 2;
         let mut bin_lut = Vec::with_capacity(n_lut);
         let mut b = 0usize;
         for k in 0..n_lut {
@@ -176,7 +177,9 @@ fn follow_the_grade(
     p: &Params,
 ) -> (Vec<bool>, Vec<f32>) {
     let n_bins = grid.n_bins();
-    let grade = p.max_ground_slope_deg.to_radians().tan();
+    // Out-of-range settings (refused by `Config::check`) must not panic the clamps below.
+    let grade = p.max_ground_slope_deg.clamp(0.0, 89.0).to_radians().tan();
+    let grade = if grade.is_nan() { 0.0 } else { grade };
     let mut accepted = vec![false; low.len()];
     let mut slope = vec![0.0f32; low.len()];
     for s in sectors {
@@ -186,9 +189,10 @@ fn follow_the_grade(
         for b in 0..n_bins {
             let c = s * n_bins + b;
             let (z, rz) = low[c];
-            // The grade is followed over at most `ground_max_gap_m`: behind an occluder the next return
-            // may be a wall's upper part far away, which a long gap would let pass as a climb.
-            // Until a return is accepted the ground is the seed, known only under the sensor.
+            // The grade is followed over at most `ground_max_gap_m`: behind an occluder the next
+            // return may be a wall's upper part far away, which a long gap would let pass as a
+            // climb. Until a return is accepted the ground is the seed, known only under the
+            // sensor.
             let max_gap = if accepted_any {
                 p.ground_max_gap_m
             } else {
@@ -197,7 +201,7 @@ fn follow_the_grade(
             let slack = if face[c] > p.ground_face_height_m {
                 p.ground_face_step_m
             } else {
-                grade * (rz - r).clamp(0.0, max_gap) + p.ground_noise_m
+                grade * (rz - r).min(max_gap).max(0.0) + p.ground_noise_m
             };
             if z.is_finite() && (z - g).abs() <= slack {
                 if rz - r > 0.5 {

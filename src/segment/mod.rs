@@ -15,6 +15,10 @@ use crate::api::{Box2, Class, SegmentStats};
 use crate::frame::Calib;
 use std::time::Instant;
 
+/// The farthest `max_range_m` (`pipeline::Config::check` refuses more): the ground grid holds
+/// 4 range bins a metre (the HDL-64E reaches 120 m).
+pub const MAX_RANGE_M: f32 = 1000.0;
+
 crate::params! {
     /// Segmentation parameters, in physical units (HDL-64E / KITTI defaults).
     pub struct Params {

@@ -125,9 +125,23 @@ impl TrackParams {
                     format!("{k:?}: tracking parameters start with track."),
                 )
             })?;
-            *self = crate::params::set_field(self, field, v, || {
+            let set = crate::params::set_field(self, field, v, || {
                 TrackParams::keys().into_iter().map(|k| k.0).collect()
+            })
+            .map_err(|e| match e {
+                crate::Error::Invalid { field, message } if field != "set" => {
+                    crate::Error::invalid(format!("track.{field}"), message)
+                }
+                e => e,
             })?;
+            // A frame period of 0 or less would run the motion model backwards or not at all.
+            if set.frame_period_s <= 0.0 {
+                return Err(crate::Error::invalid(
+                    "track.frame_period_s",
+                    format!("{} is not above 0", set.frame_period_s),
+                ));
+            }
+            *self = set;
         }
         Ok(())
     }
@@ -152,8 +166,18 @@ mod tests {
             "car.max_age=1",
             "track.car.max_age=x",
             "track.car=1",
+            "track.frame_period_s=0",
+            "track.frame_period_s=-0.1",
         ] {
             assert!(p.apply(&[bad.into()]).is_err(), "{bad}");
+        }
+        // The error names the parameter as it was written.
+        for (bad, key) in [
+            ("track.car.max_age=-1", "track.car.max_age"),
+            ("track.frame_period_s=0", "track.frame_period_s"),
+        ] {
+            let e = p.apply(&[bad.into()]).unwrap_err().to_string();
+            assert!(e.starts_with(key), "{bad}: {e}");
         }
         assert!(TrackParams::help().contains("track.cyclist.min_affinity = -0.2"));
     }

@@ -80,6 +80,9 @@ impl Projector {
 }
 
 /// `view_point`'s range, azimuth and pixel for a whole group, computed alike in SIMD lanes.
+/// A copy of its arithmetic laid out field by field: one shared function returning an array
+/// per return does not vectorise (the crop took 1.6x as long). A unit test holds the two
+/// paths equal to the bit.
 struct Lanes {
     range: [f32; LANES],
     azimuth: [f32; LANES],

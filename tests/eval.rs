@@ -74,9 +74,18 @@ fn ap_is_monotone_in_the_threshold_in_every_mode_on_each_fold() {
         "full+gate",
     ];
     for (name, _) in FOLDS {
-        let report = evaluate_runs(&a, &fold(name).unwrap(), &modes);
+        let frames = fold(name).unwrap();
+        let report = evaluate_runs(&a, &frames, &modes);
         assert_eq!(report.frames, 11);
         assert_eq!(assert_monotone(&report, name), modes.len() * 3 * 3);
+        // The cost row's costliest frame: the native image is padded to the stride (1248 x
+        // 384) on every frame, so its costliest is its mean; R-YOLO's varies by frame.
+        let native = &report.modes["full-native"].detector;
+        assert_eq!(native.max_pixels, 1248 * 384);
+        assert_eq!(native.pixels_per_frame, (1248 * 384) as f64);
+        let r = &report.modes["ryolo"].detector;
+        assert!(r.max_pixels as f64 > r.pixels_per_frame, "{r:?}");
+        assert!(frames.contains(&r.max_pixels_frame), "{r:?}");
     }
 }
 

@@ -55,6 +55,8 @@ pub(super) struct Acc {
     pub outside_obj: usize,
     pub frames: usize,
     pub detector_pixels: u64,
+    /// The frame whose regions held the most tensor pixels, and how many.
+    pub costliest: Option<(String, u64)>,
     pub detector_runs: usize,
     pub timings: BTreeMap<String, Vec<f64>>,
 }
@@ -237,10 +239,11 @@ pub(super) struct Gathered {
 }
 
 impl Gathered {
-    /// Adds one frame's run at the operating threshold; `low`: its detections from the AP
+    /// Adds frame `id`'s run at the operating threshold; `low`: its detections from the AP
     /// threshold, when that is another.
     pub fn add(
         &mut self,
+        id: &str,
         gt: &[LabelObject],
         frame: &Frame,
         out: &Output,
@@ -259,7 +262,15 @@ impl Gathered {
             acc.timings.entry(k.to_string()).or_default().push(v);
         }
         acc.frames += 1;
-        acc.detector_pixels += out.result.detector_pixels();
+        let pixels = out.result.detector_pixels();
+        acc.detector_pixels += pixels;
+        if acc
+            .costliest
+            .as_ref()
+            .is_none_or(|(_, most)| pixels > *most)
+        {
+            acc.costliest = Some((id.to_string(), pixels));
+        }
         acc.detector_runs += out.result.regions.len();
         self.ap.push(EvalFrame {
             gt: gt.to_vec(),

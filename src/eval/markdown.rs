@@ -166,6 +166,12 @@ fn cost_rows(t: &mut Rows) {
     t.row("detector tensor pixels per frame (mean)", |m| {
         format!("{:.0}", m.detector.pixels_per_frame)
     });
+    t.row("detector tensor pixels, costliest frame", |m| {
+        format!(
+            "{} ({})",
+            m.detector.max_pixels, m.detector.max_pixels_frame
+        )
+    });
     t.row("detector runs per frame (mean)", |m| {
         format!("{:.2}", m.detector.runs_per_frame)
     });

@@ -210,7 +210,7 @@ pub fn evaluate(
                 ))
             };
             let g = evals.entry(*run).or_default();
-            g.add(&gt, &frame, &out, low);
+            g.add(id, &gt, &frame, &out, low);
             if explain {
                 g.explained
                     .add(id, &gt, &frame, &out, &seg_params, thresholds.operating);

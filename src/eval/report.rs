@@ -30,6 +30,10 @@ pub struct DetectorCost {
     pub pixels_per_frame: f64,
     /// Detector runs (regions).
     pub runs_per_frame: f64,
+    /// The costliest frame's tensor pixels (the tail the mean hides) ...
+    pub max_pixels: u64,
+    /// ... and that frame (the first, on a tie).
+    pub max_pixels_frame: String,
 }
 
 #[derive(Debug, Clone, Serialize, Default)]
@@ -182,6 +186,11 @@ fn mode_report(g: Gathered) -> ModeReport {
     m.detector = DetectorCost {
         pixels_per_frame: per_frame(acc.detector_pixels as f64),
         runs_per_frame: per_frame(acc.detector_runs as f64),
+        max_pixels: acc.costliest.as_ref().map_or(0, |c| c.1),
+        max_pixels_frame: acc
+            .costliest
+            .as_ref()
+            .map_or_else(String::new, |c| c.0.clone()),
     };
     for (k, mut v) in acc.timings {
         m.timings_ms.insert(k, median_f64(&mut v));

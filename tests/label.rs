@@ -102,6 +102,14 @@ fn labels_frames_in_process_resumes_and_survives_kill() {
         .arg(&out));
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(s["labelled"], 3, "{s}");
+    // The labelling span lies within the run, which also loaded two models: faster per frame.
+    let (span, all) = (
+        s["labelling_s"].as_f64().unwrap(),
+        s["elapsed_s"].as_f64().unwrap(),
+    );
+    assert!(span > 0.0 && span < all, "{s}");
+    let fps = s["labelling_frames_per_s"].as_f64().unwrap();
+    assert!((fps - 3.0 / span).abs() < 1e-6 && fps > s["frames_per_s"].as_f64().unwrap());
     assert_eq!(check_outputs(&a, &out), ["000001", "000008", "000142"]);
     assert_eq!(files(&out.join(".tmp")), Vec::<String>::new());
 

@@ -313,8 +313,14 @@ fn write_summary(
     if !quiet {
         let t = &summary.totals;
         eprintln!(
-            "{} labelled, {} skipped, {} failed in {:.1} s ({:.2} frames/s)",
-            t.labelled, t.skipped, t.failed, t.elapsed_s, t.frames_per_s
+            "{} labelled, {} skipped, {} failed in {:.1} s ({:.2} frames/s; {:.2} frames/s \
+             from the first frame's start, without the model loads)",
+            t.labelled,
+            t.skipped,
+            t.failed,
+            t.elapsed_s,
+            t.frames_per_s,
+            summary.labelling_frames_per_s
         );
     }
     Ok(())

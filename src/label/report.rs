@@ -45,6 +45,11 @@ pub struct Summary {
     /// The whole run's counts (`elapsed_s` and `frames_per_s` of the run).
     #[serde(flatten)]
     pub totals: DrivePart,
+    /// From the start of the run's first labelled frame to the end of its last: the run less
+    /// its start (model loads, discovery, resume checks), 0 when nothing was labelled ...
+    pub labelling_s: f64,
+    /// ... and the frames labelled per second over it, the throughput a long run settles at.
+    pub labelling_frames_per_s: f64,
     /// `in-process` or the servers' URLs.
     pub backend: String,
     /// The same counts per drive (empty outside drives).
@@ -91,8 +96,13 @@ impl Summary {
         let mut totals = DrivePart::default();
         let mut drives: BTreeMap<String, DrivePart> = BTreeMap::new();
         let mut spans: BTreeMap<&str, (Instant, Instant)> = BTreeMap::new();
+        let mut run_span: Option<(Instant, Instant)> = None;
         for o in outcomes {
             totals.add(o);
+            if let Status::Done { .. } = o.status {
+                let (a, b) = run_span.get_or_insert((o.started, o.finished));
+                (*a, *b) = ((*a).min(o.started), (*b).max(o.finished));
+            }
             if o.drive.is_empty() {
                 continue;
             }
@@ -112,8 +122,15 @@ impl Summary {
             part.failures.sort_by(|a, b| a.frame.cmp(&b.frame));
             part.frames_per_s = part.labelled as f64 / part.elapsed_s.max(1e-9);
         }
+        let labelling_s = run_span.map_or(0.0, |(a, b)| b.duration_since(a).as_secs_f64());
         Summary {
             shard: shard.to_string(),
+            labelling_frames_per_s: if labelling_s > 0.0 {
+                totals.labelled as f64 / labelling_s
+            } else {
+                0.0
+            },
+            labelling_s,
             totals,
             backend,
             drives,

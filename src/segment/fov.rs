@@ -54,35 +54,50 @@ impl Projector {
             & (nv < self.h * d)
     }
 
-    /// The view point of a return that passed `in_view`.
-    #[inline]
-    fn view_point(&self, i: usize, pt: &[f32; 4], ring: u16) -> ViewPoint {
-        let [x, y, z, reflectance] = *pt;
+    /// Range, azimuth and pixel of a return that passed `in_view`: the one copy of this
+    /// arithmetic, for the one-at-a-time path and the group's lanes alike.
+    #[inline(always)]
+    fn place(&self, x: f32, y: f32, z: f32) -> (f32, f32, f32, f32) {
         let m = &self.m;
         let inv = 1.0 / (m[2][0] * x + m[2][1] * y + m[2][2] * z + m[2][3]);
         let nu = m[0][0] * x + m[0][1] * y + m[0][2] * z + m[0][3];
         let nv = m[1][0] * x + m[1][1] * y + m[1][2] * z + m[1][3];
         // Rounding of the product may land exactly on the far edge: keep u < w, v < h.
+        (
+            (x * x + y * y).sqrt(),
+            fast_atan2(y, x),
+            (nu * inv).min(self.w_below),
+            (nv * inv).min(self.h_below),
+        )
+    }
+
+    /// The view point of a return that passed `in_view`, at `place`'s range, azimuth and pixel.
+    #[inline]
+    fn view_point(
+        &self,
+        i: usize,
+        pt: &[f32; 4],
+        ring: u16,
+        (range, azimuth, u, v): (f32, f32, f32, f32),
+    ) -> ViewPoint {
         ViewPoint {
             idx: CloudIdx(i as u32),
-            x,
-            y,
-            z,
-            range: (x * x + y * y).sqrt(),
-            azimuth: fast_atan2(y, x),
+            x: pt[0],
+            y: pt[1],
+            z: pt[2],
+            range,
+            azimuth,
             ring,
             ground: false,
-            u: (nu * inv).min(self.w_below),
-            v: (nv * inv).min(self.h_below),
-            reflectance,
+            u,
+            v,
+            reflectance: pt[3],
         }
     }
 }
 
-/// `view_point`'s range, azimuth and pixel for a whole group, computed alike in SIMD lanes.
-/// A copy of its arithmetic laid out field by field: one shared function returning an array
-/// per return does not vectorise (the crop took 1.6x as long). A unit test holds the two
-/// paths equal to the bit.
+/// `place` for a whole group, laid out field by field so the lanes vectorise (an array of
+/// `place`'s tuples does not: the crop took 1.6x as long).
 struct Lanes {
     range: [f32; LANES],
     azimuth: [f32; LANES],
@@ -90,12 +105,11 @@ struct Lanes {
     v: [f32; LANES],
 }
 
-impl Projector {
-    /// The same numbers `view_point` gives each return, for a group at once (every lane, in
-    /// view or not: branch-free is cheaper than one at a time for the few in view).
+impl Lanes {
+    /// Every lane, in view or not: branch-free is cheaper than one at a time for the few in
+    /// view.
     #[inline]
-    fn lanes(&self, group: &[[f32; 4]; LANES]) -> Lanes {
-        let m = &self.m;
+    fn of(proj: &Projector, group: &[[f32; 4]; LANES]) -> Lanes {
         let mut l = Lanes {
             range: [0.0; LANES],
             azimuth: [0.0; LANES],
@@ -103,16 +117,13 @@ impl Projector {
             v: [0.0; LANES],
         };
         for (k, pt) in group.iter().enumerate() {
-            let [x, y, z, _] = *pt;
-            let inv = 1.0 / (m[2][0] * x + m[2][1] * y + m[2][2] * z + m[2][3]);
-            let nu = m[0][0] * x + m[0][1] * y + m[0][2] * z + m[0][3];
-            let nv = m[1][0] * x + m[1][1] * y + m[1][2] * z + m[1][3];
-            l.range[k] = (x * x + y * y).sqrt();
-            l.azimuth[k] = fast_atan2(y, x);
-            l.u[k] = (nu * inv).min(self.w_below);
-            l.v[k] = (nv * inv).min(self.h_below);
+            (l.range[k], l.azimuth[k], l.u[k], l.v[k]) = proj.place(pt[0], pt[1], pt[2]);
         }
         l
+    }
+
+    fn at(&self, k: usize) -> (f32, f32, f32, f32) {
+        (self.range[k], self.azimuth[k], self.u[k], self.v[k])
     }
 }
 
@@ -131,7 +142,7 @@ pub fn crop(
         .iter()
         .enumerate()
         .filter(|(_, pt)| proj.in_view(pt[0], pt[1], pt[2]))
-        .map(|(i, pt)| proj.view_point(i, pt, ring[i]))
+        .map(|(i, pt)| proj.view_point(i, pt, ring[i], proj.place(pt[0], pt[1], pt[2])))
         .collect()
 }
 
@@ -166,7 +177,7 @@ pub fn crop_with_rings(
         let lanes = <&[[f32; 4]; LANES]>::try_from(group)
             .ok()
             .filter(|_| seen.contains(&true))
-            .map(|g| proj.lanes(g));
+            .map(|g| Lanes::of(&proj, g));
         for (k, pt) in group.iter().enumerate() {
             let i = g * LANES + k;
             let ring = tracker.step(i, pt[0], pt[1]);
@@ -177,22 +188,11 @@ pub fn crop_with_rings(
                 last_ring = ring;
             }
             if seen[k] {
-                let vp = match &lanes {
-                    Some(l) => ViewPoint {
-                        idx: CloudIdx(i as u32),
-                        x: pt[0],
-                        y: pt[1],
-                        z: pt[2],
-                        range: l.range[k],
-                        azimuth: l.azimuth[k],
-                        ring,
-                        ground: false,
-                        u: l.u[k],
-                        v: l.v[k],
-                        reflectance: pt[3],
-                    },
-                    None => proj.view_point(i, pt, ring),
+                let place = match &lanes {
+                    Some(l) => l.at(k),
+                    None => proj.place(pt[0], pt[1], pt[2]),
                 };
+                let vp = proj.view_point(i, pt, ring, place);
                 if vp.azimuth >= 0.0 {
                     left.push(vp);
                 } else {

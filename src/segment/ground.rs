@@ -185,15 +185,14 @@ fn follow_the_grade(
     for s in sectors {
         let (mut g, mut r) = (-p.sensor_height_m, 0.0f32);
         let mut last_slope = 0.0f32;
-        let mut accepted_any = false;
         for b in 0..n_bins {
             let c = s * n_bins + b;
             let (z, rz) = low[c];
             // The grade is followed over at most `ground_max_gap_m`: behind an occluder the next
             // return may be a wall's upper part far away, which a long gap would let pass as a
             // climb. Until a return is accepted the ground is the seed, known only under the
-            // sensor.
-            let max_gap = if accepted_any {
+            // sensor (range 0: every return in view lies further out).
+            let max_gap = if r > 0.0 {
                 p.ground_max_gap_m
             } else {
                 p.ground_seed_gap_m.min(p.ground_max_gap_m)
@@ -210,7 +209,6 @@ fn follow_the_grade(
                 g = z;
                 r = rz;
                 accepted[c] = true;
-                accepted_any = true;
             }
             grid.height[c] = g;
             slope[c] = last_slope;

@@ -91,45 +91,49 @@ impl DrivePart {
     }
 }
 
+/// From the start of the first labelled frame to the end of the last, if any was labelled.
+type Span = Option<(Instant, Instant)>;
+
+/// `span` grown to hold `o` when `o` was labelled.
+fn widen(span: &mut Span, o: &Outcome) {
+    if let Status::Done { .. } = o.status {
+        let (a, b) = span.get_or_insert((o.started, o.finished));
+        (*a, *b) = ((*a).min(o.started), (*b).max(o.finished));
+    }
+}
+
+/// A span's length in seconds, 0 when nothing was labelled.
+fn seconds(span: Span) -> f64 {
+    span.map_or(0.0, |(a, b)| b.duration_since(a).as_secs_f64())
+}
+
 impl Summary {
     pub fn new(shard: Shard, backend: String, outcomes: &[Outcome], elapsed: Duration) -> Self {
         let mut totals = DrivePart::default();
         let mut drives: BTreeMap<String, DrivePart> = BTreeMap::new();
-        let mut spans: BTreeMap<&str, (Instant, Instant)> = BTreeMap::new();
-        let mut run_span: Option<(Instant, Instant)> = None;
+        let mut spans: BTreeMap<&str, Span> = BTreeMap::new();
+        let mut run_span: Span = None;
         for o in outcomes {
             totals.add(o);
-            if let Status::Done { .. } = o.status {
-                let (a, b) = run_span.get_or_insert((o.started, o.finished));
-                (*a, *b) = ((*a).min(o.started), (*b).max(o.finished));
-            }
+            widen(&mut run_span, o);
             if o.drive.is_empty() {
                 continue;
             }
             drives.entry(o.drive.clone()).or_default().add(o);
-            if let Status::Done { .. } = o.status {
-                let span = spans.entry(&o.drive).or_insert((o.started, o.finished));
-                *span = (span.0.min(o.started), span.1.max(o.finished));
-            }
+            widen(spans.entry(&o.drive).or_default(), o);
         }
         totals.elapsed_s = elapsed.as_secs_f64();
         for (name, part) in drives.iter_mut() {
-            if let Some((a, b)) = spans.get(name.as_str()) {
-                part.elapsed_s = b.duration_since(*a).as_secs_f64();
-            }
+            part.elapsed_s = seconds(spans.get(name.as_str()).copied().flatten());
         }
         for part in std::iter::once(&mut totals).chain(drives.values_mut()) {
             part.failures.sort_by(|a, b| a.frame.cmp(&b.frame));
             part.frames_per_s = part.labelled as f64 / part.elapsed_s.max(1e-9);
         }
-        let labelling_s = run_span.map_or(0.0, |(a, b)| b.duration_since(a).as_secs_f64());
+        let labelling_s = seconds(run_span);
         Summary {
             shard: shard.to_string(),
-            labelling_frames_per_s: if labelling_s > 0.0 {
-                totals.labelled as f64 / labelling_s
-            } else {
-                0.0
-            },
+            labelling_frames_per_s: totals.labelled as f64 / labelling_s.max(1e-9),
             labelling_s,
             totals,
             backend,

@@ -182,7 +182,7 @@ fn a_car_rising_past_the_image_top_within_6_m_is_contradicted() {
 /// 1.73 m) under it on this flat street, so a car's or truck's 3D box within 12 m starts within
 /// 0.2 m of that. Where a vehicle beside the sensor hides the near road (the parked car on the
 /// left, the tanker passing on the right), the first return in view is its underside; taken for
-/// ground, the vehicle floated 0.4-0.8 m up (frames 5-8, 11-19).
+/// ground, the vehicle floated 0.4-0.8 m up (frames 5-8, 11-12, 15 and 17-19).
 #[test]
 fn near_vehicles_stand_on_the_road() {
     let Some(a) = common::assets() else { return };
@@ -515,9 +515,13 @@ fn a_tracked_drive_keeps_the_car_ahead_one_track_facing_away() {
         frames_of.entry(id).or_default().push(frame);
     }
     // Each tracked frame's JSON carries the ids the file does, frame by frame.
-    for k in 0..20u32 {
-        let json = std::fs::read(drive.join(format!("tracked/json/{k:010}.json"))).unwrap();
-        let r: DetectResult = serde_json::from_slice(&json).unwrap();
+    let tracked: Vec<DetectResult> = (0..20u32)
+        .map(|k| {
+            let json = std::fs::read(drive.join(format!("tracked/json/{k:010}.json"))).unwrap();
+            serde_json::from_slice(&json).unwrap()
+        })
+        .collect();
+    for (k, r) in (0..20u32).zip(&tracked) {
         let mut ids: Vec<u32> = r
             .objects
             .iter()
@@ -534,10 +538,7 @@ fn a_tracked_drive_keeps_the_car_ahead_one_track_facing_away() {
         assert!(drive.join(format!("tracked/label_2/{k:010}.txt")).is_file());
     }
     // The car ahead in the sensor's lane (within 1.5 m of its axis, 5-15 m ahead, frame 0).
-    let first: DetectResult =
-        serde_json::from_slice(&std::fs::read(drive.join("tracked/json/0000000000.json")).unwrap())
-            .unwrap();
-    let ahead = first
+    let ahead = tracked[0]
         .objects
         .iter()
         .find(|o| {
@@ -552,9 +553,7 @@ fn a_tracked_drive_keeps_the_car_ahead_one_track_facing_away() {
         (0..20).collect::<Vec<u32>>(),
         "one id, 20 frames"
     );
-    for k in 0..20u32 {
-        let json = std::fs::read(drive.join(format!("tracked/json/{k:010}.json"))).unwrap();
-        let r: DetectResult = serde_json::from_slice(&json).unwrap();
+    for (k, r) in tracked.iter().enumerate() {
         let o = r.objects.iter().find(|o| o.track_id == Some(id)).unwrap();
         let ry = o.box_3d.as_ref().unwrap().rotation_y;
         // Facing away: KITTI rotation_y -pi/2, within 30 degrees.
@@ -565,9 +564,7 @@ fn a_tracked_drive_keeps_the_car_ahead_one_track_facing_away() {
     // The car parked beside the sensor on the left (3.5-7.5 m ahead, 2.3-4.2 m left), in view
     // in every frame: one track.
     let mut parked = std::collections::BTreeSet::new();
-    for k in 0..20u32 {
-        let json = std::fs::read(drive.join(format!("tracked/json/{k:010}.json"))).unwrap();
-        let r: DetectResult = serde_json::from_slice(&json).unwrap();
+    for (k, r) in tracked.iter().enumerate() {
         let here: Vec<_> = r
             .objects
             .iter()

@@ -5,7 +5,9 @@
 //! detector's stride grid. So: each ROI asks for 2x when its box is short (a far object), 1x
 //! otherwise; ROIs are merged bottom-up, always taking the merge that adds the fewest detector
 //! pixels, until at most `max_regions` remain (and while a merge saves pixels); then regions are
-//! snapped to the stride grid, and 2x is dropped where the total would exceed the pixel budget.
+//! snapped to the stride grid, and 2x is dropped where the total would exceed the pixel budget;
+//! where that is not enough, near objects that share a region with far ones are looked at apart,
+//! at half scale.
 
 use crate::api::{Box2, Look};
 use crate::detect::preprocess::Crop;
@@ -37,6 +39,10 @@ crate::params! {
         pub min_side_px: f32 = 96.0,
         /// Fixed cost of one more detector run, in pixels (so near ROIs share a region).
         pub run_overhead_px: f32 = 8192.0,
+        /// Where no other step brings the regions within `pixel_budget`, a region holding both
+        /// near ROIs (at least `large_height_px` / 2 tall) and far ones gives its near ones to
+        /// the coarse look, which then sees them at `downscale`, whatever its budget.
+        pub split_mixed: bool = true,
     }
 }
 
@@ -330,19 +336,25 @@ pub fn plan(
     let max_regions = max_regions.max(1);
     // Over the pixel budget, in this order: leave out the lowest-priority ROIs (while a higher
     // priority remains), level by level; drop the upscale of the costliest upscaled region;
-    // halve the costliest region of only tall ROIs. Merge again after each step (regions
-    // apart only because of their scales may share a crop).
+    // halve the costliest region of only tall ROIs; split the costliest region holding both
+    // tall and short ROIs, its tall ones to the coarse look. Merge again after each step
+    // (regions apart only because of their scales may share a crop).
     let budget = p.pixel_budget * width as f32 * height as f32;
     // Each step lowers a scale or removes ROIs, so this ends; the cap is a second guard.
     let mut steps = 0;
     let mut left_out: Vec<RoiInput> = Vec::new();
+    // The near ROIs of mixed regions: the coarse look holds them whatever a region cuts.
+    let mut split: Vec<RoiInput> = Vec::new();
     let mut regions = loop {
         steps += 1;
         let items = merge(&rois, max_regions, p);
         let regions: Vec<PlannedRegion> = items.iter().map(|it| p.snap(it, canvas)).collect();
         let total: usize = regions.iter().map(|r| r.pixels()).sum();
         let fits = total as f32 <= budget;
-        if fits || steps > 64 || !cut_once(&mut rois, &mut left_out, &items, &regions, p) {
+        if fits || steps > 64 {
+            break regions;
+        }
+        if !cut_once(&mut rois, &mut left_out, &mut split, &items, &regions, p) {
             break regions;
         }
     };
@@ -351,7 +363,14 @@ pub fn plan(
             .iter()
             .any(|g| r.ctx.covered_by(&g.crop_box()) >= p.seen_share)
     });
-    regions.extend(coarse(&left_out, canvas, max_regions, p));
+    // A near object split from a far one would have been seen at 1x: it is not shrunk further.
+    let coarse_budget = if split.is_empty() {
+        p.coarse_pixel_budget * width as f32 * height as f32
+    } else {
+        f32::INFINITY
+    };
+    left_out.extend(split);
+    regions.extend(coarse(&left_out, canvas, max_regions, coarse_budget, p));
     regions.sort_by_key(|r| (r.y0, r.x0));
     regions
 }
@@ -360,6 +379,7 @@ pub fn plan(
 fn cut_once(
     rois: &mut Vec<Wanted>,
     left_out: &mut Vec<RoiInput>,
+    split: &mut Vec<RoiInput>,
     items: &[Item],
     regions: &[PlannedRegion],
     p: &RegionParams,
@@ -382,18 +402,34 @@ fn cut_once(
         items[k].members.iter().for_each(|&m| rois[m].scale = 1.0);
         return true;
     }
-    let only_tall = |it: &Item| {
-        it.scale > p.downscale
-            && it
-                .members
-                .iter()
-                .all(|&m| rois[m].roi.height >= p.large_height_px / 2.0)
-    };
+    let tall = |m: usize| rois[m].roi.height >= p.large_height_px / 2.0;
+    let only_tall = |it: &Item| it.scale > p.downscale && it.members.iter().all(|&m| tall(m));
     if let Some(k) = costliest(&only_tall) {
         items[k]
             .members
             .iter()
             .for_each(|&m| rois[m].scale = p.downscale);
+        return true;
+    }
+    let mixed = |it: &Item| {
+        p.split_mixed && it.members.iter().any(|&m| tall(m)) && it.members.iter().any(|&m| !tall(m))
+    };
+    if let Some(k) = costliest(&mixed) {
+        let near: Vec<usize> = items[k]
+            .members
+            .iter()
+            .copied()
+            .filter(|&m| tall(m))
+            .collect();
+        split.extend(near.iter().map(|&m| rois[m].roi));
+        let mut m = 0;
+        rois.retain(|_| {
+            m += 1;
+            !near.contains(&(m - 1))
+        });
+        // Without the near ones, the far ones may fit at the scales they asked for.
+        rois.iter_mut()
+            .for_each(|w| w.scale = p.desired_scale(w.roi.height));
         return true;
     }
     false
@@ -406,9 +442,9 @@ fn coarse(
     left_out: &[RoiInput],
     canvas: &Canvas,
     max_regions: usize,
+    budget: f32,
     p: &RegionParams,
 ) -> Vec<PlannedRegion> {
-    let (width, height) = (canvas.width, canvas.height);
     let large: Vec<Wanted> = left_out
         .iter()
         .filter(|r| r.height >= p.large_height_px / 2.0)
@@ -417,7 +453,7 @@ fn coarse(
             scale: p.downscale,
         })
         .collect();
-    let budget = (p.coarse_pixel_budget * width as f32 * height as f32).max(0.0);
+    let budget = budget.max(0.0);
     if large.is_empty() || budget < 1.0 {
         return Vec::new();
     }
@@ -620,6 +656,55 @@ mod tests {
         assert!(van.len() == 1 && van[0].scale < 0.5, "{tight:?}");
         assert_eq!(van[0].look, Look::Coarse);
         assert!(van[0].pixels() as f32 <= 0.03 * 1242.0 * 375.0);
+    }
+
+    /// Over budget, a region holding a near car and a far one gives the near car to the
+    /// coarse look at `downscale` (a car 200 px tall is 100 px there), and the far car, alone,
+    /// gets back the 2x it asked for; with `split_mixed` off they share one region at 1x.
+    #[test]
+    fn a_mixed_region_gives_its_near_rois_to_the_coarse_look() {
+        let roi = |x0: f32, x1: f32, y0: f32, y1: f32| RoiInput {
+            ctx: Box2::new(x0, y0, x1, y1),
+            height: y1 - y0,
+            priority: Priority::RoadUser,
+        };
+        let near = roi(0.0, 420.0, 170.0, 375.0);
+        let far = roi(1100.0, 1140.0, 170.0, 200.0);
+        let plan_with = |split_mixed: bool| {
+            let p = RegionParams {
+                split_mixed,
+                ..Default::default()
+            };
+            plan(&[near, far], &KITTI, 1, &p)
+        };
+        let total = |r: &[PlannedRegion]| r.iter().map(|g| g.pixels()).sum::<usize>();
+        let off = plan_with(false);
+        assert_eq!(off.len(), 1, "{off:?}");
+        assert_eq!(off[0].scale, 1.0);
+        assert!(off[0].holds(&near.ctx) && off[0].holds(&far.ctx));
+        let on = plan_with(true);
+        assert_eq!(on.len(), 2, "{on:?}");
+        let coarse: Vec<_> = on.iter().filter(|g| g.look == Look::Coarse).collect();
+        assert_eq!(coarse.len(), 1, "{on:?}");
+        assert!(
+            coarse[0].holds(&near.ctx) && coarse[0].scale == 0.5,
+            "{on:?}"
+        );
+        let fine: Vec<_> = on.iter().filter(|g| g.look == Look::Rois).collect();
+        assert!(fine[0].holds(&far.ctx) && fine[0].scale == 2.0, "{on:?}");
+        assert!(!fine[0].holds(&near.ctx));
+        assert!(total(&on) < total(&off), "{on:?} {off:?}");
+        // Within budget, nothing is split.
+        let both_near = plan(
+            &[near, roi(440.0, 860.0, 170.0, 375.0)],
+            &KITTI,
+            1,
+            &Default::default(),
+        );
+        assert!(
+            both_near.iter().all(|g| g.look == Look::Rois),
+            "{both_near:?}"
+        );
     }
 
     #[test]

@@ -118,7 +118,10 @@ fn a_near_car_the_budget_leaves_out_is_seen_coarsely() {
     let mut on = ryolo::pipeline::Config::default();
     on.segment.ground_seed_gap_m = on.segment.ground_max_gap_m;
     let mut off = on.clone();
+    // No coarse look at all: neither for the ROIs the budget left out nor for the near ROIs
+    // split from a mixed region (frame 18's car is one of those).
     off.regions.coarse_pixel_budget = 0.0;
+    off.regions.split_mixed = false;
     let mut on = ryolo::pipeline::Pipeline::load(&a.yolox(), on).unwrap();
     let mut off = ryolo::pipeline::Pipeline::load(&a.yolox(), off).unwrap();
     let near_left_car = |r: &DetectResult| {

@@ -51,7 +51,11 @@ fn frame_000008_finds_most_of_its_cars() {
     assert_eq!(r.mode, Mode::Ryolo);
     assert_eq!(r.segmentation.rings, 64);
     assert_eq!(r.segmentation.points, frame.points.len() as u32);
-    assert!(!r.regions.is_empty() && r.regions.len() <= 2);
+    // At most `max_regions` (2) crops made for the ROIs, and as many coarse looks at near ones.
+    for look in [Look::Rois, Look::Coarse] {
+        assert!(r.regions.iter().filter(|g| g.look == look).count() <= 2);
+    }
+    assert!(r.regions.iter().any(|g| g.look == Look::Rois));
     for reg in &r.regions {
         assert_eq!(reg.input[0] % 32, 0);
         assert_eq!(reg.input[1] % 32, 0);

@@ -205,8 +205,16 @@ fn cost(b: &Box2, scale: f32, p: &RegionParams) -> f32 {
     b.width() * b.height() * scale * scale + p.run_overhead_px
 }
 
+/// What merging `a` and `b` adds (`a` the one earlier in the list: the sum is not reordered).
+fn merge_cost(a: &Item, b: &Item, p: &RegionParams) -> f32 {
+    let s = a.scale.max(b.scale);
+    cost(&a.b.union(&b.b), s, p) - cost(&a.b, a.scale, p) - cost(&b.b, b.scale, p)
+}
+
 /// Bottom-up merging: always the merge that adds the fewest detector pixels; continues past
-/// `max_regions` only while merges save pixels.
+/// `max_regions` only while merges save pixels. The pairs' costs are kept between merges and
+/// only the two items a merge changes (the merged one, and the last one moved into the freed
+/// place) are costed again, so a crowded frame's hundred ROIs plan in O(n^2) costings.
 fn merge(rois: &[Wanted], max_regions: usize, p: &RegionParams) -> Vec<Item> {
     let mut items: Vec<Item> = rois
         .iter()
@@ -217,20 +225,25 @@ fn merge(rois: &[Wanted], max_regions: usize, p: &RegionParams) -> Vec<Item> {
             members: vec![i],
         })
         .collect();
+    let n = items.len();
+    // pair[i * n + j], i < j: merge_cost(items[i], items[j]).
+    let mut pair = vec![0.0f32; n * n];
+    for i in 0..n {
+        for j in i + 1..n {
+            pair[i * n + j] = merge_cost(&items[i], &items[j], p);
+        }
+    }
     while items.len() > 1 {
+        let m = items.len();
         let mut best = (f32::INFINITY, 0, 0);
-        for i in 0..items.len() {
-            for j in i + 1..items.len() {
-                let (a, b) = (&items[i], &items[j]);
-                let s = a.scale.max(b.scale);
-                let delta =
-                    cost(&a.b.union(&b.b), s, p) - cost(&a.b, a.scale, p) - cost(&b.b, b.scale, p);
+        for i in 0..m {
+            for (j, &delta) in pair[i * n + i + 1..i * n + m].iter().enumerate() {
                 if delta < best.0 {
-                    best = (delta, i, j);
+                    best = (delta, i, i + 1 + j);
                 }
             }
         }
-        if items.len() <= max_regions && best.0 > 0.0 {
+        if m <= max_regions && best.0 > 0.0 {
             break;
         }
         let (_, i, j) = best;
@@ -239,6 +252,18 @@ fn merge(rois: &[Wanted], max_regions: usize, p: &RegionParams) -> Vec<Item> {
         a.b = a.b.union(&b.b);
         a.scale = a.scale.max(b.scale);
         a.members.extend(b.members);
+        let mut recost = |k: usize, items: &[Item]| {
+            for l in 0..items.len() {
+                let (lo, hi) = (k.min(l), k.max(l));
+                if lo != hi {
+                    pair[lo * n + hi] = merge_cost(&items[lo], &items[hi], p);
+                }
+            }
+        };
+        recost(i, &items);
+        if j < items.len() {
+            recost(j, &items);
+        }
     }
     items
 }
@@ -705,6 +730,76 @@ mod tests {
             both_near.iter().all(|g| g.look == Look::Rois),
             "{both_near:?}"
         );
+    }
+
+    /// The cached pair costs pick the same merges, in the same order, as costing every pair
+    /// again after each merge (the plain algorithm, written out here).
+    #[test]
+    fn cached_merging_matches_costing_every_pair_again() {
+        fn plain(rois: &[Wanted], max_regions: usize, p: &RegionParams) -> Vec<Item> {
+            let mut items: Vec<Item> = (0..rois.len())
+                .map(|i| Item {
+                    b: rois[i].roi.ctx,
+                    scale: rois[i].scale,
+                    members: vec![i],
+                })
+                .collect();
+            while items.len() > 1 {
+                let mut best = (f32::INFINITY, 0, 0);
+                for i in 0..items.len() {
+                    for j in i + 1..items.len() {
+                        let d = merge_cost(&items[i], &items[j], p);
+                        if d < best.0 {
+                            best = (d, i, j);
+                        }
+                    }
+                }
+                if items.len() <= max_regions && best.0 > 0.0 {
+                    break;
+                }
+                let b = items.swap_remove(best.2);
+                let a = &mut items[best.1];
+                a.b = a.b.union(&b.b);
+                a.scale = a.scale.max(b.scale);
+                a.members.extend(b.members);
+            }
+            items
+        }
+        // A fixed pseudo-random street: 90 ROIs of every height, some sharing edges exactly.
+        let mut state = 0x2545_f491_u32;
+        let mut next = |n: u32| {
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            (state % n) as f32
+        };
+        let p = RegionParams::default();
+        let rois: Vec<Wanted> = (0..90)
+            .map(|_| {
+                let (x, y, w, h) = (
+                    next(1100),
+                    100.0 + next(150),
+                    8.0 + next(300),
+                    8.0 + next(200),
+                );
+                let roi = RoiInput {
+                    ctx: Box2::new(x, y, (x + w).min(1242.0), (y + h).min(375.0)),
+                    height: h,
+                    priority: Priority::RoadUser,
+                };
+                Wanted {
+                    roi,
+                    scale: p.desired_scale(h),
+                }
+            })
+            .collect();
+        for max_regions in [1, 2, 4] {
+            let (a, b) = (merge(&rois, max_regions, &p), plain(&rois, max_regions, &p));
+            assert_eq!(a.len(), b.len());
+            for (x, y) in a.iter().zip(&b) {
+                assert_eq!((x.b, x.scale, &x.members), (y.b, y.scale, &y.members));
+            }
+        }
     }
 
     #[test]

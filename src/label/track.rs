@@ -256,6 +256,7 @@ pub fn track_drives(
 
 /// Tracks one drive whose frames (`jobs`, in recording order) are all labelled.
 pub fn track_drive(out: &OutDir, jobs: &[Job], o: &TrackOptions) -> Result<DriveTracks> {
+    o.params.check()?;
     let mut frames = Vec::with_capacity(jobs.len());
     let mut structure = Vec::with_capacity(jobs.len());
     for job in jobs {

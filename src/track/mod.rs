@@ -134,6 +134,7 @@ pub fn track_dir(
     out: &Path,
     p: &TrackParams,
 ) -> Result<TrackRun> {
+    p.check()?;
     let data = out.join("data");
     std::fs::create_dir_all(&data).map_err(|e| Error::io(data.display().to_string(), e))?;
     let inputs: Vec<SequenceDetections> = seqs

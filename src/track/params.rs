@@ -134,14 +134,60 @@ impl TrackParams {
                 }
                 e => e,
             })?;
-            // A frame period of 0 or less would run the motion model backwards or not at all.
-            if set.frame_period_s <= 0.0 {
-                return Err(crate::Error::invalid(
-                    "track.frame_period_s",
-                    format!("{} is not above 0", set.frame_period_s),
-                ));
-            }
+            set.check()?;
             *self = set;
+        }
+        Ok(())
+    }
+
+    /// Refuses settings the tracker cannot run with, naming the first (`track.CLASS.NAME`):
+    /// a frame period of 0 or less (the motion model would run backwards or not at all), a
+    /// negative or non-finite deviation (its square would pass for a positive one), an
+    /// affinity floor outside GIoU's -1..1, a negative centre distance. `ryolo track`,
+    /// `label --track` and `apply` check; code that builds the settings itself calls this.
+    pub fn check(&self) -> crate::Result<()> {
+        let bad = |key: String, v: f64, what: &str| {
+            Err(crate::Error::invalid(key, format!("{v} is not {what}")))
+        };
+        let p = self.frame_period_s;
+        if !(p.is_finite() && p > 0.0) {
+            return bad("track.frame_period_s".into(), p, "a finite value above 0");
+        }
+        for (class, c) in [
+            ("car", &self.car),
+            ("pedestrian", &self.pedestrian),
+            ("cyclist", &self.cyclist),
+        ] {
+            let sds = [
+                ("meas_pos_sd", c.meas_pos_sd),
+                ("meas_yaw_sd", c.meas_yaw_sd),
+                ("meas_size_sd", c.meas_size_sd),
+                ("pos_sd", c.pos_sd),
+                ("yaw_sd", c.yaw_sd),
+                ("size_sd", c.size_sd),
+                ("init_speed_sd", c.init_speed_sd),
+                ("accel_sd", c.accel_sd),
+                ("yaw_rate_sd", c.yaw_rate_sd),
+                ("size_drift_sd", c.size_drift_sd),
+                ("max_centre_m", c.max_centre_m),
+            ];
+            for (name, v) in sds {
+                if !(v.is_finite() && v >= 0.0) {
+                    return bad(
+                        format!("track.{class}.{name}"),
+                        v,
+                        "a finite value of 0 or more",
+                    );
+                }
+            }
+            let a = c.min_affinity;
+            if !(-1.0..=1.0).contains(&a) {
+                return bad(
+                    format!("track.{class}.min_affinity"),
+                    a,
+                    "within -1..1 (GIoU)",
+                );
+            }
         }
         Ok(())
     }
@@ -180,5 +226,37 @@ mod tests {
             assert!(e.starts_with(key), "{bad}: {e}");
         }
         assert!(TrackParams::help().contains("track.cyclist.min_affinity = -0.2"));
+    }
+
+    /// Settings built in code are refused as `--set` ones are, each naming its field.
+    #[test]
+    fn check_refuses_what_the_tracker_cannot_run_with() {
+        assert!(TrackParams::default().check().is_ok());
+        type Spoil = fn(&mut TrackParams);
+        let cases: [(&str, Spoil); 6] = [
+            ("track.frame_period_s", |p| p.frame_period_s = 0.0),
+            ("track.frame_period_s", |p| p.frame_period_s = f64::NAN),
+            ("track.car.meas_pos_sd", |p| p.car.meas_pos_sd = -0.05),
+            ("track.pedestrian.accel_sd", |p| {
+                p.pedestrian.accel_sd = f64::INFINITY
+            }),
+            ("track.cyclist.min_affinity", |p| {
+                p.cyclist.min_affinity = -1.5
+            }),
+            ("track.car.max_centre_m", |p| p.car.max_centre_m = -1.0),
+        ];
+        for (key, spoil) in cases {
+            let mut p = TrackParams::default();
+            spoil(&mut p);
+            let e = p.check().unwrap_err().to_string();
+            assert!(e.starts_with(key), "{key}: {e}");
+        }
+        // The edges themselves are settings the tracker runs with.
+        let mut p = TrackParams::default();
+        p.car.min_affinity = -1.0;
+        p.pedestrian.meas_pos_sd = 0.0;
+        assert!(p.check().is_ok());
+        let mut q = TrackParams::default();
+        assert!(q.apply(&["track.car.meas_yaw_sd=-1".into()]).is_err());
     }
 }

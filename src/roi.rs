@@ -765,7 +765,8 @@ mod tests {
             }
             items
         }
-        // A fixed pseudo-random street: 90 ROIs of every height, some sharing edges exactly.
+        // A fixed pseudo-random street: 90 ROIs of every height, then 20 repeated or nested, then
+        // 12 equal ones in a row.
         let mut state = 0x2545_f491_u32;
         let mut next = |n: u32| {
             state ^= state << 13;
@@ -774,7 +775,7 @@ mod tests {
             (state % n) as f32
         };
         let p = RegionParams::default();
-        let rois: Vec<Wanted> = (0..90)
+        let mut rois: Vec<Wanted> = (0..90)
             .map(|_| {
                 let (x, y, w, h) = (
                     next(1100),
@@ -793,6 +794,32 @@ mod tests {
                 }
             })
             .collect();
+        // Ties: the same box twice, and boxes inside others, cost alike to merge.
+        for k in 0..20 {
+            let mut w = rois[k * 3];
+            if k % 2 == 1 {
+                let b = w.roi.ctx;
+                w.roi.ctx = Box2::new(
+                    b.x1 + 1.0,
+                    b.y1 + 1.0,
+                    b.x2.max(b.x1 + 3.0) - 1.0,
+                    b.y2.max(b.y1 + 3.0) - 1.0,
+                );
+            }
+            rois.push(w);
+        }
+        // A row of equal cars a stride apart: many merges cost exactly alike.
+        for k in 0..12 {
+            let x = 32.0 * k as f32;
+            rois.push(Wanted {
+                roi: RoiInput {
+                    ctx: Box2::new(x, 160.0, x + 30.0, 190.0),
+                    height: 30.0,
+                    priority: Priority::RoadUser,
+                },
+                scale: 1.0,
+            });
+        }
         for max_regions in [1, 2, 4] {
             let (a, b) = (merge(&rois, max_regions, &p), plain(&rois, max_regions, &p));
             assert_eq!(a.len(), b.len());

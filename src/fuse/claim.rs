@@ -87,10 +87,11 @@ pub(super) fn claim(d: &Candidate, seg: &Segmentation, claims: &Claims, p: &Fuse
         .fold(f32::INFINITY, f32::min);
     let tol = p.depth_tolerance(d.class);
     let near = |r: f32| r >= base - p.depth_slack_m && r <= base + tol;
+    let chained = chain(&cands, primary, seg, near, p);
     for &(i, is_whole) in &cands {
         let c = seg.cluster(i);
         let before = out.points.len();
-        if is_whole && near(c.distance) {
+        if is_whole && near(c.distance) && chained.contains(&i) {
             out.points.extend(c.view_points.iter().filter(free));
             out.whole.push(i);
         } else if !is_whole || i == primary {
@@ -102,6 +103,43 @@ pub(super) fn claim(d: &Candidate, seg: &Segmentation, claims: &Claims, p: &Fuse
         }
     }
     out.members.sort_unstable();
+    out
+}
+
+/// The whole candidates within depth that join the object: in order of distance, each one
+/// starting within `fuse.chain_gap_m` of the farthest return of the primary cluster and those
+/// joined before it (a truck's cab and trailer follow on; the car queued behind it does not).
+fn chain(
+    cands: &[(ClusterId, bool)],
+    primary: ClusterId,
+    seg: &Segmentation,
+    near: impl Fn(f32) -> bool,
+    p: &FuseParams,
+) -> Vec<ClusterId> {
+    let far_end = |i: ClusterId| {
+        seg.cluster(i)
+            .view_points
+            .iter()
+            .map(|&vi| seg.at(vi).range)
+            .fold(f32::NEG_INFINITY, f32::max)
+    };
+    let mut whole: Vec<ClusterId> = cands
+        .iter()
+        .filter(|&&(i, w)| w && near(seg.cluster(i).distance))
+        .map(|&(i, _)| i)
+        .collect();
+    if p.chain_gap_m <= 0.0 {
+        return whole;
+    }
+    whole.sort_by(|&a, &b| seg.cluster(a).distance.total_cmp(&seg.cluster(b).distance));
+    let mut reach = far_end(primary).max(seg.cluster(primary).distance);
+    let mut out = Vec::with_capacity(whole.len());
+    for i in whole {
+        if i == primary || seg.cluster(i).distance <= reach + p.chain_gap_m {
+            reach = reach.max(far_end(i));
+            out.push(i);
+        }
+    }
     out
 }
 
@@ -201,4 +239,109 @@ pub(super) fn weighted_ground<'a>(clusters: impl Iterator<Item = &'a Cluster>) -
         n += c.points.len();
     }
     s / n.max(1) as f32
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{fuse, FuseInput, FuseParams};
+    use crate::api::{Box2, Class, ImageSize, Object};
+    use crate::class::CocoClass;
+    use crate::detect::RawDetection;
+    use crate::segment::synthetic::{camera, flat, scan, SceneBox};
+    use crate::segment::{segment, Params};
+
+    /// The scene's boxes ray-cast and segmented; one `truck` detection over the image boxes of
+    /// every cluster; the fused truck.
+    fn truck_of(boxes: &[SceneBox], p: &FuseParams) -> Object {
+        let calib = camera();
+        let pts = scan(flat, boxes, 2000);
+        let seg = segment(&pts, &calib, 1242, 375, &Params::default());
+        assert!(!seg.clusters.is_empty());
+        let bbox = seg
+            .clusters
+            .iter()
+            .map(|c| c.image_box)
+            .reduce(|a, b| a.union(&b))
+            .unwrap();
+        let bbox = Box2::new(bbox.x1 - 2.0, bbox.y1 - 2.0, bbox.x2 + 2.0, bbox.y2 + 2.0);
+        let detections = [RawDetection {
+            bbox,
+            score: 0.8,
+            coco: CocoClass::TRUCK,
+        }];
+        let input = FuseInput {
+            detections: &detections,
+            seg: &seg,
+            calib: &calib,
+            n_points: pts.len(),
+            gate: false,
+            score_threshold: 0.3,
+            image: ImageSize {
+                width: 1242,
+                height: 375,
+            },
+            min_points: 5,
+        };
+        let objects = fuse(&input, p).objects;
+        let trucks: Vec<Object> = objects
+            .into_iter()
+            .filter(|o| o.class_id == Class::Truck)
+            .collect();
+        assert_eq!(trucks.len(), 1, "{trucks:?}");
+        trucks.into_iter().next().unwrap()
+    }
+
+    /// A box truck 11.3-16.7 m ahead in the lane to the left, and a car 1.8 m behind it, seen
+    /// past its side, inside the truck's image box and within `truck_depth_m`: the truck holds
+    /// its own points only; without the chain (0) the car joins it and the box spans both. A
+    /// cab and its trailer 0.8 m apart are one truck.
+    #[test]
+    fn the_car_queued_behind_a_truck_is_not_its_trailer() {
+        let truck = SceneBox {
+            cx: 14.0,
+            cy: 3.5,
+            l: 5.4,
+            w: 2.4,
+            h: 2.2,
+            bottom: -1.73,
+        };
+        let car = SceneBox {
+            cx: 20.5,
+            cy: 8.0,
+            l: 4.0,
+            w: 1.8,
+            h: 1.5,
+            bottom: -1.73,
+        };
+        let length = |o: &Object| o.box_3d.as_ref().unwrap().size[0];
+        let width = |o: &Object| o.box_3d.as_ref().unwrap().size[1];
+        let chained = truck_of(&[truck, car], &FuseParams::default());
+        let open = FuseParams {
+            chain_gap_m: 0.0,
+            ..FuseParams::default()
+        };
+        let unchained = truck_of(&[truck, car], &open);
+        // The two boxes are two clusters; chained, the truck holds its own only.
+        assert_eq!(chained.clusters.len(), 1, "{chained:?}");
+        assert!(
+            length(&chained) < 6.0 && width(&chained) < 3.0,
+            "{chained:?}"
+        );
+        assert_eq!(unchained.clusters.len(), 2, "{unchained:?}");
+        assert!(width(&unchained) > 5.0, "{unchained:?}");
+        let cab = SceneBox {
+            cx: 11.75,
+            l: 2.5,
+            h: 2.8,
+            ..truck
+        };
+        let trailer = SceneBox {
+            cx: 17.4,
+            l: 7.2,
+            h: 2.8,
+            ..truck
+        };
+        let semi = truck_of(&[cab, trailer], &FuseParams::default());
+        assert!(length(&semi) > 9.0, "{semi:?}");
+    }
 }

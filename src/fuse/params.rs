@@ -34,6 +34,10 @@ crate::params! {
         pub car_depth_m: f32 = 4.5,
         /// How far behind its nearest point a truck's or bus's points may lie.
         pub truck_depth_m: f32 = 10.0,
+        /// A whole cluster within that depth joins the object only when it starts within this
+        /// of the farthest return already joined, nearest first (a trailer follows its cab; a
+        /// car queued behind a truck does not); 0: any cluster within the depth joins.
+        pub chain_gap_m: f32 = 1.5,
         /// How far behind its nearest point any other object's points may lie.
         pub other_depth_m: f32 = 2.5,
         // Class rules (classify.rs).

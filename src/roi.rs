@@ -282,6 +282,12 @@ pub struct RoiInput {
 }
 
 impl RegionParams {
+    /// Is an ROI of this tight height a near object, one the coarse look can see at
+    /// `downscale` (at least `large_height_px` / 2 tall)?
+    fn is_near(&self, height: f32) -> bool {
+        height >= self.large_height_px / 2.0
+    }
+
     /// The scale an ROI of this tight height asks for.
     fn desired_scale(&self, height: f32) -> f32 {
         if height < self.small_height_px {
@@ -427,7 +433,7 @@ fn cut_once(
         items[k].members.iter().for_each(|&m| rois[m].scale = 1.0);
         return true;
     }
-    let tall = |m: usize| rois[m].roi.height >= p.large_height_px / 2.0;
+    let tall = |m: usize| p.is_near(rois[m].roi.height);
     let only_tall = |it: &Item| it.scale > p.downscale && it.members.iter().all(|&m| tall(m));
     if let Some(k) = costliest(&only_tall) {
         items[k]
@@ -446,12 +452,12 @@ fn cut_once(
             .copied()
             .filter(|&m| tall(m))
             .collect();
-        split.extend(near.iter().map(|&m| rois[m].roi));
-        let mut m = 0;
-        rois.retain(|_| {
-            m += 1;
-            !near.contains(&(m - 1))
-        });
+        let (out, kept): (Vec<_>, Vec<_>) = std::mem::take(rois)
+            .into_iter()
+            .enumerate()
+            .partition(|(m, _)| near.contains(m));
+        split.extend(out.into_iter().map(|(_, w)| w.roi));
+        *rois = kept.into_iter().map(|(_, w)| w).collect();
         // Without the near ones, the far ones may fit at the scales they asked for.
         rois.iter_mut()
             .for_each(|w| w.scale = p.desired_scale(w.roi.height));
@@ -472,7 +478,7 @@ fn coarse(
 ) -> Vec<PlannedRegion> {
     let large: Vec<Wanted> = left_out
         .iter()
-        .filter(|r| r.height >= p.large_height_px / 2.0)
+        .filter(|r| p.is_near(r.height))
         .map(|&roi| Wanted {
             roi,
             scale: p.downscale,

@@ -91,7 +91,7 @@ pub(super) fn claim(d: &Candidate, seg: &Segmentation, claims: &Claims, p: &Fuse
     for &(i, is_whole) in &cands {
         let c = seg.cluster(i);
         let before = out.points.len();
-        if is_whole && near(c.distance) && chained.contains(&i) {
+        if chained.contains(&i) {
             out.points.extend(c.view_points.iter().filter(free));
             out.whole.push(i);
         } else if !is_whole || i == primary {
@@ -106,7 +106,8 @@ pub(super) fn claim(d: &Candidate, seg: &Segmentation, claims: &Claims, p: &Fuse
     out
 }
 
-/// The whole candidates within depth that join the object: in order of distance, each one
+/// The whole candidates within depth that join the object (all the whole claims the caller
+/// makes: `near` their distance and chained): in order of distance, each one
 /// starting within `fuse.chain_gap_m` of the farthest return of the primary cluster and those
 /// joined before it (a truck's cab and trailer follow on; the car queued behind it does not).
 fn chain(
@@ -243,46 +244,26 @@ pub(super) fn weighted_ground<'a>(clusters: impl Iterator<Item = &'a Cluster>) -
 
 #[cfg(test)]
 mod tests {
-    use super::super::{fuse, FuseInput, FuseParams};
-    use crate::api::{Box2, Class, ImageSize, Object};
+    use super::super::fixtures::{fuse_segmented, one};
+    use super::super::FuseParams;
+    use crate::api::{Box2, Class, Object};
     use crate::class::CocoClass;
-    use crate::detect::RawDetection;
-    use crate::segment::synthetic::{camera, flat, scan, SceneBox};
-    use crate::segment::{segment, Params};
+    use crate::segment::synthetic::{flat, scan, SceneBox};
 
     /// The scene's boxes ray-cast and segmented; one `truck` detection over the image boxes of
     /// every cluster; the fused truck.
     fn truck_of(boxes: &[SceneBox], p: &FuseParams) -> Object {
-        let calib = camera();
-        let pts = scan(flat, boxes, 2000);
-        let seg = segment(&pts, &calib, 1242, 375, &Params::default());
-        assert!(!seg.clusters.is_empty());
-        let bbox = seg
-            .clusters
-            .iter()
-            .map(|c| c.image_box)
-            .reduce(|a, b| a.union(&b))
-            .unwrap();
-        let bbox = Box2::new(bbox.x1 - 2.0, bbox.y1 - 2.0, bbox.x2 + 2.0, bbox.y2 + 2.0);
-        let detections = [RawDetection {
-            bbox,
-            score: 0.8,
-            coco: CocoClass::TRUCK,
-        }];
-        let input = FuseInput {
-            detections: &detections,
-            seg: &seg,
-            calib: &calib,
-            n_points: pts.len(),
-            gate: false,
-            score_threshold: 0.3,
-            image: ImageSize {
-                width: 1242,
-                height: 375,
-            },
-            min_points: 5,
-        };
-        let objects = fuse(&input, p).objects;
+        let objects = fuse_segmented(&scan(flat, boxes, 2000), false, 0.3, p, |seg| {
+            assert!(!seg.clusters.is_empty());
+            let b = seg
+                .clusters
+                .iter()
+                .map(|c| c.image_box)
+                .reduce(|a, b| a.union(&b))
+                .unwrap();
+            let bbox = Box2::new(b.x1 - 2.0, b.y1 - 2.0, b.x2 + 2.0, b.y2 + 2.0);
+            one(CocoClass::TRUCK, bbox, 0.8)
+        });
         let trucks: Vec<Object> = objects
             .into_iter()
             .filter(|o| o.class_id == Class::Truck)

@@ -6,7 +6,7 @@ use crate::api::{Box2, Class, ImageSize, Object, Source};
 use crate::class::CocoClass;
 use crate::detect::RawDetection;
 use crate::segment::synthetic::{camera, flat, scan, SceneBox};
-use crate::segment::{segment, Params};
+use crate::segment::{segment, Params, Segmentation};
 
 /// A fused object of `class` on `b`'s 3D box, with the image box `box_2d`: what the fusion
 /// stages after matching work on.
@@ -95,10 +95,23 @@ pub fn fuse_points(
     p: &FuseParams,
     dets: impl FnOnce(Box2) -> Vec<RawDetection>,
 ) -> Vec<Object> {
+    fuse_segmented(pts, gate, score_threshold, p, |seg| {
+        assert_eq!(seg.clusters.len(), 1, "one cluster for the box");
+        dets(seg.clusters[0].image_box)
+    })
+}
+
+/// Fusion of the detections `dets` makes from the segmentation of the scan `pts`.
+pub fn fuse_segmented(
+    pts: &[[f32; 4]],
+    gate: bool,
+    score_threshold: f32,
+    p: &FuseParams,
+    dets: impl FnOnce(&Segmentation) -> Vec<RawDetection>,
+) -> Vec<Object> {
     let calib = camera();
     let seg = segment(pts, &calib, 1242, 375, &Params::default());
-    assert_eq!(seg.clusters.len(), 1, "one cluster for the box");
-    let detections = dets(seg.clusters[0].image_box);
+    let detections = dets(&seg);
     let input = FuseInput {
         detections: &detections,
         seg: &seg,

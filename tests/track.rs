@@ -137,5 +137,37 @@ fn the_labels_as_detections_are_tracked_without_a_switch_and_scored_by_eval_trac
         let most = 3 * b["trajectories"].as_u64().unwrap();
         assert!(lost <= most, "{lost} missed over {most}: {r}");
     }
+    // An empty list asks for no setting of that kind; an overlap outside (0, 1] is refused,
+    // naming the option.
+    let base = [
+        "eval-track",
+        "--results",
+        &o.display().to_string(),
+        "--labels",
+        &labels,
+        "--seqmap",
+        &s,
+        "--json",
+    ];
+    let only_3d: Vec<serde_json::Value> = serde_json::from_str(&ryolo(
+        &[&base[..], &["--iou-3d", "0.5", "--iou-2d", ""]].concat(),
+    ))
+    .unwrap();
+    assert_eq!(only_3d.len(), 3, "three classes at 3D 0.5 only");
+    for bad in [
+        ["--iou-3d", "1.5"],
+        ["--iou-2d", "0"],
+        ["--iou-3d", "0.5,x"],
+    ] {
+        let o = Command::new(env!("CARGO_BIN_EXE_ryolo"))
+            .args([&base[..], &bad[..]].concat())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && err.contains(bad[0]),
+            "{bad:?}: {err}"
+        );
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -40,15 +40,33 @@ pub struct EvalTrackArgs {
     /// Only these sequences (comma-separated).
     #[arg(long, value_delimiter = ',')]
     seqs: Vec<String>,
-    /// 3D IoU thresholds (each class is scored at each).
-    #[arg(long, value_delimiter = ',', default_value = "0.25,0.5,0.7")]
-    iou_3d: Vec<f64>,
-    /// 2D IoU thresholds (empty: none).
-    #[arg(long, value_delimiter = ',', default_value = "0.5")]
-    iou_2d: Vec<f64>,
+    /// 3D IoU thresholds, each in (0, 1] (each class is scored at each; empty: none).
+    #[arg(long, value_parser = overlaps, default_value = "0.25,0.5,0.7")]
+    iou_3d: Overlaps,
+    /// 2D IoU thresholds, each in (0, 1] (empty: none).
+    #[arg(long, value_parser = overlaps, default_value = "0.5")]
+    iou_2d: Overlaps,
     /// Print JSON (every class and setting with its recall sweep) instead of markdown.
     #[arg(long)]
     json: bool,
+}
+
+/// A comma-separated list of overlap thresholds; an empty list asks for none.
+#[derive(Clone, Debug, PartialEq)]
+struct Overlaps(Vec<f64>);
+
+fn overlaps(s: &str) -> Result<Overlaps, String> {
+    if s.trim().is_empty() {
+        return Ok(Overlaps(Vec::new()));
+    }
+    s.split(',')
+        .map(|t| match t.trim().parse::<f64>() {
+            Ok(v) if v > 0.0 && v <= 1.0 => Ok(v),
+            Ok(v) => Err(format!("{v} is not an overlap in (0, 1]")),
+            Err(_) => Err(format!("{t:?} is not a number")),
+        })
+        .collect::<Result<_, _>>()
+        .map(Overlaps)
 }
 
 fn read_seqmap(p: &Path) -> anyhow::Result<Vec<(String, u32)>> {
@@ -105,11 +123,15 @@ pub fn eval_track(a: EvalTrackArgs) -> anyhow::Result<()> {
         a.results.clone()
     };
     let seqs = only(read_seqmap(&a.seqmap)?, &a.seqs)?;
+    if a.iou_3d.0.is_empty() && a.iou_2d.0.is_empty() {
+        anyhow::bail!("--iou-3d and --iou-2d are both empty: no overlap to score at");
+    }
     let rules: Vec<Rules> = a
         .iou_3d
+        .0
         .iter()
         .map(|&t| (Space::Box3d, t))
-        .chain(a.iou_2d.iter().map(|&t| (Space::Box2d, t)))
+        .chain(a.iou_2d.0.iter().map(|&t| (Space::Box2d, t)))
         .map(|(space, min_overlap)| Rules {
             space,
             min_overlap,

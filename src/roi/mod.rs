@@ -1,0 +1,172 @@
+//! R-YOLO regions: the cluster ROIs merged into at most N crops for the detector.
+//!
+//! From `shared/notes/r-yolo-study.md`: merging into at most two regions keeps recall with a
+//! fifth of the pixels; a 2x scale finds far more small objects; crop origins must lie on the
+//! detector's stride grid. So: each ROI asks for 2x when its box is short (a far object), 1x
+//! otherwise; ROIs are merged bottom-up, always taking the merge that adds the fewest detector
+//! pixels, until at most `max_regions` remain (and while a merge saves pixels); then regions are
+//! snapped to the stride grid, and 2x is dropped where the total would exceed the pixel budget;
+//! where that is not enough, near objects that share a region with far ones are looked at apart,
+//! at half scale.
+
+mod budget;
+mod merge;
+mod region;
+#[cfg(test)]
+mod tests;
+
+use crate::api::Box2;
+use crate::segment::Priority;
+use budget::{coarse, cut_once};
+use merge::{merge, Wanted};
+pub use region::PlannedRegion;
+
+crate::params! {
+    /// Region planning parameters.
+    pub struct RegionParams {
+        /// ROIs whose cluster box is shorter than this (pixels) are far objects, upscaled.
+        pub small_height_px: f32 = 40.0,
+        /// The upscale for small ROIs.
+        pub upscale: f32 = 2.0,
+        /// ROIs at least this tall (pixels) are near objects the detector sees as well at
+        /// `downscale`.
+        pub large_height_px: f32 = 160.0,
+        /// The scale for large ROIs.
+        pub downscale: f32 = 0.5,
+        /// Detector pixels of all regions together, as a share of the image's pixels.
+        pub pixel_budget: f32 = 0.4,
+        /// ROIs the budget left out that are at least `large_height_px` / 2 tall (near vans,
+        /// trucks, cars cut by the image edge) are still seen, at `downscale`, in regions of
+        /// their own within this further share of the image's pixels (0: they stay unseen).
+        pub coarse_pixel_budget: f32 = 0.1,
+        /// A left-out ROI with at least this share of its box inside a region was seen there
+        /// (an object that region cut is scored down, not missed) and gets no coarse look.
+        pub seen_share: f32 = 0.5,
+        /// Smallest crop side in image pixels, for context.
+        pub min_side_px: f32 = 96.0,
+        /// Fixed cost of one more detector run, in pixels (so near ROIs share a region).
+        pub run_overhead_px: f32 = 8192.0,
+        /// Where no other step brings the regions within `pixel_budget`, a region holding both
+        /// near ROIs (at least `large_height_px` / 2 tall) and far ones gives its near ones to
+        /// the coarse look, which then sees them at `downscale`, whatever its budget.
+        pub split_mixed: bool = true,
+    }
+}
+
+/// The image regions are cut from, and the detector's stride grid they are snapped to (the
+/// detector's own: `Detector::stride`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Canvas {
+    pub width: u32,
+    pub height: u32,
+    pub stride: u32,
+}
+
+/// One ROI as the planner sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RoiInput {
+    /// The context box (cluster box with margin).
+    pub ctx: Box2,
+    /// Height of the tight cluster box, pixels: short boxes are far objects, upscaled.
+    pub height: f32,
+    /// How much the cluster looks like a car, pedestrian or cyclist: when the pixel budget is
+    /// short, the lowest priority present is left out of the regions first, then the next
+    /// (those clusters stay obstacles, only unseen by the detector).
+    pub priority: Priority,
+}
+
+impl RegionParams {
+    /// Is an ROI of this tight height a near object, one the coarse look can see at
+    /// `downscale` (at least `large_height_px` / 2 tall)?
+    pub(crate) fn is_near(&self, height: f32) -> bool {
+        height >= self.large_height_px / 2.0
+    }
+
+    /// The scale an ROI of this tight height asks for.
+    pub(crate) fn desired_scale(&self, height: f32) -> f32 {
+        if height < self.small_height_px {
+            self.upscale
+        } else if height >= self.large_height_px {
+            self.downscale
+        } else {
+            1.0
+        }
+    }
+}
+
+/// `regions` scaled down alike until their tensors hold at most `max_pixels` together (a
+/// huge image, or regions over a huge image, cost no more than that); unchanged when they fit.
+pub fn fit(regions: Vec<PlannedRegion>, max_pixels: u64, stride: u32) -> Vec<PlannedRegion> {
+    let total = |r: &[PlannedRegion]| r.iter().map(|g| g.pixels() as u64).sum::<u64>();
+    let t = total(&regions);
+    if t <= max_pixels {
+        return regions;
+    }
+    let mut f = (max_pixels as f64 / t as f64).sqrt() as f32;
+    loop {
+        let scaled: Vec<PlannedRegion> = regions.iter().map(|r| r.rescaled(f, stride)).collect();
+        // Tensors round up to the stride: shrink a little more until they fit (or cannot).
+        if total(&scaled) <= max_pixels || f < 1e-3 {
+            return scaled;
+        }
+        f *= 0.95;
+    }
+}
+
+/// Plans the regions for `rois`.
+pub fn plan(
+    rois: &[RoiInput],
+    canvas: &Canvas,
+    max_regions: usize,
+    p: &RegionParams,
+) -> Vec<PlannedRegion> {
+    let (width, height) = (canvas.width, canvas.height);
+    let mut rois: Vec<Wanted> = rois
+        .iter()
+        .filter(|r| r.ctx.is_proper())
+        .map(|&roi| Wanted {
+            roi,
+            scale: p.desired_scale(roi.height),
+        })
+        .collect();
+    let max_regions = max_regions.max(1);
+    // Over the pixel budget, in this order: leave out the lowest-priority ROIs (while a higher
+    // priority remains), level by level; drop the upscale of the costliest upscaled region;
+    // halve the costliest region of only tall ROIs; split the costliest region holding both
+    // tall and short ROIs, its tall ones to the coarse look. Merge again after each step
+    // (regions apart only because of their scales may share a crop).
+    let budget = p.pixel_budget * width as f32 * height as f32;
+    // Each step lowers a scale or removes ROIs, so this ends; the cap is a second guard.
+    let mut steps = 0;
+    let mut left_out: Vec<RoiInput> = Vec::new();
+    // The near ROIs of mixed regions: the coarse look holds them whatever a region cuts.
+    let mut split: Vec<RoiInput> = Vec::new();
+    let mut regions = loop {
+        steps += 1;
+        let items = merge(&rois, max_regions, p);
+        let regions: Vec<PlannedRegion> = items.iter().map(|it| p.snap(it, canvas)).collect();
+        let total: usize = regions.iter().map(|r| r.pixels()).sum();
+        let fits = total as f32 <= budget;
+        if fits || steps > 64 {
+            break regions;
+        }
+        if !cut_once(&mut rois, &mut left_out, &mut split, &items, &regions, p) {
+            break regions;
+        }
+    };
+    left_out.retain(|r| {
+        !regions
+            .iter()
+            .any(|g| r.ctx.covered_by(&g.crop_box()) >= p.seen_share)
+    });
+    // A near object split from a far one would have been seen at 1x: it is not shrunk further.
+    let coarse_budget = if split.is_empty() {
+        p.coarse_pixel_budget * width as f32 * height as f32
+    } else {
+        f32::INFINITY
+    };
+    left_out.extend(split);
+    regions.extend(coarse(&left_out, canvas, max_regions, coarse_budget, p));
+    regions.sort_by_key(|r| (r.y0, r.x0));
+    regions
+}

@@ -188,16 +188,6 @@ pub fn iou_3d(a: &Box3, b: &Box3) -> f64 {
     }
 }
 
-/// The share of `a`'s volume inside `b` (how a DontCare area absorbs a box).
-pub fn inside_share(a: &Box3, b: &Box3) -> f64 {
-    let v = a.volume();
-    if v > 0.0 {
-        intersection(a, b) / v
-    } else {
-        0.0
-    }
-}
-
 /// 3D generalised IoU in [-1, 1]: IoU less the share of the enclosing volume (the footprints'
 /// convex hull times the joint height) outside both boxes. Unlike IoU it still ranks boxes that
 /// do not touch by how far apart they are, which a tracker needs for small, fast objects.
@@ -275,7 +265,7 @@ mod tests {
         assert_eq!(iou_3d(&a, &apart), 0.0);
         assert!((giou_3d(&a, &apart) - (-(40.0 - 32.0) / 40.0)).abs() < 1e-12);
         assert!((giou_3d(&a, &a) - 1.0).abs() < 1e-12);
-        // DontCare's degenerate box absorbs nothing.
+        // DontCare's degenerate box (its sizes -1) has no volume and overlaps nothing.
         let dc = Box3 {
             x: -1000.0,
             y: -1000.0,
@@ -285,8 +275,7 @@ mod tests {
             l: -1.0,
             ry: -10.0,
         };
-        assert_eq!(inside_share(&a, &dc), 0.0);
-        assert!((inside_share(&shifted, &a) - 0.5).abs() < 1e-12);
+        assert_eq!((dc.volume(), iou_3d(&a, &dc)), (0.0, 0.0));
     }
 
     #[test]

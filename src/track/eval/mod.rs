@@ -6,7 +6,7 @@
 pub mod frame;
 pub mod report;
 
-use super::geometry::{inside_share, iou_2d, iou_3d};
+use super::geometry::{iou_2d, iou_3d};
 use super::kitti::{Labelled, TrackClass};
 use frame::{count, trajectory, FrameCount, Hypothesis, TrajectoryCount, Truth};
 use std::collections::{BTreeMap, HashMap};
@@ -28,6 +28,10 @@ pub struct Rules {
     pub min_overlap: f64,
     /// Unpaired tracker boxes no taller than this (px) count for nothing.
     pub min_height: f64,
+    /// An unpaired tracker box with more than this share of its image box inside a DontCare
+    /// area counts for nothing, in 2D and in 3D alike (DontCare areas have no 3D box; the
+    /// devkit and AB3DMOT's 3D evaluation both test the image boxes at 0.5).
+    pub dontcare_share: f64,
     pub max_truncation: i32,
     pub max_occlusion: i32,
     /// Recall points of the sweep.
@@ -40,6 +44,7 @@ impl Default for Rules {
             space: Space::Box3d,
             min_overlap: 0.25,
             min_height: 25.0,
+            dontcare_share: 0.5,
             max_truncation: 0,
             max_occlusion: 2,
             recall_points: 40,
@@ -147,13 +152,8 @@ impl FrameData {
             })
             .collect();
         let in_dontcare = |t: &Labelled| {
-            dc.iter().any(|d| {
-                let share = match rules.space {
-                    Space::Box3d => inside_share(&t.box3, &d.box3),
-                    Space::Box2d => iou_2d(&t.box2, &d.box2, true),
-                };
-                share - rules.min_overlap > 0.0
-            })
+            dc.iter()
+                .any(|d| iou_2d(&t.box2, &d.box2, true) > rules.dontcare_share)
         };
         let hyp = tr
             .iter()

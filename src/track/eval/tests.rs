@@ -116,3 +116,47 @@ fn the_recall_sweep_follows_the_scores_of_whole_tracks() {
     assert!((r.samota - 39.0 / 40.0).abs() < 1e-9, "{}", r.samota);
     assert!((r.mota - 1.0).abs() < 1e-12);
 }
+
+/// A DontCare area has no 3D box, so in 3D it absorbs a tracker box by the image boxes as in
+/// 2D: more than half the tracker's image box inside it, whatever the pairing threshold.
+#[test]
+fn a_dontcare_area_absorbs_by_the_image_box_in_3d_and_at_any_threshold() {
+    let mut dontcare = car(0, -1, "DontCare", 10.0, None);
+    dontcare.box3 = Box3 {
+        x: -1000.0,
+        y: -1000.0,
+        z: -1000.0,
+        h: -1.0,
+        w: -1.0,
+        l: -1.0,
+        ry: -10.0,
+    };
+    // The tracker's boxes are 80 px wide; the area's left edge at 1000 px.
+    dontcare.box2 = [1000.0, 90.0, 1200.0, 170.0];
+    let labels = vec![car(0, 1, "Car", 0.0, None), dontcare];
+    let inside = |id: i64, x1: f64| {
+        let mut t = car(0, id, "Car", 10.0, Some(1.0));
+        t.box2 = [x1, 100.0, x1 + 80.0, 160.0];
+        t
+    };
+    let results = vec![
+        car(0, 10, "Car", 0.0, Some(1.0)), // on the car: TP
+        inside(11, 1000.0),                // all of it inside: nothing
+        inside(12, 950.0),                 // 30 of 80 px inside (0.375): FP
+        inside(13, 955.0),                 // 35 of 80 px inside (0.44): FP
+        inside(14, 955.0 + 30.0),          // 65 of 80 px inside (0.81): nothing
+    ];
+    for (space, min_overlap) in [
+        (Space::Box3d, 0.25),
+        (Space::Box3d, 0.7),
+        (Space::Box2d, 0.7),
+    ] {
+        let rules = Rules {
+            space,
+            min_overlap,
+            ..Rules::default()
+        };
+        let t = run(&labels, &results, &rules);
+        assert_eq!((t.tp, t.fp, t.fn_), (1, 2, 0), "{space:?} {min_overlap}");
+    }
+}

@@ -47,7 +47,7 @@ impl ClassTrack {
     fn pedestrian() -> ClassTrack {
         ClassTrack {
             min_affinity: -0.3,
-            min_hits: 3,
+            min_hits: 2,
             max_age: 1,
             write_missed: 1,
             max_centre_m: 1.0,

@@ -104,16 +104,18 @@ fn the_labels_as_detections_are_tracked_without_a_switch_and_scored_by_eval_trac
         assert!(seen.insert((f[0].to_string(), f[1].to_string())), "{l}");
     }
     let labels = t.join("label_02").display().to_string();
-    let out = ryolo(&[
+    let results_dir = o.display().to_string();
+    let base = [
         "eval-track",
         "--results",
-        &o.display().to_string(),
+        &results_dir,
         "--labels",
         &labels,
         "--seqmap",
         &s,
         "--json",
-    ]);
+    ];
+    let out = ryolo(&base);
     let results: Vec<serde_json::Value> = serde_json::from_str(&out).unwrap();
     assert_eq!(
         results.len(),
@@ -139,16 +141,6 @@ fn the_labels_as_detections_are_tracked_without_a_switch_and_scored_by_eval_trac
     }
     // An empty list asks for no setting of that kind; an overlap outside (0, 1] is refused,
     // naming the option.
-    let base = [
-        "eval-track",
-        "--results",
-        &o.display().to_string(),
-        "--labels",
-        &labels,
-        "--seqmap",
-        &s,
-        "--json",
-    ];
     let only_3d: Vec<serde_json::Value> = serde_json::from_str(&ryolo(
         &[&base[..], &["--iou-3d", "0.5", "--iou-2d", ""]].concat(),
     ))

@@ -325,6 +325,9 @@ fn run_trackers(frames: &[FrameIn], o: &TrackOptions) -> BTreeMap<u32, Vec<Membe
             Group::Person => o.params.pedestrian.clone(),
         };
         let mut tracker = Tracker::new(p, o.params.frame_period_s);
+        // Each frame's detections and the objects they are, kept: a track confirmed later
+        // brings its earlier frames' boxes (`backfill`).
+        let mut seen: Vec<(Vec<Detection>, Vec<usize>)> = Vec::with_capacity(frames.len());
         for (k, f) in frames.iter().enumerate() {
             let mut dets = Vec::new();
             let mut index = Vec::new();
@@ -343,16 +346,20 @@ fn run_trackers(frames: &[FrameIn], o: &TrackOptions) -> BTreeMap<u32, Vec<Membe
                 });
                 index.push(i);
             }
-            for t in tracker.step(k as u32, &dets, &mut next_id) {
+            let written = tracker.step(k as u32, &dets, &mut next_id);
+            seen.push((dets, index));
+            // Interpolated frames (no detection) have no object of their own to label.
+            for (at, t) in written {
                 let Some(j) = t.detection else {
                     continue;
                 };
-                let obj = &f.result.objects[index[j]];
+                let (dets, index) = &seen[at as usize];
+                let object = index[j];
                 tracks.entry(t.id).or_default().push(Member {
-                    frame: k,
-                    object: index[j],
+                    frame: at as usize,
+                    object,
                     score: dets[j].score,
-                    class: obj.class_id,
+                    class: frames[at as usize].result.objects[object].class_id,
                     velocity: t.velocity,
                     ry: dets[j].box3.ry,
                 });

@@ -35,8 +35,8 @@ pub fn track_sequence(
         let mut tracker = Tracker::new(class_params(p, class).clone(), p.frame_period_s);
         for f in 0..frames {
             let d = by_frame.get(&f).unwrap_or(&none);
-            for t in tracker.step(f, d, &mut next_id) {
-                out.push((f, class, t));
+            for (at, t) in tracker.step(f, d, &mut next_id) {
+                out.push((at, class, t));
             }
         }
     }

@@ -19,6 +19,14 @@ crate::params! {
         /// Frames without a detection for which a confirmed track is still written, at its
         /// predicted box (0: only frames with a detection).
         pub write_missed: u32 = 0,
+        /// Offline (the whole sequence is known): once a track is confirmed, its boxes from
+        /// the frames before, while it had fewer than `min_hits` detections, are written too
+        /// (false: only from the frame it is confirmed, as a live tracker must).
+        pub backfill: bool = true,
+        /// Offline: the frames a confirmed track missed before it found its object again are
+        /// written at boxes interpolated between the two detections (beyond the
+        /// `write_missed` frames it coasts through; false: those frames stay empty).
+        pub fill_gaps: bool = true,
         /// A detection's position error, m (one standard deviation).
         pub meas_pos_sd: f64 = 0.05,
         /// A detection's yaw error, rad.
@@ -62,6 +70,9 @@ impl ClassTrack {
             min_affinity: -0.2,
             min_hits: 4,
             max_age: 4,
+            // The train split's 10 cyclist trajectories score better online.
+            backfill: false,
+            fill_gaps: false,
             ..ClassTrack::default()
         }
     }

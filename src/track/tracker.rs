@@ -1,7 +1,9 @@
 //! One class's tracker over a sequence: predict every track, assign detections to tracks by
 //! 3D GIoU (optimal assignment), correct the matched tracks (a detection pi off its track is
 //! turned, not taken for a new object), start a track from each unmatched detection and end
-//! those unmatched for longer than `max_age`.
+//! those unmatched for longer than `max_age`. Offline where the settings say so: a track's
+//! first boxes are written once it is confirmed, and the frames it missed once it is found
+//! again.
 
 use super::assign::maximise;
 use super::geometry::{giou_3d, wrap, Box3};
@@ -43,6 +45,10 @@ struct Track {
     last: Detection,
     /// This frame's detection it took, if any.
     taken: Option<usize>,
+    /// Its boxes while not yet confirmed (frame, box), for `backfill`.
+    pending: Vec<(u32, Tracked)>,
+    /// Its state after its last detection, and that frame, for `fill_gaps`.
+    anchor: (u32, Box3),
 }
 
 pub struct Tracker {
@@ -64,6 +70,24 @@ fn facing(det: &Box3, track_yaw: f64) -> Box3 {
     b
 }
 
+/// The box a share `a` of the way from `b0` to `b1` (yaw the short way round).
+fn between(b0: &Box3, b1: &Box3, a: f64) -> Box3 {
+    let l = |u: f64, v: f64| u + (v - u) * a;
+    Box3 {
+        x: l(b0.x, b1.x),
+        y: l(b0.y, b1.y),
+        z: l(b0.z, b1.z),
+        h: l(b0.h, b1.h),
+        w: l(b0.w, b1.w),
+        l: l(b0.l, b1.l),
+        ry: wrap(b0.ry + wrap(b1.ry - b0.ry) * a),
+    }
+}
+
+fn lerp4(u: &[f64; 4], v: &[f64; 4], a: f64) -> [f64; 4] {
+    std::array::from_fn(|i| u[i] + (v[i] - u[i]) * a)
+}
+
 impl Tracker {
     pub fn new(p: ClassTrack, period_s: f64) -> Tracker {
         Tracker {
@@ -76,9 +100,17 @@ impl Tracker {
     }
 
     /// Advances to `frame` with its detections; new tracks take ids from `next_id`. Returns
-    /// the tracks to write for this frame: those confirmed (or in the sequence's first
-    /// `min_hits` frames) with a detection now, or missed for at most `write_missed` frames.
-    pub fn step(&mut self, frame: u32, dets: &[Detection], next_id: &mut u32) -> Vec<Tracked> {
+    /// the boxes to write, each with its frame: this frame's tracks that are confirmed (or in
+    /// the sequence's first `min_hits` frames) with a detection now, or missed for at most
+    /// `write_missed` frames; with `backfill`, a track confirmed now brings its earlier
+    /// boxes; with `fill_gaps`, a confirmed track that finds its object again brings the
+    /// frames it missed (beyond `write_missed`), interpolated.
+    pub fn step(
+        &mut self,
+        frame: u32,
+        dets: &[Detection],
+        next_id: &mut u32,
+    ) -> Vec<(u32, Tracked)> {
         let gap = self
             .last_frame
             .map_or(1, |f| frame.saturating_sub(f).max(1));
@@ -92,14 +124,37 @@ impl Tracker {
         }
         let pairs = self.associate(dets);
         let mut used = vec![false; dets.len()];
+        let mut out = Vec::new();
+        let early = self.frames <= self.p.min_hits;
         for &(ti, di) in &pairs {
             let t = &mut self.tracks[ti];
             let d = &dets[di];
             t.filter.update(&facing(&d.box3, t.filter.yaw()), &self.p);
+            let was_confirmed = t.hits >= self.p.min_hits;
+            if self.p.fill_gaps && was_confirmed && t.missed > self.p.write_missed {
+                let now = t.filter.boxed();
+                let (f0, b0) = t.anchor;
+                for f in f0 + 1 + self.p.write_missed..frame {
+                    let a = (f - f0) as f64 / (frame - f0) as f64;
+                    out.push((
+                        f,
+                        Tracked {
+                            id: t.id,
+                            box3: between(&b0, &now, a),
+                            box2: lerp4(&t.last.box2, &d.box2, a),
+                            score: t.last.score,
+                            velocity: t.filter.velocity(),
+                            missed: f - f0,
+                            detection: None,
+                        },
+                    ));
+                }
+            }
             t.hits += 1;
             t.missed = 0;
             t.last = d.clone();
             t.taken = Some(di);
+            t.anchor = (frame, t.filter.boxed());
             used[di] = true;
         }
         self.tracks.retain(|t| t.missed <= self.p.max_age);
@@ -111,14 +166,13 @@ impl Tracker {
                 missed: 0,
                 last: d.clone(),
                 taken: Some(di),
+                pending: Vec::new(),
+                anchor: (frame, d.box3),
             });
             *next_id += 1;
         }
-        let early = self.frames <= self.p.min_hits;
-        self.tracks
-            .iter()
-            .filter(|t| t.missed <= self.p.write_missed && (t.hits >= self.p.min_hits || early))
-            .map(|t| Tracked {
+        for t in &mut self.tracks {
+            let now = Tracked {
                 id: t.id,
                 box3: t.filter.boxed(),
                 box2: t.last.box2,
@@ -126,8 +180,17 @@ impl Tracker {
                 velocity: t.filter.velocity(),
                 missed: t.missed,
                 detection: t.taken,
-            })
-            .collect()
+            };
+            if t.hits >= self.p.min_hits || early {
+                if t.missed <= self.p.write_missed {
+                    out.append(&mut t.pending);
+                    out.push((frame, now));
+                }
+            } else if self.p.backfill && t.missed == 0 {
+                t.pending.push((frame, now));
+            }
+        }
+        out
     }
 
     /// (track, detection) pairs: the assignment of largest total affinity above the floor.
@@ -188,7 +251,7 @@ mod tests {
             } else {
                 vec![car(10.0 + 0.8 * f as f64, ry)]
             };
-            for o in t.step(f, &dets, &mut next) {
+            for (_, o) in t.step(f, &dets, &mut next) {
                 ids.push(o.id);
                 assert!(
                     wrap(o.box3.ry - 0.1).abs() < 0.05,
@@ -198,7 +261,11 @@ mod tests {
             }
         }
         assert_eq!(next, 1, "one track");
-        assert_eq!(ids.len(), 11);
+        assert_eq!(
+            ids.len(),
+            12,
+            "11 frames seen and the missed one, filled in"
+        );
     }
 
     #[test]
@@ -216,8 +283,9 @@ mod tests {
         }
         let coasted = t.step(6, &[], &mut next);
         assert_eq!(coasted.len(), 1);
-        assert_eq!((coasted[0].missed, coasted[0].detection), (1, None));
-        assert!((coasted[0].box3.z - 16.0).abs() < 0.2, "{:?}", coasted[0]);
+        let (at, c) = &coasted[0];
+        assert_eq!((*at, c.missed, c.detection), (6, 1, None));
+        assert!((c.box3.z - 16.0).abs() < 0.2, "{c:?}");
         assert!(
             t.step(7, &[], &mut next).is_empty(),
             "a second miss is not written"
@@ -249,7 +317,7 @@ mod tests {
         t.step(0, &[walker(0.0)], &mut next);
         // 0.9 m on: the boxes (0.8 m long) no longer touch, but the centres are within 1 m.
         let o = t.step(1, &[walker(0.9)], &mut next);
-        assert_eq!((next, o[0].id), (1, 0), "{o:?}");
+        assert_eq!((next, o[0].1.id), (1, 0), "{o:?}");
         // 1.6 m past the prediction: another walker.
         t.step(2, &[walker(0.9 + 0.9 + 1.6)], &mut next);
         assert_eq!(next, 2);
@@ -267,5 +335,75 @@ mod tests {
         }
         t.step(p.max_age + 2, &[car(10.0, 0.0)], &mut next);
         assert_eq!(next, 3, "the car seen again after max_age is a new track");
+    }
+
+    /// Offline: a track confirmed at its `min_hits`-th detection brings the boxes of the
+    /// frames before, each at its own frame with its own detection; online it does not.
+    #[test]
+    fn backfill_writes_a_confirmed_tracks_first_frames_at_their_own_frames() {
+        for backfill in [true, false] {
+            let p = ClassTrack {
+                min_hits: 3,
+                backfill,
+                ..ClassTrack::default()
+            };
+            let mut t = Tracker::new(p, 0.1);
+            let mut next = 0;
+            let mut written = Vec::new();
+            // The sequence's first frames are written anyway (min_hits frames): start later.
+            t.step(0, &[], &mut next);
+            t.step(1, &[], &mut next);
+            t.step(2, &[], &mut next);
+            for f in 3..7u32 {
+                let d = [car(10.0 + 0.5 * f as f64, 0.0)];
+                for (at, o) in t.step(f, &d, &mut next) {
+                    written.push((f, at, o.detection, (o.box3.z * 10.0).round()));
+                }
+            }
+            // Confirmed at frame 5 (its third detection).
+            let want: Vec<(u32, u32, Option<usize>, f64)> = if backfill {
+                vec![
+                    (5, 3, Some(0), 115.0),
+                    (5, 4, Some(0), 120.0),
+                    (5, 5, Some(0), 125.0),
+                    (6, 6, Some(0), 130.0),
+                ]
+            } else {
+                vec![(5, 5, Some(0), 125.0), (6, 6, Some(0), 130.0)]
+            };
+            assert_eq!(written, want, "backfill {backfill}");
+        }
+    }
+
+    /// Offline: the frames a confirmed track missed, once it finds its object again, are
+    /// written at boxes on the straight line between the two; a track that never finds it
+    /// again writes nothing for them.
+    #[test]
+    fn fill_gaps_interpolates_the_missed_frames_between_two_detections() {
+        let p = ClassTrack {
+            max_age: 4,
+            ..ClassTrack::default()
+        };
+        let mut t = Tracker::new(p, 0.1);
+        let mut next = 0;
+        for f in 0..4u32 {
+            t.step(f, &[car(10.0 + f as f64, 0.0)], &mut next);
+        }
+        // Frames 4, 5 and 6 missed; at frame 7 the car is 3 m on, at 17 m.
+        for f in 4..7u32 {
+            assert!(t.step(f, &[], &mut next).is_empty());
+        }
+        let out = t.step(7, &[car(17.0, 0.0)], &mut next);
+        let at: Vec<u32> = out.iter().map(|(f, _)| *f).collect();
+        assert_eq!(at, [4, 5, 6, 7]);
+        for (f, o) in &out[..3] {
+            assert_eq!((o.id, o.detection), (0, None));
+            // On the line from 13 m (frame 3) to 17 m (frame 7), within the filter's pull.
+            assert!((o.box3.z - (10.0 + *f as f64)).abs() < 0.1, "{f}: {o:?}");
+        }
+        // Lost for good: no box for the frames after the last detection.
+        for f in 8..14u32 {
+            assert!(t.step(f, &[], &mut next).is_empty(), "frame {f}");
+        }
     }
 }

@@ -29,6 +29,17 @@ pub fn wrap(a: f64) -> f64 {
 }
 
 impl Box3 {
+    /// The 3D box a KITTI DontCare line carries (every size -1, the position -1000).
+    pub const DONTCARE: Box3 = Box3 {
+        x: -1000.0,
+        y: -1000.0,
+        z: -1000.0,
+        h: -1.0,
+        w: -1.0,
+        l: -1.0,
+        ry: -10.0,
+    };
+
     /// A box with a size of zero or less (KITTI's DontCare areas carry -1) has no volume.
     fn degenerate(&self) -> bool {
         !(self.h > 0.0 && self.w > 0.0 && self.l > 0.0)
@@ -266,15 +277,7 @@ mod tests {
         assert!((giou_3d(&a, &apart) - (-(40.0 - 32.0) / 40.0)).abs() < 1e-12);
         assert!((giou_3d(&a, &a) - 1.0).abs() < 1e-12);
         // DontCare's degenerate box (its sizes -1) has no volume and overlaps nothing.
-        let dc = Box3 {
-            x: -1000.0,
-            y: -1000.0,
-            z: -1000.0,
-            h: -1.0,
-            w: -1.0,
-            l: -1.0,
-            ry: -10.0,
-        };
+        let dc = Box3::DONTCARE;
         assert_eq!((dc.volume(), iou_3d(&a, &dc)), (0.0, 0.0));
     }
 

@@ -122,15 +122,7 @@ fn the_recall_sweep_follows_the_scores_of_whole_tracks() {
 #[test]
 fn a_dontcare_area_absorbs_by_the_image_box_in_3d_and_at_any_threshold() {
     let mut dontcare = car(0, -1, "DontCare", 10.0, None);
-    dontcare.box3 = Box3 {
-        x: -1000.0,
-        y: -1000.0,
-        z: -1000.0,
-        h: -1.0,
-        w: -1.0,
-        l: -1.0,
-        ry: -10.0,
-    };
+    dontcare.box3 = Box3::DONTCARE;
     // The tracker's boxes are 80 px wide; the area's left edge at 1000 px.
     dontcare.box2 = [1000.0, 90.0, 1200.0, 170.0];
     let labels = vec![car(0, 1, "Car", 0.0, None), dontcare];

@@ -50,6 +50,11 @@ crate::params! {
         /// near ROIs (at least `large_height_px` / 2 tall) and far ones gives its near ones to
         /// the coarse look, which then sees them at `downscale`, whatever its budget.
         pub split_mixed: bool = true,
+        /// Above 0: most detector pixels a frame's regions hold together, fine and coarse
+        /// looks, as a share of the whole image's tensor at 1x (the `full-native` baseline's);
+        /// over it, every region is scaled down alike, a bound on the slowest frame's cost
+        /// (0, the default: no cap; what a cap costs: README).
+        pub max_share: f32 = 0.0,
     }
 }
 
@@ -167,6 +172,10 @@ pub fn plan(
     };
     left_out.extend(split);
     regions.extend(coarse(&left_out, canvas, max_regions, coarse_budget, p));
+    if p.max_share > 0.0 {
+        let whole = PlannedRegion::whole(width, height, canvas.stride).pixels() as f32;
+        regions = fit(regions, (p.max_share * whole) as u64, canvas.stride);
+    }
     regions.sort_by_key(|r| (r.y0, r.x0));
     regions
 }

@@ -374,3 +374,49 @@ fn cuts_only_at_crop_edges_inside_the_image() {
     let w = PlannedRegion::whole(1242, 375, 32);
     assert!(!w.cuts(&Box2::new(0.0, 0.0, 1242.0, 375.0), 1242, 375, 2.0));
 }
+
+/// A crowded frame with nothing near to split (all short ROIs of one priority across the
+/// width) cannot reach the budget by any step; `max_share` (here 0.6) then scales every region
+/// down alike to that share of the whole image's 1x tensor (1248 x 384 for KITTI).
+#[test]
+fn max_share_caps_a_frame_no_step_brings_within_budget() {
+    let inputs: Vec<RoiInput> = (0..12)
+        .map(|k| RoiInput {
+            ctx: Box2::new(k as f32 * 103.0, 120.0, k as f32 * 103.0 + 100.0, 360.0),
+            height: 60.0,
+            priority: Priority::RoadUser,
+        })
+        .collect();
+    let total = |r: &[PlannedRegion]| r.iter().map(|g| g.pixels()).sum::<usize>();
+    let whole = (1248 * 384) as f32;
+    let uncapped = plan(
+        &inputs,
+        &KITTI,
+        2,
+        &RegionParams {
+            max_share: 0.0,
+            ..Default::default()
+        },
+    );
+    // 1x over the width and 240+ rows: over 0.6 of the whole image's tensor.
+    assert!(total(&uncapped) as f32 > 0.6 * whole, "{uncapped:?}");
+    let capped = plan(
+        &inputs,
+        &KITTI,
+        2,
+        &RegionParams {
+            max_share: 0.6,
+            ..Default::default()
+        },
+    );
+    assert!(total(&capped) as f32 <= 0.6 * whole, "{capped:?}");
+    assert_eq!(capped.len(), uncapped.len());
+    for (c, u) in capped.iter().zip(&uncapped) {
+        // The same crops, each at the same smaller scale.
+        assert_eq!((c.x0, c.y0, c.x1, c.y1), (u.x0, u.y0, u.x1, u.y1));
+        assert!(
+            c.scale < u.scale
+                && (c.scale / u.scale - capped[0].scale / uncapped[0].scale).abs() < 1e-6
+        );
+    }
+}

@@ -389,26 +389,17 @@ fn max_share_caps_a_frame_no_step_brings_within_budget() {
         .collect();
     let total = |r: &[PlannedRegion]| r.iter().map(|g| g.pixels()).sum::<usize>();
     let whole = (1248 * 384) as f32;
-    let uncapped = plan(
-        &inputs,
-        &KITTI,
-        2,
-        &RegionParams {
-            max_share: 0.0,
+    let at = |max_share: f32| {
+        let p = RegionParams {
+            max_share,
             ..Default::default()
-        },
-    );
+        };
+        plan(&inputs, &KITTI, 2, &p)
+    };
+    let uncapped = at(0.0);
     // 1x over the width and 240+ rows: over 0.6 of the whole image's tensor.
     assert!(total(&uncapped) as f32 > 0.6 * whole, "{uncapped:?}");
-    let capped = plan(
-        &inputs,
-        &KITTI,
-        2,
-        &RegionParams {
-            max_share: 0.6,
-            ..Default::default()
-        },
-    );
+    let capped = at(0.6);
     assert!(total(&capped) as f32 <= 0.6 * whole, "{capped:?}");
     assert_eq!(capped.len(), uncapped.len());
     for (c, u) in capped.iter().zip(&uncapped) {

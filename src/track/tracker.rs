@@ -47,8 +47,24 @@ struct Track {
     taken: Option<usize>,
     /// Its boxes while not yet confirmed (frame, box), for `backfill`.
     pending: Vec<(u32, Tracked)>,
-    /// Its state after its last detection, and that frame, for `fill_gaps`.
+    /// Its state after its last detection, and that frame, for `fill_gaps` (kept, not
+    /// derived from `missed`, which counts a repeated frame number as one more frame).
     anchor: (u32, Box3),
+}
+
+impl Track {
+    /// The track as written now: its state, and its last detection's image box and score.
+    fn written(&self) -> Tracked {
+        Tracked {
+            id: self.id,
+            box3: self.filter.boxed(),
+            box2: self.last.box2,
+            score: self.last.score,
+            velocity: self.filter.velocity(),
+            missed: self.missed,
+            detection: self.taken,
+        }
+    }
 }
 
 pub struct Tracker {
@@ -132,20 +148,19 @@ impl Tracker {
             t.filter.update(&facing(&d.box3, t.filter.yaw()), &self.p);
             let was_confirmed = t.hits >= self.p.min_hits;
             if self.p.fill_gaps && was_confirmed && t.missed > self.p.write_missed {
-                let now = t.filter.boxed();
+                // Still the previous detection's image box and score, the updated state.
+                let base = t.written();
                 let (f0, b0) = t.anchor;
                 for f in f0 + 1 + self.p.write_missed..frame {
                     let a = (f - f0) as f64 / (frame - f0) as f64;
                     out.push((
                         f,
                         Tracked {
-                            id: t.id,
-                            box3: between(&b0, &now, a),
-                            box2: lerp4(&t.last.box2, &d.box2, a),
-                            score: t.last.score,
-                            velocity: t.filter.velocity(),
+                            box3: between(&b0, &base.box3, a),
+                            box2: lerp4(&base.box2, &d.box2, a),
                             missed: f - f0,
                             detection: None,
+                            ..base.clone()
                         },
                     ));
                 }
@@ -171,22 +186,15 @@ impl Tracker {
             });
             *next_id += 1;
         }
+        // A box is built only for the tracks that write or keep one.
         for t in &mut self.tracks {
-            let now = Tracked {
-                id: t.id,
-                box3: t.filter.boxed(),
-                box2: t.last.box2,
-                score: t.last.score,
-                velocity: t.filter.velocity(),
-                missed: t.missed,
-                detection: t.taken,
-            };
             if t.hits >= self.p.min_hits || early {
                 if t.missed <= self.p.write_missed {
                     out.append(&mut t.pending);
-                    out.push((frame, now));
+                    out.push((frame, t.written()));
                 }
             } else if self.p.backfill && t.missed == 0 {
+                let now = t.written();
                 t.pending.push((frame, now));
             }
         }

@@ -20,7 +20,7 @@ pub(super) fn join_bicycles_and_riders(dets: &mut Vec<Candidate>, p: &FuseParams
     };
     let mut i = 0;
     while i < dets.len() {
-        if dets[i].lone_bicycle() {
+        if dets[i].lone_bicycle() && dets[i].score >= p.rider_min_bicycle_score {
             let bike = dets[i].bbox;
             let rider = (0..dets.len())
                 .filter(|&j| dets[j].class == Class::Pedestrian)
@@ -292,14 +292,41 @@ mod tests {
         join_bicycles_and_riders(&mut dets, &FuseParams::default());
         assert_eq!(dets.len(), 2, "{dets:?}");
         assert!(dets.iter().all(|d| d.class != Class::Cyclist), "{dets:?}");
-        // The same person centred over the bicycle, head 17 px (0.44 of it) above: a rider.
+        // The same person centred over the bicycle, head 17 px (0.44 of it) above: a rider,
+        // once the bicycle box scores as a detection would (this one's 0.16 does not).
         let over = det([259.0, 192.0, 290.0, 260.0], 0.78, CocoClass::PERSON);
-        let mut dets = vec![over, det(bike, 0.16, CocoClass::BICYCLE)];
+        let mut dets = vec![over.clone(), det(bike, 0.16, CocoClass::BICYCLE)];
+        join_bicycles_and_riders(&mut dets, &FuseParams::default());
+        assert_eq!(dets.len(), 2, "{dets:?}");
+        assert!(dets.iter().all(|d| d.class != Class::Cyclist), "{dets:?}");
+        let mut dets = vec![over, det(bike, 0.45, CocoClass::BICYCLE)];
         join_bicycles_and_riders(&mut dets, &FuseParams::default());
         assert_eq!(dets.len(), 1, "{dets:?}");
         assert_eq!(dets[0].class, Class::Cyclist);
         assert_eq!(dets[0].bbox, Box2::new(259.0, 192.0, 290.0, 260.0));
         assert_eq!(dets[0].score, 0.78);
+    }
+
+    #[test]
+    fn a_bicycle_the_detector_barely_sees_makes_no_rider() {
+        // 000015 with the regions scaled to 0.91: a 0.74 "person" behind a parked bicycle
+        // stands over a 0.09 bicycle box as a rider would. The class would rest on that box.
+        let det = |b: [f32; 4], score: f32, coco: CocoClass| {
+            Candidate::of(&RawDetection {
+                bbox: Box2::new(b[0], b[1], b[2], b[3]),
+                score,
+                coco,
+            })
+        };
+        let person = det([926.9, 179.3, 971.5, 255.6], 0.74, CocoClass::PERSON);
+        let bike = [924.6, 205.5, 969.2, 264.4];
+        let p = FuseParams::default();
+        for (score, joined) in [(0.09, false), (0.29, false), (0.3, true), (0.6, true)] {
+            let mut dets = vec![person.clone(), det(bike, score, CocoClass::BICYCLE)];
+            join_bicycles_and_riders(&mut dets, &p);
+            assert_eq!(dets.len() == 1, joined, "{score}: {dets:?}");
+            assert_eq!(dets.iter().any(|d| d.class == Class::Cyclist), joined);
+        }
     }
 
     #[test]

@@ -49,6 +49,10 @@ crate::params! {
         /// height (a rider's head is 0.4 m or more over a ~1.1 m bicycle; a lower "person" is
         /// a part of the bicycle or something parked beside it).
         pub rider_above_share: f32 = 0.35,
+        /// ... and the bicycle box scores at least this (the default operating threshold):
+        /// the class rests on the bicycle box, so one the detector barely sees (the
+        /// verification floor's boxes reach fusion) does not make a walker a cyclist.
+        pub rider_min_bicycle_score: f32 = 0.3,
         /// A bicycle detection with no person box on it is a cyclist only when its points
         /// reach this high above the ground (a bicycle stands ~1.1 m, a rider's head ~1.6 m) ...
         pub rider_min_height_m: f32 = 1.35,

@@ -53,8 +53,8 @@ crate::params! {
         /// Above 0: most detector pixels a frame's regions hold together, fine and coarse
         /// looks, as a share of the whole image's tensor at 1x (the `full-native` baseline's);
         /// over it, every region is scaled down alike, a bound on the slowest frame's cost
-        /// (0, the default: no cap; what a cap costs: README).
-        pub max_share: f32 = 0.0,
+        /// (0: no cap; what the cap costs: README).
+        pub max_share: f32 = 0.6,
     }
 }
 

@@ -231,7 +231,8 @@ pub struct Object {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub track_id: Option<u32>,
     /// The track's velocity over the ground, m/s, in this frame's camera axes (x right, y
-    /// down, z forward), the sensor's own motion taken out.
+    /// down, z forward), the sensor's own motion taken out: the slope of the track's box
+    /// centres over the frames within `--track-velocity-window` seconds either side.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub velocity: Option<[f32; 3]>,
 }

@@ -562,7 +562,12 @@ fn a_tracked_drive_keeps_the_car_ahead_one_track_facing_away() {
         // Facing away: KITTI rotation_y -pi/2, within 30 degrees.
         let off = (ry + std::f32::consts::FRAC_PI_2).abs().to_degrees();
         assert!(off < 30.0, "frame {k}: rotation_y {ry}");
-        assert!(o.velocity.is_some());
+        // It closes ~1.2 m on the sensor while the sensor moves ~5.0 m in 1.9 s: ~2.0 m/s over
+        // the ground, in every frame, the track's first included (the filter's own estimate
+        // starts at 0 there and swings to 3.8 in its third frame).
+        let v = o.velocity.expect("a tracked object's velocity");
+        let speed = v[0].hypot(v[2]);
+        assert!((1.4..2.6).contains(&speed), "frame {k}: {speed} m/s");
     }
     // The car parked beside the sensor on the left (3.5-7.5 m ahead, 2.3-4.2 m left), in view
     // in every frame: one track.

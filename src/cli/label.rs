@@ -80,6 +80,10 @@ pub struct LabelArgs {
     /// With --track: a track faster than this over the ground (m/s) faces the way it moves.
     #[arg(long, default_value_t = 2.0)]
     track_min_speed: f64,
+    /// With --track: each tracked object's velocity is the slope of its track's positions
+    /// over this many seconds either side (0: the tracking filter's own estimate).
+    #[arg(long, default_value_t = 0.3)]
+    track_velocity_window: f64,
     /// No progress bar, only errors and the summary.
     #[arg(long)]
     quiet: bool,
@@ -235,6 +239,7 @@ pub fn label(a: LabelArgs) -> anyhow::Result<ExitCode> {
     if a.track {
         let o = lb::track::TrackOptions {
             min_speed_mps: a.track_min_speed,
+            velocity_window_s: a.track_velocity_window,
             limits: s.config.limits,
             render_every: a.render_every,
             ..Default::default()

@@ -102,6 +102,10 @@ pub struct TrackOptions {
     pub ego: EgoParams,
     /// A track faster than this over the ground (m/s) faces the way it moves.
     pub min_speed_mps: f64,
+    /// Each tracked object's written velocity is the slope of its track's box centres over
+    /// the frames within this many seconds either side (the whole track is known; 0: the
+    /// filter's own estimate, which starts at 0 in a track's first frame).
+    pub velocity_window_s: f64,
     pub limits: Limits,
     /// Render every Nth frame of the drive after its tracks (ids at the boxes) to
     /// `OUT/<drive>/tracked/render/` (0: none).
@@ -114,6 +118,7 @@ impl Default for TrackOptions {
             params: TrackParams::default(),
             ego: EgoParams::default(),
             min_speed_mps: 2.0,
+            velocity_window_s: 0.3,
             limits: Limits::default(),
             render_every: 0,
         }
@@ -208,8 +213,10 @@ struct Member {
     class: Class,
     /// The track's velocity over the ground (world camera axes) ...
     velocity: [f64; 3],
-    /// ... and the box's facing (rotation_y in world camera axes).
+    /// ... and the box's facing (rotation_y in world camera axes) ...
     ry: f64,
+    /// ... and its centre (world camera axes).
+    at: [f64; 3],
 }
 
 /// A track's first frames: its Kalman filter is still learning the velocity ...
@@ -301,8 +308,12 @@ pub fn track_drive(out: &OutDir, jobs: &[Job], o: &TrackOptions) -> Result<Drive
     for (id, members) in &tracks {
         report.tracks += 1;
         decide(&mut frames, members, o, &mut report);
-        for m in members {
-            ids.insert((m.frame, m.object), (*id, m.velocity));
+        let period = o.params.frame_period_s;
+        for (m, v) in members
+            .iter()
+            .zip(velocities(members, o.velocity_window_s, period))
+        {
+            ids.insert((m.frame, m.object), (*id, v));
         }
     }
     report.tracked_objects = ids.len();
@@ -362,11 +373,50 @@ fn run_trackers(frames: &[FrameIn], o: &TrackOptions) -> BTreeMap<u32, Vec<Membe
                     class: frames[at as usize].result.objects[object].class_id,
                     velocity: t.velocity,
                     ry: dets[j].box3.ry,
+                    at: [dets[j].box3.x, dets[j].box3.y, dets[j].box3.z],
                 });
             }
         }
     }
     tracks
+}
+
+/// Each member's velocity over the ground once the whole track is known: the least-squares
+/// slope of the centres in the frames within `window_s` either side (`period_s` apart), or of
+/// its own and the nearest other frame's where none is that near; the filter's for a track
+/// of one frame or `window_s` 0.
+fn velocities(members: &[Member], window_s: f64, period_s: f64) -> Vec<[f64; 3]> {
+    let reach = (window_s / period_s).round() as usize;
+    members
+        .iter()
+        .map(|m| {
+            let mut near: Vec<&Member> = members
+                .iter()
+                .filter(|n| n.frame.abs_diff(m.frame) <= reach)
+                .collect();
+            if near.len() < 2 {
+                let other = members
+                    .iter()
+                    .filter(|n| n.frame != m.frame)
+                    .min_by_key(|n| n.frame.abs_diff(m.frame));
+                near.extend(other);
+            }
+            let t: Vec<f64> = near.iter().map(|n| n.frame as f64 * period_s).collect();
+            let mean_t = t.iter().sum::<f64>() / t.len() as f64;
+            let stt: f64 = t.iter().map(|x| (x - mean_t).powi(2)).sum();
+            if reach == 0 || stt <= 0.0 {
+                return m.velocity;
+            }
+            std::array::from_fn(|k| {
+                let mean = near.iter().map(|n| n.at[k]).sum::<f64>() / near.len() as f64;
+                near.iter()
+                    .zip(&t)
+                    .map(|(n, x)| (x - mean_t) * (n.at[k] - mean))
+                    .sum::<f64>()
+                    / stt
+            })
+        })
+        .collect()
 }
 
 /// The track's decisions, written into its objects: the class of the largest summed score,
@@ -522,4 +572,50 @@ fn write_outputs(
         out.atomic_write(&out.drive_dir(job).join("label_02.txt"), lines.as_bytes())?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn member(frame: usize, x: f64) -> Member {
+        Member {
+            frame,
+            object: 0,
+            score: 1.0,
+            class: Class::Car,
+            // What the filter gives a track's first frame.
+            velocity: [0.0; 3],
+            ry: 0.0,
+            at: [x, 1.6, 10.0],
+        }
+    }
+
+    #[test]
+    fn a_tracks_velocity_is_its_centres_slope_from_its_first_frame() {
+        // 2 m/s along x, 0.1 s apart: every frame, the first included, moves at 2 m/s.
+        let steady: Vec<Member> = (0..5).map(|k| member(k, 0.2 * k as f64)).collect();
+        for v in velocities(&steady, 0.3, 0.1) {
+            assert!((v[0] - 2.0).abs() < 1e-9 && v[1].abs() < 1e-9 && v[2].abs() < 1e-9);
+        }
+        // Frame 2's box 0.1 m ahead of its place: frame 0's window (frames 0-3) by hand:
+        // sum (t - 0.15)(x - 0.325) / sum (t - 0.15)^2 = 0.105 / 0.05 = 2.1 m/s.
+        let mut jolted = steady.clone();
+        jolted[2].at[0] = 0.5;
+        let v = velocities(&jolted, 0.3, 0.1);
+        assert!((v[0][0] - 2.1).abs() < 1e-9, "{v:?}");
+        // Off: the filter's own estimate.
+        assert_eq!(velocities(&jolted, 0.0, 0.1)[0], [0.0; 3]);
+    }
+
+    #[test]
+    fn a_frame_with_no_neighbour_in_the_window_takes_the_nearest_one() {
+        // Frames 3 and 6 (a missed stretch), 0.9 m apart: 3 m/s, though 0.3 s is past 0.2.
+        let gap = [member(3, 0.0), member(6, 0.9)];
+        for v in velocities(&gap, 0.2, 0.1) {
+            assert!((v[0] - 3.0).abs() < 1e-9, "{v:?}");
+        }
+        // One frame: nothing to take a slope of.
+        assert_eq!(velocities(&gap[..1], 0.3, 0.1)[0], [0.0; 3]);
+    }
 }

@@ -569,8 +569,8 @@ fn a_tracked_drive_keeps_the_car_ahead_one_track_facing_away() {
         let speed = v[0].hypot(v[2]);
         assert!((1.4..2.6).contains(&speed), "frame {k}: {speed} m/s");
     }
-    // The car parked beside the sensor on the left (3.5-7.5 m ahead, 2.3-4.2 m left), in view
-    // in every frame: one track.
+    // The car parked beside the sensor on the left (2.3-4.2 m left; 7.5 m ahead in frame 0,
+    // passed by the sensor's 5 m), in view in every frame: one track.
     let mut parked = std::collections::BTreeSet::new();
     for (k, r) in tracked.iter().enumerate() {
         let here: Vec<_> = r
@@ -578,11 +578,16 @@ fn a_tracked_drive_keeps_the_car_ahead_one_track_facing_away() {
             .iter()
             .filter(|o| {
                 let c = o.box_3d.as_ref().map_or([0.0; 3], |b| b.center);
-                (3.5..7.5).contains(&c[0]) && (2.3..4.2).contains(&c[1]) && o.num_points >= 200
+                (2.0..7.5).contains(&c[0]) && (2.3..4.2).contains(&c[1]) && o.num_points >= 200
             })
             .collect();
         assert_eq!(here.len(), 1, "frame {k}: {here:?}");
         parked.insert(here[0].track_id);
+        // Parked: static over the ground within what the scan odometry and a box fitted to
+        // what the view holds of it allow (the image's left edge cuts up to 0.8 of it).
+        let v = here[0].velocity.expect("a tracked object's velocity");
+        let speed = v[0].hypot(v[2]);
+        assert!(speed < 1.0, "frame {k}: the parked car at {speed} m/s");
     }
     assert_eq!(parked.len(), 1, "the parked car's ids: {parked:?}");
     assert!(parked.first().unwrap().is_some());

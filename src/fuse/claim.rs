@@ -225,7 +225,7 @@ pub(super) fn leftover_obstacles<'a>(
             box_2d,
             clusters: vec![i],
             num_points: rest.len() as u32,
-            box_3d: Some(geom.box3d(Class::Obstacle, input.calib, p, false)),
+            box_3d: Some(geom.box3d(Class::Obstacle, input.calib, input.image.width, p, false)),
             distance_m: Some(geom.distance),
             class_evidence: Default::default(),
         })

@@ -172,7 +172,7 @@ impl Found {
             box_2d: d.bbox,
             num_points: claim.points.len() as u32,
             clusters: claim.members,
-            box_3d: Some(geom.box3d(class, input.calib, p, p.complete_boxes)),
+            box_3d: Some(geom.box3d(class, input.calib, input.image.width, p, p.complete_boxes)),
             distance_m: Some(geom.distance),
             class_evidence,
         }

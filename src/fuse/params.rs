@@ -160,6 +160,10 @@ crate::params! {
         /// A box whose top is within this many pixels of the image's top row reaches it
         /// (detector boxes land a few pixels off an edge).
         pub top_edge_px: f32 = 4.0,
+        /// A footprint's end whose corner projects within this of the image's left or right
+        /// edge was cut by the view: its box is completed across that edge (what is out of view
+        /// is where the rest is), not away from the sensor.
+        pub side_edge_px: f32 = 4.0,
         /// The LiDAR supports a class when the box height at the points' depth and the points'
         /// top are both within this factor of the class's typical height.
         pub support_height_factor: f32 = 1.33,

@@ -164,32 +164,85 @@ impl Geometry {
         ([c * ca - s * cb, s * ca + c * cb], ext, th)
     }
 
-    pub fn box3d(&self, class: Class, calib: &Calib, p: &FuseParams, complete: bool) -> Box3d {
+    /// Does the footprint end at `end` (its middle; `across` the end's direction, `span` its
+    /// length) lie at the image's left or right edge, or out of view?
+    fn cut_by_view(
+        &self,
+        end: [f32; 2],
+        across: [f32; 2],
+        span: f32,
+        calib: &Calib,
+        width: u32,
+        p: &FuseParams,
+    ) -> bool {
+        let rows = calib.image_rows();
+        let z = (self.ground_z + self.z_max) / 2.0;
+        [-0.5f32, 0.5].into_iter().any(|side| {
+            let q = [
+                end[0] + across[0] * span * side,
+                end[1] + across[1] * span * side,
+                z,
+            ];
+            match crate::project::project(&rows, q) {
+                Some((u, _, _)) => u <= p.side_edge_px || u >= width as f32 - p.side_edge_px,
+                None => true,
+            }
+        })
+    }
+
+    /// The 3D box, completed to `class`'s size when `complete`: away from the sensor (the
+    /// near face is the one seen), or across the image's side edge where the view cut the
+    /// footprint (`width`: the image's, pixels).
+    pub fn box3d(
+        &self,
+        class: Class,
+        calib: &Calib,
+        width: u32,
+        p: &FuseParams,
+        complete: bool,
+    ) -> Box3d {
         let (mut center, ext, th) = self.rectangle();
         let (s, c) = th.sin_cos();
         let axes = [[c, s], [-s, c]];
         let (len_axis, guessed) = length_axis(center, ext, axes, p.prior(class), p);
         let wid_axis = 1 - len_axis;
         let mut size = [ext[len_axis], ext[wid_axis]];
+        // The box completed away from the sensor, whose near end is the one seen: what the
+        // facing cues read, wherever the box itself is completed.
+        let mut seen_near = center;
         if let (true, Some((pl, pw))) = (complete, p.prior(class)) {
             for (k, (axis, want)) in [(axes[len_axis], pl), (axes[wid_axis], pw)]
                 .into_iter()
                 .enumerate()
             {
                 if size[k] < want {
-                    // Grow away from the sensor: the near face is the one that was seen.
+                    let other = axes[if k == 0 { wid_axis } else { len_axis }];
+                    let ends = [1.0f32, -1.0].map(|dir| {
+                        let reach = dir * size[k] / 2.0;
+                        let end = [center[0] + axis[0] * reach, center[1] + axis[1] * reach];
+                        self.cut_by_view(end, other, size[1 - k], calib, width, p)
+                    });
                     let away = if axis[0] * center[0] + axis[1] * center[1] >= 0.0 {
                         1.0
                     } else {
                         -1.0
                     };
-                    let shift = (want - size[k]) / 2.0 * away;
-                    center = [center[0] + axis[0] * shift, center[1] + axis[1] * shift];
+                    let grow = match ends {
+                        [true, false] => 1.0,
+                        [false, true] => -1.0,
+                        _ => away,
+                    };
+                    let half = (want - size[k]) / 2.0;
+                    let at = |c: [f32; 2], dir: f32| {
+                        [c[0] + axis[0] * half * dir, c[1] + axis[1] * half * dir]
+                    };
+                    center = at(center, grow);
+                    seen_near = at(seen_near, away);
                     size[k] = want;
                 }
             }
         }
-        let (sign, evidence) = facing::facing(self, class, center, axes[len_axis], size[0], p);
+        let (sign, evidence) = facing::facing(self, class, seen_near, axes[len_axis], size[0], p);
         let la = [axes[len_axis][0] * sign, axes[len_axis][1] * sign];
         let h = (self.z_max - self.ground_z).max(0.1);
         Box3d {
@@ -289,6 +342,18 @@ mod tests {
             (ry - std::f32::consts::FRAC_PI_2).abs() < 5f32.to_radians(),
             "ry {ry}"
         );
+    }
+
+    #[test]
+    fn a_car_the_view_cuts_is_completed_out_of_view() {
+        // Beside the sensor on the left (x 1.0-5.0 m, near side 2.35 m left): the camera's
+        // left edge (41.6 deg off its axis) cuts its side at x 2.65 m; what is missing lies out
+        // of view, behind that edge, not ahead of its front (5.0 m), where the view shows road.
+        let b = fuse_car(3.0, 3.2);
+        assert!(off_x_deg(b.yaw) < 5.0, "yaw {:.1} deg", b.yaw.to_degrees());
+        let front = b.center[0] + b.size[0] / 2.0;
+        assert!((front - 5.0).abs() < 0.2, "front {front}: {b:?}");
+        assert!((b.center[0] - 3.0).abs() < 0.3, "centre {:?}", b.center);
     }
 
     #[test]

@@ -275,17 +275,19 @@ mod tests {
         assert_eq!(objects[0].class_evidence, ClassEvidence::RiderBox);
     }
 
+    /// A candidate from a detector box (x1, y1, x2, y2).
+    fn det(b: [f32; 4], score: f32, coco: CocoClass) -> Candidate {
+        Candidate::of(&RawDetection {
+            bbox: Box2::new(b[0], b[1], b[2], b[3]),
+            score,
+            coco,
+        })
+    }
+
     #[test]
     fn a_rider_sits_over_the_bicycle_a_passer_by_does_not() {
         // 000011: a bicycle at 16 m, a pedestrian walking past it (the labels: a pedestrian)
         // whose box covers a third of the bicycle's from the side.
-        let det = |b: [f32; 4], score: f32, coco: CocoClass| {
-            Candidate::of(&RawDetection {
-                bbox: Box2::new(b[0], b[1], b[2], b[3]),
-                score,
-                coco,
-            })
-        };
         let bike = [265.0, 209.0, 283.0, 248.0];
         let beside = det([240.0, 192.0, 271.0, 260.0], 0.78, CocoClass::PERSON);
         let mut dets = vec![beside.clone(), det(bike, 0.16, CocoClass::BICYCLE)];
@@ -311,13 +313,6 @@ mod tests {
     fn a_bicycle_the_detector_barely_sees_makes_no_rider() {
         // 000015 with the regions scaled to 0.91: a 0.74 "person" behind a parked bicycle
         // stands over a 0.09 bicycle box as a rider would. The class would rest on that box.
-        let det = |b: [f32; 4], score: f32, coco: CocoClass| {
-            Candidate::of(&RawDetection {
-                bbox: Box2::new(b[0], b[1], b[2], b[3]),
-                score,
-                coco,
-            })
-        };
         let person = det([926.9, 179.3, 971.5, 255.6], 0.74, CocoClass::PERSON);
         let bike = [924.6, 205.5, 969.2, 264.4];
         let p = FuseParams::default();

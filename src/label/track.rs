@@ -211,7 +211,8 @@ struct Member {
     object: usize,
     score: f64,
     class: Class,
-    /// The track's velocity over the ground (world camera axes) ...
+    /// The track's velocity over the ground (world camera axes): the filter's, until the
+    /// whole track is known (`velocities`) ...
     velocity: [f64; 3],
     /// ... and the box's facing (rotation_y in world camera axes) ...
     ry: f64,
@@ -219,10 +220,8 @@ struct Member {
     at: [f64; 3],
 }
 
-/// A track's first frames: its Kalman filter is still learning the velocity ...
-const WARM_UP: usize = 2;
-/// ... and how many after them its speed is read from.
-const MIN_SETTLED: usize = 3;
+/// Frames a track needs before its motion decides its facing.
+const MIN_MOVING_FRAMES: usize = 5;
 
 /// Tracks every drive of `jobs` whose frames are all labelled, each on its own; a drive with
 /// a frame missing (failed) is not tracked, and says so.
@@ -303,17 +302,17 @@ pub fn track_drive(out: &OutDir, jobs: &[Job], o: &TrackOptions) -> Result<Drive
     for (f, pose) in frames.iter_mut().zip(&chosen) {
         f.pose = *pose;
     }
-    let tracks = run_trackers(&frames, o);
+    let mut tracks = run_trackers(&frames, o);
     let mut ids: BTreeMap<(usize, usize), (u32, [f64; 3])> = BTreeMap::new();
-    for (id, members) in &tracks {
+    for (id, members) in &mut tracks {
         report.tracks += 1;
+        let vs = velocities(members, o.velocity_window_s, o.params.frame_period_s);
+        for (m, v) in members.iter_mut().zip(vs) {
+            m.velocity = v;
+        }
         decide(&mut frames, members, o, &mut report);
-        let period = o.params.frame_period_s;
-        for (m, v) in members
-            .iter()
-            .zip(velocities(members, o.velocity_window_s, period))
-        {
-            ids.insert((m.frame, m.object), (*id, v));
+        for m in members.iter() {
+            ids.insert((m.frame, m.object), (*id, m.velocity));
         }
     }
     report.tracked_objects = ids.len();
@@ -421,7 +420,7 @@ fn velocities(members: &[Member], window_s: f64, period_s: f64) -> Vec<[f64; 3]>
 
 /// The track's decisions, written into its objects: the class of the largest summed score,
 /// the median size, and one facing for the whole track: the way it moves when it moves
-/// faster than `min_speed_mps` (its median speed after the filter's warm-up), else the side
+/// faster than `min_speed_mps` (its median speed, `velocities`), else the side
 /// its boxes' own cues (the profile) vote for by score, else the side its likelier-direction
 /// boxes vote for.
 fn decide(frames: &mut [FrameIn], members: &[Member], o: &TrackOptions, r: &mut DriveTracks) {
@@ -448,12 +447,12 @@ fn decide(frames: &mut [FrameIn], members: &[Member], o: &TrackOptions, r: &mut 
             median(&mut v)
         })
         .collect();
-    let settled = members.get(WARM_UP..).unwrap_or_default();
+
     let speed = |m: &Member| m.velocity[0].hypot(m.velocity[2]);
-    let moving = settled.len() >= MIN_SETTLED
-        && median(&mut settled.iter().map(speed).collect()).unwrap_or(0.0) >= o.min_speed_mps;
+    let moving = members.len() >= MIN_MOVING_FRAMES
+        && median(&mut members.iter().map(speed).collect()).unwrap_or(0.0) >= o.min_speed_mps;
     let facing = if moving {
-        let (vx, vz) = settled.iter().fold((0.0, 0.0), |a, m| {
+        let (vx, vz) = members.iter().fold((0.0, 0.0), |a, m| {
             (a.0 + m.velocity[0], a.1 + m.velocity[2])
         });
         Some((-vz.atan2(vx), FacingEvidence::Motion))

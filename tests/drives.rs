@@ -618,6 +618,21 @@ fn track_needs_drives() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("--track needs --input"), "{err}");
+    // A window of seconds cannot be negative, nor a speed: refused by name.
+    for (flag, v) in [
+        ("--track-velocity-window", "-0.1"),
+        ("--track-min-speed", "nan"),
+    ] {
+        let o = bin(&a)
+            .args(["label", "--track", "--input"])
+            .arg(&a.kitti)
+            .args(["--out", "/tmp/ryolo-track-bad-option", flag, v])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{flag}: {err}");
+        assert!(err.contains(flag), "{flag}: {err}");
+    }
 }
 
 /// The shared drive with OXTS records beside it (hand-made: heading north at 0.25 m a frame,

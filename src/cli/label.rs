@@ -78,11 +78,11 @@ pub struct LabelArgs {
     #[arg(long)]
     track: bool,
     /// With --track: a track faster than this over the ground (m/s) faces the way it moves.
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
     track_min_speed: f64,
     /// With --track: each tracked object's velocity is the slope of its track's positions
     /// over this many seconds either side (0: the tracking filter's own estimate).
-    #[arg(long, default_value_t = 0.3)]
+    #[arg(long, default_value_t = 0.3, allow_negative_numbers = true)]
     track_velocity_window: f64,
     /// No progress bar, only errors and the summary.
     #[arg(long)]
@@ -150,6 +150,14 @@ fn label_setup(a: &LabelArgs) -> anyhow::Result<LabelSetup> {
         anyhow::bail!(
             "--track needs --input (drives in recording order), not --kitti or a frame list"
         );
+    }
+    for (name, v) in [
+        ("--track-min-speed", a.track_min_speed),
+        ("--track-velocity-window", a.track_velocity_window),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            anyhow::bail!("{name} {v}: a finite number of 0 or more");
+        }
     }
     let jobs = if a.track {
         shard.select_drives(label_jobs(a)?)

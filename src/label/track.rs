@@ -447,7 +447,6 @@ fn decide(frames: &mut [FrameIn], members: &[Member], o: &TrackOptions, r: &mut 
             median(&mut v)
         })
         .collect();
-
     let speed = |m: &Member| m.velocity[0].hypot(m.velocity[2]);
     let moving = members.len() >= MIN_MOVING_FRAMES
         && median(&mut members.iter().map(speed).collect()).unwrap_or(0.0) >= o.min_speed_mps;

@@ -171,11 +171,10 @@ impl Geometry {
         end: [f32; 2],
         across: [f32; 2],
         span: f32,
-        calib: &Calib,
+        rows: &[[f32; 4]; 3],
         width: u32,
         p: &FuseParams,
     ) -> bool {
-        let rows = calib.image_rows();
         let z = (self.ground_z + self.z_max) / 2.0;
         [-0.5f32, 0.5].into_iter().any(|side| {
             let q = [
@@ -183,7 +182,7 @@ impl Geometry {
                 end[1] + across[1] * span * side,
                 z,
             ];
-            match crate::project::project(&rows, q) {
+            match crate::project::project(rows, q) {
                 Some((u, _, _)) => u <= p.side_edge_px || u >= width as f32 - p.side_edge_px,
                 None => true,
             }
@@ -211,6 +210,7 @@ impl Geometry {
         // facing cues read, wherever the box itself is completed.
         let mut seen_near = center;
         if let (true, Some((pl, pw))) = (complete, p.prior(class)) {
+            let rows = calib.image_rows();
             for (k, (axis, want)) in [(axes[len_axis], pl), (axes[wid_axis], pw)]
                 .into_iter()
                 .enumerate()
@@ -220,7 +220,7 @@ impl Geometry {
                     let ends = [1.0f32, -1.0].map(|dir| {
                         let reach = dir * size[k] / 2.0;
                         let end = [center[0] + axis[0] * reach, center[1] + axis[1] * reach];
-                        self.cut_by_view(end, other, size[1 - k], calib, width, p)
+                        self.cut_by_view(end, other, size[1 - k], &rows, width, p)
                     });
                     let away = if axis[0] * center[0] + axis[1] * center[1] >= 0.0 {
                         1.0

@@ -386,6 +386,9 @@ fn run_trackers(frames: &[FrameIn], o: &TrackOptions) -> BTreeMap<u32, Vec<Membe
 /// of one frame or `window_s` 0.
 fn velocities(members: &[Member], window_s: f64, period_s: f64) -> Vec<[f64; 3]> {
     let reach = (window_s / period_s).round() as usize;
+    if reach == 0 {
+        return members.iter().map(|m| m.velocity).collect();
+    }
     members
         .iter()
         .map(|m| {
@@ -403,7 +406,7 @@ fn velocities(members: &[Member], window_s: f64, period_s: f64) -> Vec<[f64; 3]>
             let t: Vec<f64> = near.iter().map(|n| n.frame as f64 * period_s).collect();
             let mean_t = t.iter().sum::<f64>() / t.len() as f64;
             let stt: f64 = t.iter().map(|x| (x - mean_t).powi(2)).sum();
-            if reach == 0 || stt <= 0.0 {
+            if stt <= 0.0 {
                 return m.velocity;
             }
             std::array::from_fn(|k| {

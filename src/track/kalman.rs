@@ -52,6 +52,13 @@ impl Filter {
         }
     }
 
+    /// Starts the centre at this velocity (m/s), as uncertain as before.
+    pub fn set_velocity(&mut self, v: [f64; 3]) {
+        for (i, vi) in v.iter().enumerate() {
+            self.x[7 + i] = *vi;
+        }
+    }
+
     /// The centre's velocity, m/s (camera frame).
     pub fn velocity(&self) -> [f64; 3] {
         [self.x[7], self.x[8], self.x[9]]

@@ -9,11 +9,13 @@ pub mod geometry;
 pub mod kalman;
 pub mod kitti;
 pub mod params;
+pub mod scene;
 pub mod tracker;
 
 use crate::error::{Error, Result};
 use kitti::TrackClass;
 pub use params::TrackParams;
+use scene::SceneMotion;
 use std::collections::BTreeMap;
 use std::path::Path;
 use tracker::{Detection, Tracked, Tracker};
@@ -31,12 +33,29 @@ pub fn track_sequence(
     let mut out = Vec::new();
     let mut next_id = 0u32;
     let none = Vec::new();
-    for (&class, by_frame) in dets {
-        let mut tracker = Tracker::new(class_params(p, class).clone(), p.frame_period_s);
+    // The scene's motion at each frame, from the car tracks (the most numerous, and mostly
+    // parked or with the traffic): the cars' births take the previous frame's, the other
+    // classes' that frame's.
+    let mut scene: Vec<Option<SceneMotion>> = vec![None; frames as usize];
+    let cars_first = dets
+        .iter()
+        .filter(|(c, _)| **c == TrackClass::Car)
+        .chain(dets.iter().filter(|(c, _)| **c != TrackClass::Car));
+    for (&class, by_frame) in cars_first {
+        let cp = class_params(p, class);
+        let mut tracker = Tracker::new(cp.clone(), p.frame_period_s);
         for f in 0..frames {
             let d = by_frame.get(&f).unwrap_or(&none);
+            let is_car = class == TrackClass::Car;
+            if cp.scene_motion {
+                let at = if is_car { f.checked_sub(1) } else { Some(f) };
+                tracker.set_scene(at.and_then(|k| scene[k as usize]));
+            }
             for (at, t) in tracker.step(f, d, &mut next_id) {
                 out.push((at, class, t));
+            }
+            if is_car {
+                scene[f as usize] = SceneMotion::fit(&tracker.samples());
             }
         }
     }
@@ -204,4 +223,66 @@ pub fn evaluate_dir(
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::geometry::Box3;
+    use super::*;
+
+    fn det(x: f64, z: f64, (h, w, l): (f64, f64, f64)) -> Detection {
+        Detection {
+            box3: Box3 {
+                x,
+                y: 1.6,
+                z,
+                h,
+                w,
+                l,
+                ry: 0.0,
+            },
+            box2: [0.0, 0.0, 40.0, 60.0],
+            score: 5.0,
+        }
+    }
+
+    /// The sensor drives at 11 m/s past four parked cars; from frame 5 a cyclist rides across
+    /// its path towards it (1.15 m nearer and 0.3 m to the side each frame), its 1.77 m length
+    /// across the road, so it is 0.53 m deep: a box at rest misses the next frame's, one at
+    /// the parked cars' motion finds it.
+    fn crossing_cyclist_ids(scene_motion: bool) -> Vec<u32> {
+        let mut dets = SequenceDetections::new();
+        let (car, cyclist) = ((1.5, 1.6, 4.0), (1.73, 0.53, 1.77));
+        let mut cars = BTreeMap::new();
+        let mut cyclists = BTreeMap::new();
+        for f in 0..20u32 {
+            let on = 1.1 * f as f64;
+            let parked = [(-4.0, 30.0), (4.5, 38.0), (-4.2, 47.0), (5.0, 55.0)];
+            let frame: Vec<Detection> = parked.iter().map(|&(x, z)| det(x, z - on, car)).collect();
+            cars.insert(f, frame);
+            if f >= 5 {
+                let k = (f - 5) as f64;
+                cyclists.insert(f, vec![det(-1.0 + 0.3 * k, 45.0 - 1.15 * k, cyclist)]);
+            }
+        }
+        dets.insert(TrackClass::Car, cars);
+        dets.insert(TrackClass::Cyclist, cyclists);
+        let mut p = TrackParams::default();
+        p.cyclist.scene_motion = scene_motion;
+        track_sequence(&dets, 20, &p)
+            .into_iter()
+            .filter(|(_, c, _)| *c == TrackClass::Cyclist)
+            .map(|(_, _, t)| t.id)
+            .collect()
+    }
+
+    #[test]
+    fn a_new_track_starts_at_the_scene_motion_and_finds_a_narrow_box_again() {
+        let ids = crossing_cyclist_ids(true);
+        // Written from its 4th detection (`min_hits`, online) to the last frame, one id.
+        assert_eq!(ids.len(), 20 - 5 - 3, "{ids:?}");
+        assert!(ids.iter().all(|&i| i == ids[0]), "{ids:?}");
+        // At rest, each frame's cyclist is a new track that never reaches `min_hits`.
+        assert!(crossing_cyclist_ids(false).is_empty());
+    }
 }

@@ -48,6 +48,11 @@ crate::params! {
         pub yaw_rate_sd: f64 = 0.5,
         /// Size drift the model allows, m/s.
         pub size_drift_sd: f64 = 0.05,
+        /// `ryolo track` (boxes in the moving sensor's frame): a new track starts at the
+        /// motion the confirmed car tracks share where it is (the sensor's own motion, seen
+        /// from it), not at rest, so a narrow box is found again a frame on (false: at rest;
+        /// `label --track` tracks over the ground, where the static world is at rest).
+        pub scene_motion: bool = false,
     }
 }
 
@@ -73,6 +78,9 @@ impl ClassTrack {
             // The train split's 10 cyclist trajectories score better online.
             backfill: false,
             fill_gaps: false,
+            // A cyclist's box is 0.5-0.6 m deep: across the sensor's path, a frame of its
+            // motion takes it clear of a box at rest.
+            scene_motion: true,
             ..ClassTrack::default()
         }
     }
@@ -87,6 +95,7 @@ crate::params! {
         pub cyclist: ClassTrack = ClassTrack::cyclist(),
         /// Seconds between frames when the input gives no timestamps (KITTI: 10 Hz).
         pub frame_period_s: f64 = 0.1,
+
     }
 }
 

@@ -9,6 +9,7 @@ use super::assign::maximise;
 use super::geometry::{giou_3d, wrap, Box3};
 use super::kalman::Filter;
 use super::params::ClassTrack;
+use super::scene::{Sample, SceneMotion};
 use std::f64::consts::{FRAC_PI_2, PI};
 
 /// One detection of a frame.
@@ -73,7 +74,13 @@ pub struct Tracker {
     tracks: Vec<Track>,
     frames: u32,
     last_frame: Option<u32>,
+    /// The scene's motion new tracks start at (`None`: at rest).
+    scene: Option<SceneMotion>,
 }
+
+/// Detections a track needs before its velocity speaks for the scene: two give a velocity
+/// from one pair of boxes, three average out one box's error.
+const SAMPLE_MIN_HITS: u32 = 3;
 
 const SCALE: f64 = 1e6;
 
@@ -112,7 +119,31 @@ impl Tracker {
             tracks: Vec::new(),
             frames: 0,
             last_frame: None,
+            scene: None,
         }
+    }
+
+    /// The motion the tracks born from now on start at (`None`: at rest).
+    pub fn set_scene(&mut self, scene: Option<SceneMotion>) {
+        self.scene = scene;
+    }
+
+    /// Position and velocity of every track that took a detection this frame and has taken
+    /// `SAMPLE_MIN_HITS`: what `SceneMotion::fit` reads.
+    pub fn samples(&self) -> Vec<Sample> {
+        self.tracks
+            .iter()
+            .filter(|t| t.missed == 0 && t.hits >= SAMPLE_MIN_HITS)
+            .map(|t| {
+                let (b, v) = (t.filter.boxed(), t.filter.velocity());
+                Sample {
+                    x: b.x,
+                    z: b.z,
+                    vx: v[0],
+                    vz: v[2],
+                }
+            })
+            .collect()
     }
 
     /// Advances to `frame` with its detections; new tracks take ids from `next_id`. Returns
@@ -174,9 +205,13 @@ impl Tracker {
         }
         self.tracks.retain(|t| t.missed <= self.p.max_age);
         for (di, d) in dets.iter().enumerate().filter(|(di, _)| !used[*di]) {
+            let mut filter = Filter::new(&d.box3, &self.p);
+            if let Some(scene) = &self.scene {
+                filter.set_velocity(scene.at(d.box3.x, d.box3.z));
+            }
             self.tracks.push(Track {
                 id: *next_id,
-                filter: Filter::new(&d.box3, &self.p),
+                filter,
                 hits: 1,
                 missed: 0,
                 last: d.clone(),

@@ -175,8 +175,8 @@ crate::params! {
         /// Keep a car, pedestrian or cyclist detection the gate refuses when it is a far road
         /// user the camera alone sees (gated runs): far by its box height, standing on the
         /// LiDAR's ground at that depth, not on a nearer return. It keeps the camera's score
-        /// (off: one more small object found on fold b, one more false one on fold a; README).
-        pub far_camera: bool = false,
+        /// (on the 22 frames: one labelled small car found, none lost; README).
+        pub far_camera: bool = true,
         /// Nearer than this (the depth the box height gives for the class's typical height),
         /// a road user leaves a cluster: objects 25 px and taller have 13 returns or more.
         pub far_min_depth_m: f32 = 40.0,

@@ -331,6 +331,8 @@ pub enum Look {
     Whole,
     /// `full`: the whole image letterboxed into the detector's square input.
     Letterbox,
+    /// A second look around a detection a region's edge cut, at that region's scale.
+    Second,
 }
 
 impl Box3d {

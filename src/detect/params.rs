@@ -11,6 +11,20 @@ crate::params! {
         /// ... and its score is multiplied by this (8 of 9 such detections on the 22 KITTI
         /// frames were false positives).
         pub cut_score_factor: f32 = 0.5,
+        /// A road-user detection a region's edge cut, scored `second_look_min_score` or more
+        /// before that factor, is seen again: a crop grown past the cut side by the box's own
+        /// size, at the region's scale; its box of the whole object joins the others. At most
+        /// this many such looks a frame (0, the default: none; at 4 the 22 frames gain one
+        /// labelled car and lose none, for 6% more detector pixels; README) ...
+        pub second_look_runs: u32 = 0,
+        /// ... each at most this many tensor pixels (a larger crop is seen at a smaller
+        /// scale), all within the frame's pixel cap (`regions.max_share`,
+        /// `limits.max_detector_pixels`).
+        pub second_look_max_px: u32 = 65536,
+        /// The detector's score a cut box needs for a second look (the operating threshold's
+        /// default; fixed, so that where the detector looks does not hang on the threshold a
+        /// request asks for).
+        pub second_look_min_score: f32 = 0.3,
         /// A second detector pass on the mirror image of each region at `flip_min_scale` or
         /// more, the two passes merged by weighted box fusion (off: it helped one fold and hurt
         /// the other, at 1.7x the detector time; README).

@@ -5,7 +5,7 @@ use crate::api::{
 };
 use crate::detect::preprocess::Preprocessor;
 use crate::detect::yolox::{Yolox, YoloxConfig};
-use crate::detect::{nms, pool_vehicles, Detector, RawDetection};
+use crate::detect::{Detector, RawDetection};
 use crate::error::{Error, Result};
 use crate::frame::Frame;
 use crate::fuse::{fuse, FuseInput, Fused};
@@ -15,6 +15,7 @@ use crate::segment::{self, Segmentation};
 use std::time::Instant;
 
 mod config;
+mod detect;
 pub use config::{Config, Param};
 
 /// The largest `regions.upscale` or `downscale`: a crop resized past it would not fit a tensor
@@ -161,7 +162,7 @@ impl Pipeline {
         let rois = timed(&mut t.rois, || rois(&seg));
         let regions = timed(&mut t.regions, || self.plan(&seg, opts, w, h));
         deadline.check("regions")?;
-        let detections = self.detect(frame, &regions, opts, deadline, &mut t)?;
+        let (detections, looks) = self.detect(frame, &regions, opts, deadline, &mut t)?;
         deadline.check("detection")?;
         let fused = timed(&mut t.fusion, || self.fuse(frame, &seg, &detections, opts));
         t.total = ms(t_all);
@@ -175,7 +176,11 @@ impl Pipeline {
             },
             objects: fused.objects,
             rois,
-            regions: regions.iter().map(region).collect(),
+            regions: regions
+                .iter()
+                .chain(looks.iter().map(|(l, _)| l))
+                .map(region)
+                .collect(),
             detections: detections
                 .iter()
                 .filter(|d| d.score >= opts.score_threshold)
@@ -266,96 +271,6 @@ impl Pipeline {
             Mode::FullNative => vec![PlannedRegion::whole(w, h, self.detector.stride() as u32)],
         }
     }
-
-    /// The detector again on the mirrored tensor of `crop`; each pass's detections after NMS
-    /// merged with `found` by weighted box fusion (tensor pixels).
-    fn flip_pass(
-        &mut self,
-        found: Vec<RawDetection>,
-        crop: &crate::detect::preprocess::Crop,
-        opts: &Options,
-        floor: f32,
-        deadline: Deadline,
-        t: &mut Timings,
-    ) -> Result<Vec<RawDetection>> {
-        deadline.check("detection")?;
-        timed(&mut t.preprocess, || self.pre.mirror(crop));
-        let mirrored = timed(&mut t.inference, || {
-            self.detector.infer(&self.pre.tensor, crop.tensor, floor)
-        })?;
-        Ok(timed(&mut t.postprocess, || {
-            let unmirrored = mirrored
-                .into_iter()
-                .map(|d| RawDetection {
-                    bbox: crop.unmirrored(&d.bbox),
-                    ..d
-                })
-                .collect();
-            let passes = [
-                nms(found, opts.nms_threshold),
-                nms(unmirrored, opts.nms_threshold),
-            ];
-            crate::detect::weighted_box_fusion(&passes, self.config.detect.wbf_iou)
-        }))
-    }
-
-    /// The detector on each region, detections mapped back to the image (a detection at a crop
-    /// edge inside the image scored down), then class-aware NMS.
-    fn detect(
-        &mut self,
-        frame: &Frame,
-        regions: &[PlannedRegion],
-        opts: &Options,
-        deadline: Deadline,
-        t: &mut Timings,
-    ) -> Result<Vec<RawDetection>> {
-        let (w, h) = frame.image.dimensions();
-        let rp = self.config.detect.clone();
-        let limits = self.config.limits;
-        let floor = self
-            .config
-            .fuse
-            .detector_floor(opts.gate_enabled(), opts.score_threshold);
-        let mut raw: Vec<RawDetection> = Vec::new();
-        for r in regions {
-            deadline.check("detection")?;
-            let crop = r.crop();
-            timed(&mut t.preprocess, || self.pre.fill(&frame.image, &crop));
-            let mut found = timed(&mut t.inference, || {
-                self.detector.infer(&self.pre.tensor, r.tensor, floor)
-            })?;
-            if rp.flip && r.scale >= rp.flip_min_scale {
-                found = self.flip_pass(found, &crop, opts, floor, deadline, t)?;
-            }
-            timed(&mut t.postprocess, || {
-                raw.extend(found.into_iter().filter_map(|d| {
-                    let bbox = r.to_image(&d.bbox).clip(w, h);
-                    // Where a finer region saw the whole box, its own detections stand.
-                    if regions.iter().any(|o| o.scale > r.scale && o.holds(&bbox)) {
-                        return None;
-                    }
-                    let mut score = d.score;
-                    if r.cuts(&bbox, w, h, rp.cut_edge_px) {
-                        score *= rp.cut_score_factor;
-                    }
-                    (score >= floor).then_some(RawDetection { bbox, score, ..d })
-                }))
-            });
-        }
-        let kept = timed(&mut t.postprocess, || {
-            if raw.len() > limits.max_candidates {
-                let k = limits.max_candidates;
-                raw.select_nth_unstable_by(k, |a, b| b.score.total_cmp(&a.score));
-                raw.truncate(k);
-            }
-            let mut kept = pool_vehicles(nms(raw, opts.nms_threshold), rp.vehicle_pool_iou);
-            kept.retain(|d| d.bbox.is_proper());
-            kept.truncate(limits.max_detections);
-            kept
-        });
-        t.detection = t.preprocess + t.inference + t.postprocess;
-        Ok(kept)
-    }
 }
 
 /// One ROI per kept cluster, in cluster order.
@@ -378,50 +293,5 @@ fn region(r: &PlannedRegion) -> Region {
         scale: r.scale,
         input: [r.tensor.width as u32, r.tensor.height as u32],
         look: r.look,
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::api::Box2;
-
-    /// Where a 2x region holds a 0.5x region's detection whole, the finer look stands; the
-    /// coarse region's detection elsewhere is kept.
-    #[test]
-    fn a_coarser_regions_detection_inside_a_finer_region_is_dropped() {
-        let frame = Frame {
-            points: crate::frame::PointCloud::from_points(vec![]),
-            image: image::RgbImage::new(1242, 375),
-            calib: crate::segment::synthetic::camera(),
-        };
-        let fine = PlannedRegion::new(320, 128, 480, 256, 2.0, 32);
-        let coarse = PlannedRegion::new(0, 0, 1242, 375, 0.5, 32);
-        // The same two boxes, in tensor pixels, from each region.
-        let car = |x1, y1, x2, y2| RawDetection {
-            bbox: Box2::new(x1, y1, x2, y2),
-            score: 0.9,
-            coco: crate::class::CocoClass::CAR,
-        };
-        let two = vec![car(200.0, 80.0, 220.0, 100.0), car(10.0, 10.0, 30.0, 30.0)];
-        let mut p = Pipeline::new(Box::new(crate::detect::Canned(two)), Config::default());
-        let mut t = Timings::default();
-        let opts = Options::default();
-        let dets = p
-            .detect(&frame, &[coarse, fine], &opts, Deadline::NONE, &mut t)
-            .unwrap();
-        let mut boxes: Vec<[f32; 4]> = dets.iter().map(|d| d.bbox.to_array()).collect();
-        boxes.sort_by(|a, b| a[0].total_cmp(&b[0]));
-        // By hand: image = tensor / scale + origin. Coarse: (200, 80, 220, 100) -> (400, 160,
-        // 440, 200), inside the fine crop (320-480 x 128-256): dropped; (10, 10, 30, 30) ->
-        // (20, 20, 60, 60), outside it: kept. Fine: (420, 168, 430, 178), (325, 133, 335, 143).
-        assert_eq!(
-            boxes,
-            [
-                [20.0, 20.0, 60.0, 60.0],
-                [325.0, 133.0, 335.0, 143.0],
-                [420.0, 168.0, 430.0, 178.0]
-            ]
-        );
     }
 }

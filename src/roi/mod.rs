@@ -12,6 +12,7 @@
 mod budget;
 mod merge;
 mod region;
+pub mod second;
 #[cfg(test)]
 mod tests;
 

@@ -1,0 +1,227 @@
+//! The detection stage: the detector on each region (and the flip pass), detections mapped
+//! back to the image, the second looks at what a region's edge cut, NMS.
+
+use super::{timed, Deadline, Pipeline};
+use crate::api::{Class, Options, Timings};
+use crate::detect::{nms, pool_vehicles, RawDetection};
+use crate::error::Result;
+use crate::frame::Frame;
+use crate::roi::second::{second_looks, Cut, SecondLook, SecondLookLimits};
+use crate::roi::PlannedRegion;
+
+impl Pipeline {
+    /// The detector again on the mirrored tensor of `crop`; each pass's detections after NMS
+    /// merged with `found` by weighted box fusion (tensor pixels).
+    fn flip_pass(
+        &mut self,
+        found: Vec<RawDetection>,
+        crop: &crate::detect::preprocess::Crop,
+        opts: &Options,
+        floor: f32,
+        deadline: Deadline,
+        t: &mut Timings,
+    ) -> Result<Vec<RawDetection>> {
+        deadline.check("detection")?;
+        timed(&mut t.preprocess, || self.pre.mirror(crop));
+        let mirrored = timed(&mut t.inference, || {
+            self.detector.infer(&self.pre.tensor, crop.tensor, floor)
+        })?;
+        Ok(timed(&mut t.postprocess, || {
+            let unmirrored = mirrored
+                .into_iter()
+                .map(|d| RawDetection {
+                    bbox: crop.unmirrored(&d.bbox),
+                    ..d
+                })
+                .collect();
+            let passes = [
+                nms(found, opts.nms_threshold),
+                nms(unmirrored, opts.nms_threshold),
+            ];
+            crate::detect::weighted_box_fusion(&passes, self.config.detect.wbf_iou)
+        }))
+    }
+
+    /// The detector on each region, detections mapped back to the image (a detection at a crop
+    /// edge inside the image scored down), then a second look around the road users a region's
+    /// edge cut (`roi::second`), then class-aware NMS. Returns the detections and the second
+    /// looks taken.
+    pub(super) fn detect(
+        &mut self,
+        frame: &Frame,
+        regions: &[PlannedRegion],
+        opts: &Options,
+        deadline: Deadline,
+        t: &mut Timings,
+    ) -> Result<(Vec<RawDetection>, Vec<SecondLook>)> {
+        let (w, h) = frame.image.dimensions();
+        let rp = self.config.detect.clone();
+        let limits = self.config.limits;
+        let floor = self
+            .config
+            .fuse
+            .detector_floor(opts.gate_enabled(), opts.score_threshold);
+        let mut raw: Vec<RawDetection> = Vec::new();
+        let mut cuts: Vec<Cut> = Vec::new();
+        for (i, r) in regions.iter().enumerate() {
+            for (d, cut) in self.look(frame, r, regions, opts, floor, deadline, t)? {
+                let road_user = matches!(
+                    d.class(),
+                    Class::Car | Class::Truck | Class::Pedestrian | Class::Cyclist
+                );
+                if let Some(score) = cut.filter(|s| road_user && *s >= rp.second_look_min_score) {
+                    cuts.push(Cut {
+                        bbox: d.bbox,
+                        score,
+                        region: i,
+                    });
+                }
+                raw.push(d);
+            }
+        }
+        let looks = self.second_looks(&cuts, regions, w, h);
+        for (l, cut) in &looks {
+            for (d, _) in self.look(frame, l, regions, opts, floor, deadline, t)? {
+                if cut.completed_by(&d.bbox, regions) {
+                    raw.push(d);
+                }
+            }
+        }
+        let kept = timed(&mut t.postprocess, || {
+            if raw.len() > limits.max_candidates {
+                let k = limits.max_candidates;
+                raw.select_nth_unstable_by(k, |a, b| b.score.total_cmp(&a.score));
+                raw.truncate(k);
+            }
+            let mut kept = pool_vehicles(nms(raw, opts.nms_threshold), rp.vehicle_pool_iou);
+            kept.retain(|d| d.bbox.is_proper());
+            kept.truncate(limits.max_detections);
+            kept
+        });
+        t.detection = t.preprocess + t.inference + t.postprocess;
+        Ok((kept, looks))
+    }
+
+    /// The second looks for `cuts`, within the pixels the frame has left under
+    /// `regions.max_share` of the whole image and `limits.max_detector_pixels`.
+    fn second_looks(
+        &self,
+        cuts: &[Cut],
+        regions: &[PlannedRegion],
+        w: u32,
+        h: u32,
+    ) -> Vec<SecondLook> {
+        let rp = &self.config.detect;
+        if cuts.is_empty() || rp.second_look_runs == 0 {
+            return Vec::new();
+        }
+        let stride = self.detector.stride() as u32;
+        let used: u64 = regions.iter().map(|r| r.pixels() as u64).sum();
+        let mut cap = self.config.limits.max_detector_pixels;
+        let share = self.config.regions.max_share;
+        if share > 0.0 {
+            let whole = PlannedRegion::whole(w, h, stride).pixels() as f32;
+            cap = cap.min((share * whole) as u64);
+        }
+        let limits = SecondLookLimits {
+            runs: rp.second_look_runs as usize,
+            max_px: rp.second_look_max_px as usize,
+            budget_px: cap.saturating_sub(used),
+            edge_px: rp.cut_edge_px,
+        };
+        second_looks(cuts, regions, (w, h), stride, &limits)
+    }
+
+    /// The detector on one region: its detections in image pixels, each with its score before
+    /// the cut rule when the region's edge cut it. A detection a finer region holds whole is
+    /// left to that region.
+    #[allow(clippy::too_many_arguments)]
+    fn look(
+        &mut self,
+        frame: &Frame,
+        r: &PlannedRegion,
+        regions: &[PlannedRegion],
+        opts: &Options,
+        floor: f32,
+        deadline: Deadline,
+        t: &mut Timings,
+    ) -> Result<Vec<(RawDetection, Option<f32>)>> {
+        let (w, h) = frame.image.dimensions();
+        let rp = self.config.detect.clone();
+        deadline.check("detection")?;
+        let crop = r.crop();
+        timed(&mut t.preprocess, || self.pre.fill(&frame.image, &crop));
+        let mut found = timed(&mut t.inference, || {
+            self.detector.infer(&self.pre.tensor, r.tensor, floor)
+        })?;
+        if rp.flip && r.scale >= rp.flip_min_scale {
+            found = self.flip_pass(found, &crop, opts, floor, deadline, t)?;
+        }
+        Ok(timed(&mut t.postprocess, || {
+            found
+                .into_iter()
+                .filter_map(|d| {
+                    let bbox = r.to_image(&d.bbox).clip(w, h);
+                    // Where a finer region saw the whole box, its own detections stand.
+                    if regions.iter().any(|o| o.scale > r.scale && o.holds(&bbox)) {
+                        return None;
+                    }
+                    let cut = r.cuts(&bbox, w, h, rp.cut_edge_px).then_some(d.score);
+                    let score = d.score
+                        * if cut.is_some() {
+                            rp.cut_score_factor
+                        } else {
+                            1.0
+                        };
+                    (score >= floor).then_some((RawDetection { bbox, score, ..d }, cut))
+                })
+                .collect()
+        }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::api::Box2;
+    use crate::pipeline::Config;
+
+    /// Where a 2x region holds a 0.5x region's detection whole, the finer look stands; the
+    /// coarse region's detection elsewhere is kept.
+    #[test]
+    fn a_coarser_regions_detection_inside_a_finer_region_is_dropped() {
+        let frame = Frame {
+            points: crate::frame::PointCloud::from_points(vec![]),
+            image: image::RgbImage::new(1242, 375),
+            calib: crate::segment::synthetic::camera(),
+        };
+        let fine = PlannedRegion::new(320, 128, 480, 256, 2.0, 32);
+        let coarse = PlannedRegion::new(0, 0, 1242, 375, 0.5, 32);
+        // The same two boxes, in tensor pixels, from each region.
+        let car = |x1, y1, x2, y2| RawDetection {
+            bbox: Box2::new(x1, y1, x2, y2),
+            score: 0.9,
+            coco: crate::class::CocoClass::CAR,
+        };
+        let two = vec![car(200.0, 80.0, 220.0, 100.0), car(10.0, 10.0, 30.0, 30.0)];
+        let mut p = Pipeline::new(Box::new(crate::detect::Canned(two)), Config::default());
+        let mut t = Timings::default();
+        let opts = Options::default();
+        let (dets, _) = p
+            .detect(&frame, &[coarse, fine], &opts, Deadline::NONE, &mut t)
+            .unwrap();
+        let mut boxes: Vec<[f32; 4]> = dets.iter().map(|d| d.bbox.to_array()).collect();
+        boxes.sort_by(|a, b| a[0].total_cmp(&b[0]));
+        // By hand: image = tensor / scale + origin. Coarse: (200, 80, 220, 100) -> (400, 160,
+        // 440, 200), inside the fine crop (320-480 x 128-256): dropped; (10, 10, 30, 30) ->
+        // (20, 20, 60, 60), outside it: kept. Fine: (420, 168, 430, 178), (325, 133, 335, 143).
+        assert_eq!(
+            boxes,
+            [
+                [20.0, 20.0, 60.0, 60.0],
+                [325.0, 133.0, 335.0, 143.0],
+                [420.0, 168.0, 430.0, 178.0]
+            ]
+        );
+    }
+}

@@ -70,11 +70,10 @@ impl Run {
 /// Open loop: a request starts every 1/rate seconds whatever the earlier ones did; returns how
 /// many were sent, once all have ended.
 pub(crate) async fn open_loop(run: &Run, rate: f64) -> u64 {
-    let period = Duration::from_secs_f64(1.0 / rate.max(1e-3));
     let mut handles = Vec::new();
     let mut i: u64 = 0;
     loop {
-        let scheduled = run.start + period.mul_f64(i as f64);
+        let scheduled = run.start + arrival(i, rate);
         if scheduled >= run.end || i >= run.max {
             break;
         }
@@ -89,6 +88,13 @@ pub(crate) async fn open_loop(run: &Run, rate: f64) -> u64 {
         h.await.ok();
     }
     i
+}
+
+/// When the `i`-th request of an open loop starts, after the run's start: `i / rate` in one
+/// division, so `rate * duration` requests fit the duration exactly (a rounded period times
+/// `i` lands short of the end: 120 req/s for 1 s sent 121).
+fn arrival(i: u64, rate: f64) -> Duration {
+    Duration::from_secs_f64(i as f64 / rate.max(1e-3))
 }
 
 /// Closed loop: `clients` tasks, each sending its next request when its last returned; returns
@@ -118,8 +124,7 @@ pub(crate) async fn closed_loop(run: &Run, clients: usize) -> u64 {
     sent.load(SeqCst)
 }
 
-/// Latency quantiles of the successful requests, ms (empty when there were none).
-
+/// One load run against the target, open loop at `rate` or closed loop, and its report.
 pub(crate) async fn run_once(
     args: &Args,
     frames: Arc<Vec<Frame>>,
@@ -159,4 +164,23 @@ pub(crate) async fn run_once(
     };
     let t = run.tally.lock().unwrap();
     Report::of(args, rate, sent, elapsed, &t, memory)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::arrival;
+    use std::time::Duration;
+
+    #[test]
+    fn an_open_loop_fits_rate_times_duration_requests() {
+        // Requests start while arrival < duration: rate * duration of them, for rates whose
+        // period is no whole number of nanoseconds too.
+        for (rate, secs, want) in [(120.0, 1, 120), (60.0, 2, 120), (7.0, 3, 21), (3.0, 1, 3)] {
+            let end = Duration::from_secs(secs);
+            let n = (0..10_000).take_while(|&i| arrival(i, rate) < end).count();
+            assert_eq!(n, want, "{rate} req/s for {secs} s");
+        }
+        assert_eq!(arrival(0, 50.0), Duration::ZERO);
+        assert_eq!(arrival(1, 4.0), Duration::from_millis(250));
+    }
 }

@@ -122,19 +122,22 @@ async fn report_counts_match_the_servers_metrics() {
         )
     };
     let k = kitti.display().to_string();
-    // Open loop over HTTP, well past one worker's capacity (~35 req/s on this machine): some
-    // 200s, some fast 429s.
+    // Open loop over HTTP, well past one worker's capacity: some 200s, some fast 429s. The
+    // full frame at scale 1 costs ~25-100 ms a request on the CPUs this has run on (ryolo's
+    // ~18 ms let a fast day serve 112 of 120 at 60 req/s).
     let (code, out, err) = run(vec![
         "--url".into(),
         http.clone(),
         "--kitti".into(),
         k.clone(),
+        "--mode".into(),
+        "full-native".into(),
         "--frames".into(),
         "3".into(),
         "--rate".into(),
-        "60".into(),
+        "120".into(),
         "--duration".into(),
-        "2".into(),
+        "1".into(),
         "--json".into(),
     ]);
     let rep: serde_json::Value =
@@ -267,11 +270,13 @@ async fn two_lanes_each_get_their_report_and_the_flood_does_not_starve_the_light
     let k = kitti.display().to_string();
     let url = server.http.clone();
     let keys_arg = keys.display().to_string();
-    // One worker answers a few frames a second: 40 req/s is a flood many times over.
+    // One worker answers 10-40 full frames a second on the CPUs this has run on: 120 req/s is
+    // a flood (ryolo frames at 40 req/s were not: a fast day served all 120 of them).
     let out = tokio::task::spawn_blocking(move || {
         Command::new(env!("CARGO_BIN_EXE_ryolo-loadtest"))
             .args(["--url", &url, "--kitti", &k, "--frames", "2"])
-            .args(["--keys", &keys_arg, "--lane", "flood=40", "--lane"])
+            .args(["--mode", "full-native"])
+            .args(["--keys", &keys_arg, "--lane", "flood=120", "--lane"])
             .args(["light=2,errors=0", "--duration", "3", "--json"])
             .env_remove("RYOLO_API_KEY")
             .output()

@@ -171,6 +171,11 @@ crate::params! {
         /// at the points' depth (1.28 m: a car is narrowest from behind, 1.4 m or more, less a
         /// small box's ~10%); a narrower box is a part of a car, or not one, and is not lifted.
         pub support_min_car_width_ratio: f32 = 0.8,
+        /// ... and its points spread at least as wide across the line of sight (a car shows
+        /// at least its width from any side; a walker's returns ~0.5 m), unless the view cut
+        /// them (the box within `side_edge_px` of the image's side) or a nearer thing hides a
+        /// part (`partly_occluded_share` of the box's returns `occluder_margin_m` nearer).
+        pub support_car_points_width: bool = true,
         // Far road users the camera alone sees (far.rs).
         /// Keep a car, pedestrian or cyclist detection the gate refuses when it is a far road
         /// user the camera alone sees (gated runs): far by its box height, standing on the

@@ -111,6 +111,25 @@ impl Geometry {
         [sx / n, sy / n, self.z_sum / n]
     }
 
+    /// How wide the points spread across the line of sight from the sensor to their mean
+    /// (metres): a car shows at least its width from any side, a person half a metre.
+    pub fn across_ray(&self) -> f32 {
+        let [mx, my, _] = self.mean();
+        let n = (mx * mx + my * my).sqrt();
+        if n <= 0.0 {
+            return 0.0;
+        }
+        let (ax, ay) = (-my / n, mx / n);
+        let (lo, hi) = self
+            .xy
+            .iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), q| {
+                let t = ax * q[0] + ay * q[1];
+                (lo.min(t), hi.max(t))
+            });
+        (hi - lo).max(0.0)
+    }
+
     /// The footprint's rectangle: (centre, (a, b) side lengths, angle of a). The heading is
     /// the L-shape search of Zhang et al. (2017), closeness criterion: a LiDAR sees the one
     /// or two faces that look at it, so the right rectangle is the one whose nearer edges the

@@ -61,9 +61,13 @@ pub(super) fn verified_score(
             && input.seg.unit_reflectance
             && geom.median_reflectance > p.person_max_reflectance);
     let near = |r: f32| r * p.support_height_factor >= 1.0 && r <= p.support_height_factor;
+    let min_car_width = p.support_min_car_width_ratio * p.car_width_m;
     let wide_enough = class != Class::Car
-        || d.bbox.width() * depth / input.calib.p2[(0, 0)] as f32
-            >= p.support_min_car_width_ratio * p.car_width_m;
+        || (d.bbox.width() * depth / input.calib.p2[(0, 0)] as f32 >= min_car_width
+            && (!p.support_car_points_width
+                || geom.across_ray() >= min_car_width
+                || input.cut_sideways(&d.bbox, p.side_edge_px)
+                || input.hidden_in_part(&d.bbox, geom.distance - p.occluder_margin_m, p)));
     let supported = box_ratio.is_some_and(near) && near(top / typical) && wide_enough;
     let shift = if contradicted {
         -p.contradict_logit
@@ -92,6 +96,25 @@ impl FuseInput<'_> {
         b.y1 <= 1.0 || b.y2 >= self.image.height as f32 - 1.0
     }
 
+    /// Does something nearer than `range` hide a part of what `b` holds: at least
+    /// `partly_occluded_share` of the non-ground returns inside it (KITTI's partly occluded)?
+    fn hidden_in_part(&self, b: &Box2, range: f32, p: &FuseParams) -> bool {
+        let (mut inside, mut nearer) = (0usize, 0usize);
+        for q in self.seg.view.iter().filter(|q| !q.ground) {
+            if b.contains(q.u, q.v, 0.0) {
+                inside += 1;
+                nearer += (q.range < range) as usize;
+            }
+        }
+        nearer as f32 >= p.partly_occluded_share * inside as f32 && nearer > 0
+    }
+
+    /// Does `b` reach within `tol` pixels of the image's left or right edge (the view cut the
+    /// object there, and its returns with it)?
+    pub(super) fn cut_sideways(&self, b: &Box2, tol: f32) -> bool {
+        b.x1 <= tol || b.x2 >= self.image.width as f32 - tol
+    }
+
     /// How high above `ground_z` an object whose box `b` reaches the image's top row (within
     /// `tol` pixels) stands at least: the height of the box's top row at the depth of its
     /// points' mean `cam` (rectified camera frame), the object rising past what the camera
@@ -114,9 +137,12 @@ mod tests {
     use crate::api::{Box2, Class, Source};
     use crate::class::CocoClass;
     use crate::fuse::fixtures::{
-        face_box, fuse_scene, fuse_scene_reflecting, one, person_at, sigmoid,
+        face_box, fuse_scene, fuse_scene_reflecting, fuse_scene_with, fuse_segmented, one,
+        person_at, sigmoid,
     };
+    use crate::fuse::FuseParams;
     use crate::segment::synthetic::SceneBox;
+    use crate::segment::synthetic::{flat, scan};
 
     #[test]
     fn the_lidar_lifts_a_low_scoring_person_it_supports() {
@@ -283,5 +309,101 @@ mod tests {
         let lifted = sigmoid(0.25f32.ln() + 1.0);
         assert!((score(back) - lifted).abs() < 1e-4, "{}", score(back));
         assert_eq!(score(middle), 0.2);
+    }
+
+    /// A car box on a walker's points, and the walker's own box: the points spread 0.6 m across
+    /// the line of sight, no car's width from any side (`support_car_points_width`).
+    fn walker_under_a_car_box(p: &FuseParams) -> Vec<crate::api::Object> {
+        // 1.75 m tall at 29.7 m: a 1.6 m wide box there is 38 px, the walker's 14 px.
+        let b = person_at(30.0, 1.75);
+        let face = face_box(b);
+        let x = b.cx - b.l / 2.0;
+        let half = 0.8 * 700.0 / x;
+        let mid = 0.5 * (face.x1 + face.x2);
+        let car = Box2::new(mid - half, face.y1, mid + half, face.y2);
+        fuse_scene_with(b, &[], true, 0.3, p, |_| {
+            let mut d = one(CocoClass::CAR, car, 0.2);
+            d.extend(one(CocoClass::PERSON, face, 0.18));
+            d
+        })
+    }
+
+    #[test]
+    fn a_car_box_on_a_walkers_points_is_not_lifted_and_the_walker_is() {
+        let on = FuseParams {
+            verify: true,
+            ..FuseParams::default()
+        };
+        assert!(on.support_car_points_width, "on by default");
+        let objects = walker_under_a_car_box(&on);
+        let person = objects.iter().find(|o| o.class_id == Class::Pedestrian);
+        let person = person.unwrap_or_else(|| panic!("{objects:?}"));
+        let lifted = sigmoid((0.18f32 / 0.82).ln() + 1.0);
+        assert!((person.score.unwrap() - lifted).abs() < 1e-4, "{person:?}");
+        assert!(
+            objects.iter().all(|o| o.class_id != Class::Car),
+            "{objects:?}"
+        );
+        // By the box's width alone the car is lifted (0.2 -> 0.40) over the walker's 0.37 and
+        // takes the points: the walker is written as a car.
+        let off = FuseParams {
+            support_car_points_width: false,
+            ..on
+        };
+        let objects = walker_under_a_car_box(&off);
+        assert!(
+            objects.iter().any(|o| o.class_id == Class::Car),
+            "{objects:?}"
+        );
+        assert!(
+            objects.iter().all(|o| o.class_id != Class::Pedestrian),
+            "{objects:?}"
+        );
+    }
+
+    #[test]
+    fn a_car_hidden_in_part_is_lifted_one_half_unseen_keeps_the_cameras_score() {
+        // A car 10 m ahead whose left 0.55 m a nearer post (2 m tall at 5.85 m, a cluster of
+        // its own) hides shows 1.05 m of its back, under the 1.28 m a car shows from any side:
+        // the post in front says why, and its whole-width box is lifted.
+        let car = SceneBox {
+            cx: 12.0,
+            cy: 0.0,
+            l: 4.0,
+            w: 1.6,
+            h: 1.53,
+            bottom: -1.73,
+        };
+        let post = SceneBox {
+            cx: 6.0,
+            cy: 0.45,
+            l: 0.3,
+            w: 0.6,
+            h: 2.0,
+            bottom: -1.73,
+        };
+        let p = FuseParams {
+            verify: true,
+            ..FuseParams::default()
+        };
+        let score = |pts: &[[f32; 4]], clusters: usize| {
+            let objects = fuse_segmented(pts, true, 0.05, &p, |seg| {
+                assert_eq!(seg.clusters.len(), clusters);
+                one(CocoClass::CAR, face_box(car), 0.2)
+            });
+            let found = objects.iter().find(|o| o.class_id == Class::Car);
+            let found = found.unwrap_or_else(|| panic!("{objects:?}"));
+            assert!(found.num_points > 20, "{found:?}");
+            found.score.unwrap()
+        };
+        let lifted = sigmoid(0.25f32.ln() + 1.0);
+        let got = score(&scan(flat, &[car, post], 2000), 2);
+        assert!((got - lifted).abs() < 1e-4, "{got}");
+        // The rule's failure case: the same 1.05 m with nothing in front (the left half's
+        // dark paint returns nothing) loses the lift and keeps the camera's 0.2, not
+        // contradicted.
+        let mut pts = scan(flat, &[car], 2000);
+        pts.retain(|q| !(q[0] > 9.9 && q[0] < 14.1 && q[1] > 0.26 && q[2] > -1.7));
+        assert_eq!(score(&pts, 1), 0.2);
     }
 }

@@ -285,19 +285,24 @@ mod tests {
         assert!((score(0.0) - want).abs() < 1e-4, "{}", score(0.0));
     }
 
-    #[test]
-    fn only_a_box_as_wide_as_a_car_is_lifted_as_one() {
-        // A typical car (1.53 m tall, 1.6 m wide) straight ahead, its back 10 m away: a car
-        // box on its whole back is supported; one on its middle metre (0.6 of a car's width at
-        // that depth) is a part of a car, and keeps the camera's score.
-        let b = SceneBox {
+    /// A typical car (1.53 m tall, 1.6 m wide) straight ahead, its back 10 m away.
+    fn car_ahead() -> SceneBox {
+        SceneBox {
             cx: 12.0,
             cy: 0.0,
             l: 4.0,
             w: 1.6,
             h: 1.53,
             bottom: -1.73,
-        };
+        }
+    }
+
+    #[test]
+    fn only_a_box_as_wide_as_a_car_is_lifted_as_one() {
+        // A typical car (1.53 m tall, 1.6 m wide) straight ahead, its back 10 m away: a car
+        // box on its whole back is supported; one on its middle metre (0.6 of a car's width at
+        // that depth) is a part of a car, and keeps the camera's score.
+        let b = car_ahead();
         let back = face_box(b);
         let middle = Box2::new(621.0 - 35.0, back.y1, 621.0 + 35.0, back.y2);
         let score = |bbox: Box2| {
@@ -366,14 +371,7 @@ mod tests {
         // A car 10 m ahead whose left 0.55 m a nearer post (2 m tall at 5.85 m, a cluster of
         // its own) hides shows 1.05 m of its back, under the 1.28 m a car shows from any side:
         // the post in front says why, and its whole-width box is lifted.
-        let car = SceneBox {
-            cx: 12.0,
-            cy: 0.0,
-            l: 4.0,
-            w: 1.6,
-            h: 1.53,
-            bottom: -1.73,
-        };
+        let car = car_ahead();
         let post = SceneBox {
             cx: 6.0,
             cy: 0.45,

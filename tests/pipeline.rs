@@ -242,6 +242,32 @@ fn parked_bicycles_are_not_cyclists() {
 }
 
 #[test]
+fn a_far_walker_under_a_car_box_is_a_pedestrian() {
+    // 000142 (fold b): a pedestrian 52 m ahead, 25 px tall; the detector also puts a car box on
+    // her returns, which spread 0.5 m across the line of sight, no car's width from any side.
+    let Some(a) = common::assets() else { return };
+    let mut p = a.pipeline();
+    let paths = a.paths("000142");
+    let far: Vec<_> = labelled(&paths, "Pedestrian")
+        .into_iter()
+        .filter(|g| g.location[2] > 50.0)
+        .collect();
+    assert_eq!(far.len(), 1, "{far:?}");
+    let g = &far[0];
+    let r = detect(&mut p, &paths);
+    assert!(
+        found(&r.objects, Class::Pedestrian, &g.bbox, 0.5),
+        "{:?}",
+        r.objects
+    );
+    assert!(
+        !found(&r.objects, Class::Car, &g.bbox, 0.3),
+        "{:?}",
+        r.objects
+    );
+}
+
+#[test]
 fn roadside_posts_with_reflectors_are_not_people() {
     // 000012 and 000027 (fold b) label no pedestrian or cyclist; the detector takes roadside
     // posts for people there (person-sized, person-tall points), but their reflectors return

@@ -207,6 +207,7 @@ pub fn fuse(input: &FuseInput, p: &FuseParams) -> Fused {
     let mut found: Vec<Found> = Vec::new();
     let mut labels = seg.base_labels(input.n_points);
     let verify = input.gate && p.verify;
+    let seen = visibility::Estimator::new(seg, input.calib, &input.image, p);
     for d in &dets {
         let claim = claim::claim(d, seg, &claims, p);
         if claim.points.is_empty() {
@@ -227,7 +228,7 @@ pub fn fuse(input: &FuseInput, p: &FuseParams) -> Fused {
             class.0
         };
         let score = if verify {
-            verify::verified_score(d, weighed_as, &geom, input, p)
+            verify::verified_score(d, weighed_as, &geom, input, &seen, p)
         } else {
             d.score
         };
@@ -241,7 +242,6 @@ pub fn fuse(input: &FuseInput, p: &FuseParams) -> Fused {
         hidden::extend_hidden_sides(&mut found, seg, input.calib, p);
     }
     found.extend(claim::leftover_obstacles(input, &claims, p));
-    let seen = visibility::Estimator::new(seg, input.calib, &input.image, p);
     let objects = found
         .into_iter()
         .enumerate()

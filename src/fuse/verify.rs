@@ -4,6 +4,7 @@
 //! with no points of its own (all taken by better ones) is contradicted.
 
 use super::shape::Geometry;
+use super::visibility::Estimator;
 use super::{Candidate, FuseInput, FuseParams};
 use crate::api::{Box2, Class};
 
@@ -39,6 +40,7 @@ pub(super) fn verified_score(
     class: Class,
     geom: &Geometry,
     input: &FuseInput,
+    seen: &Estimator,
     p: &FuseParams,
 ) -> f32 {
     let Some(typical) = p.typical_height(class) else {
@@ -67,7 +69,7 @@ pub(super) fn verified_score(
             && (!p.support_car_points_width
                 || geom.across_ray() >= min_car_width
                 || input.cut_sideways(&d.bbox, p.side_edge_px)
-                || input.hidden_in_part(&d.bbox, geom.distance - p.occluder_margin_m, p)));
+                || seen.hidden_in_part(&d.bbox, geom.distance)));
     let supported = box_ratio.is_some_and(near) && near(top / typical) && wide_enough;
     let shift = if contradicted {
         -p.contradict_logit
@@ -94,19 +96,6 @@ impl FuseInput<'_> {
     /// few pixels short of an edge keeps the box-height cue, which refutes tall "cars".
     pub(super) fn cut_vertically(&self, b: &Box2) -> bool {
         b.y1 <= 1.0 || b.y2 >= self.image.height as f32 - 1.0
-    }
-
-    /// Does something nearer than `range` hide a part of what `b` holds: at least
-    /// `partly_occluded_share` of the non-ground returns inside it (KITTI's partly occluded)?
-    fn hidden_in_part(&self, b: &Box2, range: f32, p: &FuseParams) -> bool {
-        let (mut inside, mut nearer) = (0usize, 0usize);
-        for q in self.seg.view.iter().filter(|q| !q.ground) {
-            if b.contains(q.u, q.v, 0.0) {
-                inside += 1;
-                nearer += (q.range < range) as usize;
-            }
-        }
-        nearer as f32 >= p.partly_occluded_share * inside as f32 && nearer > 0
     }
 
     /// Does `b` reach within `tol` pixels of the image's left or right edge (the view cut the

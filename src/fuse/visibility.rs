@@ -35,6 +35,14 @@ impl<'a> Estimator<'a> {
         }
     }
 
+    /// Does something nearer hide a part of what `b` holds, for an object whose nearest point
+    /// lies at `nearest` metres: would it be occluded by the measure of `of`?
+    pub fn hidden_in_part(&self, b: &Box2, nearest: f32) -> bool {
+        self.returns
+            .nearer_share(b, nearest - self.p.occluder_margin_m)
+            .is_some_and(|share| self.p.occlusion(share) != Occlusion::Visible)
+    }
+
     /// KITTI's truncation and occlusion of an object with LiDAR geometry.
     pub fn of(&self, o: &Found) -> Seen {
         let (Some(b3), Some(distance)) = (&o.box_3d, o.distance_m) else {

@@ -268,6 +268,46 @@ fn a_far_walker_under_a_car_box_is_a_pedestrian() {
 }
 
 #[test]
+fn cars_the_image_side_cuts_face_as_labelled() {
+    // 000011 (fold a) and 000142 (fold b): cars parked beside the sensor, half or more of them
+    // out of the camera's view (labelled truncation 0.5-0.98). What the camera sees is a sliver
+    // of bonnet or side; the scan holds the rest, and with it the car's axis and front.
+    let Some(a) = common::assets() else { return };
+    let mut p = a.pipeline();
+    let mut checked = 0;
+    for id in ["000011", "000142"] {
+        let paths = a.paths(id);
+        let r = detect(&mut p, &paths);
+        for g in labelled(&paths, "Car")
+            .iter()
+            .filter(|g| g.truncated >= 0.5)
+        {
+            let car = r
+                .objects
+                .iter()
+                .filter(|o| o.class_id == Class::Car && o.num_points >= 50)
+                .max_by(|x, y| {
+                    common::iou(&x.box_2d, &g.bbox).total_cmp(&common::iou(&y.box_2d, &g.bbox))
+                })
+                .filter(|o| common::iou(&o.box_2d, &g.bbox) >= 0.5)
+                .unwrap_or_else(|| panic!("{id}: the cut car {g:?} is found"));
+            let b = car.box_3d.as_ref().unwrap();
+            let off = (b.rotation_y - g.rotation_y + std::f32::consts::PI)
+                .rem_euclid(std::f32::consts::TAU)
+                - std::f32::consts::PI;
+            assert!(
+                off.abs().to_degrees() < 30.0,
+                "{id}: rotation_y {} against the label's {} ({b:?})",
+                b.rotation_y,
+                g.rotation_y
+            );
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 3, "the cut cars of the two frames");
+}
+
+#[test]
 fn roadside_posts_with_reflectors_are_not_people() {
     // 000012 and 000027 (fold b) label no pedestrian or cyclist; the detector takes roadside
     // posts for people there (person-sized, person-tall points), but their reflectors return

@@ -116,7 +116,7 @@ pub fn fuse_segmented(
         detections: &detections,
         seg: &seg,
         calib: &calib,
-        n_points: pts.len(),
+        scan: pts,
         gate,
         score_threshold,
         image: ImageSize {

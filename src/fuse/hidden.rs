@@ -100,7 +100,7 @@ mod tests {
             detections: &detections,
             seg: &seg,
             calib: &calib,
-            n_points: pts.len(),
+            scan: &pts,
             gate: true,
             score_threshold: 0.3,
             image: ImageSize {

@@ -30,6 +30,7 @@ mod gate;
 mod hidden;
 mod params;
 mod shape;
+mod unseen;
 mod verify;
 mod visibility;
 
@@ -44,8 +45,9 @@ pub struct FuseInput<'a> {
     pub detections: &'a [RawDetection],
     pub seg: &'a Segmentation,
     pub calib: &'a Calib,
-    /// Points in the input cloud (the length of the per-point labels).
-    pub n_points: usize,
+    /// The input cloud, whole (its length is the per-point labels'; `unseen` reads the
+    /// returns outside the view).
+    pub scan: &'a [[f32; 4]],
     /// Keep only detections that overlap a cluster, and (with `FuseParams::verify`) weigh
     /// their scores by the LiDAR's agreement.
     pub gate: bool,
@@ -149,13 +151,14 @@ impl Found {
         }
     }
 
-    /// The object a detection makes with the points it claimed, as `class` at `score`.
+    /// The object a detection makes with the points it claimed, as `class` at `score`; its
+    /// 3D box from `shape` (the claimed points, or with a cut car's unseen returns added).
     fn fused(
         d: &Candidate,
         (class, class_evidence): (Class, ClassEvidence),
         score: f32,
         claim: claim::Claim,
-        geom: &shape::Geometry,
+        (geom, shape): (&shape::Geometry, &shape::Geometry),
         input: &FuseInput,
         p: &FuseParams,
     ) -> Found {
@@ -172,7 +175,7 @@ impl Found {
             box_2d: d.bbox,
             num_points: claim.points.len() as u32,
             clusters: claim.members,
-            box_3d: Some(geom.box3d(class, input.calib, input.image.width, p, p.complete_boxes)),
+            box_3d: Some(shape.box3d(class, input.calib, input.image.width, p, p.complete_boxes)),
             distance_m: Some(geom.distance),
             class_evidence,
         }
@@ -205,9 +208,10 @@ pub fn fuse(input: &FuseInput, p: &FuseParams) -> Fused {
     let seg = input.seg;
     let mut claims = claim::Claims::new(seg);
     let mut found: Vec<Found> = Vec::new();
-    let mut labels = seg.base_labels(input.n_points);
+    let mut labels = seg.base_labels(input.scan.len());
     let verify = input.gate && p.verify;
     let seen = visibility::Estimator::new(seg, input.calib, &input.image, p);
+    let unseen = unseen::Unseen::new(input);
     for d in &dets {
         let claim = claim::claim(d, seg, &claims, p);
         if claim.points.is_empty() {
@@ -236,7 +240,21 @@ pub fn fuse(input: &FuseInput, p: &FuseParams) -> Fused {
             continue;
         }
         claims.take(&claim, class.0, seg, &mut labels);
-        found.push(Found::fused(d, class, score, claim, &geom, input, p));
+        let whole = (p.unseen_parts
+            && class.0 == Class::Car
+            && input.cut_sideways(&d.bbox, p.side_edge_px))
+        .then(|| unseen.extend(&geom, input, p))
+        .flatten();
+        let shape = whole.as_ref().unwrap_or(&geom);
+        found.push(Found::fused(
+            d,
+            class,
+            score,
+            claim,
+            (&geom, shape),
+            input,
+            p,
+        ));
     }
     if p.hidden_sides && p.complete_boxes {
         hidden::extend_hidden_sides(&mut found, seg, input.calib, p);

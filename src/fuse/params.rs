@@ -88,6 +88,22 @@ crate::params! {
         pub across_ray_cos: f32 = 0.5,
         /// Complete partially seen objects to the class's typical size, away from the sensor.
         pub complete_boxes: bool = true,
+        /// A car the image's side cuts gets its 3D box (heading, length, front) from its seen
+        /// points joined with the scan's returns outside the view that touch them (unseen.rs);
+        /// its class, score and point labels stay with what the camera saw.
+        pub unseen_parts: bool = true,
+        /// An out-of-view return joins when it is this close (metres, 3D) to one already in
+        /// (segmentation's `link_distance_m` at short range) ...
+        pub unseen_link_m: f32 = 0.45,
+        /// ... stands between this ...
+        pub unseen_min_height_m: f32 = 0.3,
+        /// ... and this height above the car's ground ...
+        pub unseen_max_height_m: f32 = 2.5,
+        /// ... and lies within this many metres of the seen points' extent.
+        pub unseen_reach_m: f32 = 6.0,
+        /// A car joined to more than this length (a wall, a hedge, the car behind) keeps the
+        /// box of its seen points.
+        pub unseen_max_length_m: f32 = 6.0,
         /// Typical car length ...
         pub car_length_m: f32 = 3.9,
         /// ... and width.

@@ -96,6 +96,28 @@ impl Geometry {
         g
     }
 
+    /// The same points and ground with `more` returns (Velodyne x, y, z, reflectance) added,
+    /// for the 3D box only: the distance and the reflectance stay those of the seen points.
+    pub fn with_points(&self, more: &[[f32; 4]]) -> Geometry {
+        let mut g = Geometry {
+            xy: self.xy.clone(),
+            z: self.z.clone(),
+            z_max: self.z_max,
+            z_sum: self.z_sum,
+            ground_z: self.ground_z,
+            distance: self.distance,
+            median_reflectance: self.median_reflectance,
+            rect: std::cell::OnceCell::new(),
+        };
+        for q in more {
+            g.xy.push([q[0], q[1]]);
+            g.z.push(q[2]);
+            g.z_max = g.z_max.max(q[2]);
+            g.z_sum += q[2];
+        }
+        g
+    }
+
     /// Height of the highest point above the ground.
     pub fn height(&self) -> f32 {
         self.z_max - self.ground_z

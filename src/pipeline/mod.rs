@@ -211,7 +211,7 @@ impl Pipeline {
             detections,
             seg,
             calib: &frame.calib,
-            n_points: frame.points.len(),
+            scan: &frame.points.points,
             gate: opts.gate_enabled(),
             score_threshold: opts.score_threshold,
             image: ImageSize { width, height },

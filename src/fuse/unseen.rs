@@ -1,0 +1,233 @@
+//! What the camera does not see of a car the image's side cuts. The scan is whole where the
+//! view crop is not: a car parked beside the sensor shows the camera a sliver of its bonnet,
+//! but the LiDAR its whole side. Its 3D box (heading, length, which end is the front) is read
+//! from the sliver joined with the scan's returns outside the view that touch it; the class,
+//! the score and the point labels stay with what the camera saw.
+
+use super::shape::Geometry;
+use super::{FuseInput, FuseParams};
+use std::cell::OnceCell;
+use std::collections::HashMap;
+
+/// Returns nearer the sensor than this (horizontally) are its own vehicle's, as in the view
+/// crop (`segment.min_range_m`).
+const MIN_RANGE_M: f32 = 2.0;
+
+/// The scan's returns outside the camera's view, found once a frame when a cut car asks.
+pub(super) struct Unseen<'a> {
+    scan: &'a [[f32; 4]],
+    in_view: OnceCell<Vec<bool>>,
+}
+
+impl<'a> Unseen<'a> {
+    pub fn new(input: &FuseInput<'a>) -> Unseen<'a> {
+        Unseen {
+            scan: input.scan,
+            in_view: OnceCell::new(),
+        }
+    }
+
+    fn in_view(&self, input: &FuseInput) -> &[bool] {
+        self.in_view.get_or_init(|| {
+            let mut v = vec![false; self.scan.len()];
+            for vp in &input.seg.view {
+                if let Some(m) = v.get_mut(vp.idx.get()) {
+                    *m = true;
+                }
+            }
+            v
+        })
+    }
+
+    /// `geom` with the out-of-view returns joined to it: each within `unseen_link_m` of a
+    /// point already in, between `unseen_min_height_m` and `unseen_max_height_m` above its
+    /// ground, within `unseen_reach_m` of its points' extent. `None` when none joins, or when
+    /// the whole spans more than `unseen_max_length_m` (a wall or a hedge joined it: then the
+    /// seen part is all that is known of the car).
+    pub fn extend(&self, geom: &Geometry, input: &FuseInput, p: &FuseParams) -> Option<Geometry> {
+        if geom.xy.is_empty() || p.unseen_link_m <= 0.0 {
+            return None;
+        }
+        let (lo, hi) = extent(&geom.xy);
+        let reach = p.unseen_reach_m;
+        let (zlo, zhi) = (
+            geom.ground_z + p.unseen_min_height_m,
+            geom.ground_z + p.unseen_max_height_m,
+        );
+        let in_view = self.in_view(input);
+        let link = p.unseen_link_m;
+        let cell = |x: f32, y: f32| ((x / link).floor() as i32, (y / link).floor() as i32);
+        let mut grid: HashMap<(i32, i32), Vec<u32>> = HashMap::new();
+        for (i, q) in self.scan.iter().enumerate() {
+            let inside = q[0] >= lo[0] - reach
+                && q[0] <= hi[0] + reach
+                && q[1] >= lo[1] - reach
+                && q[1] <= hi[1] + reach
+                && q[2] >= zlo
+                && q[2] <= zhi
+                && q[0] * q[0] + q[1] * q[1] >= MIN_RANGE_M * MIN_RANGE_M;
+            if inside && !in_view.get(i).copied().unwrap_or(true) {
+                grid.entry(cell(q[0], q[1])).or_default().push(i as u32);
+            }
+        }
+        if grid.is_empty() {
+            return None;
+        }
+        let mut frontier: Vec<[f32; 3]> = geom
+            .xy
+            .iter()
+            .zip(&geom.z)
+            .map(|(q, &z)| [q[0], q[1], z])
+            .collect();
+        let mut joined: Vec<[f32; 4]> = Vec::new();
+        let link2 = link * link;
+        while let Some(a) = frontier.pop() {
+            let (cx, cy) = cell(a[0], a[1]);
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    let Some(members) = grid.get_mut(&(cx + dx, cy + dy)) else {
+                        continue;
+                    };
+                    members.retain(|&i| {
+                        let q = self.scan[i as usize];
+                        let d2 =
+                            (q[0] - a[0]).powi(2) + (q[1] - a[1]).powi(2) + (q[2] - a[2]).powi(2);
+                        if d2 < link2 {
+                            joined.push(q);
+                            frontier.push([q[0], q[1], q[2]]);
+                            false
+                        } else {
+                            true
+                        }
+                    });
+                }
+            }
+        }
+        if joined.is_empty() {
+            return None;
+        }
+        let grown = geom.with_points(&joined);
+        let (_, ext, _) = grown.rectangle();
+        (ext[0].max(ext[1]) <= p.unseen_max_length_m).then_some(grown)
+    }
+}
+
+/// The points' bounding box in x, y.
+fn extent(xy: &[[f32; 2]]) -> ([f32; 2], [f32; 2]) {
+    xy.iter().fold(
+        ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]),
+        |(lo, hi), q| {
+            (
+                [lo[0].min(q[0]), lo[1].min(q[1])],
+                [hi[0].max(q[0]), hi[1].max(q[1])],
+            )
+        },
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::api::{Class, Object};
+    use crate::class::CocoClass;
+    use crate::fuse::fixtures::{fuse_segmented, one};
+    use crate::fuse::FuseParams;
+    use crate::segment::synthetic::{flat, scan, SceneBox};
+
+    /// A car parked beside the sensor, 4.5 m long along x, its near side 3.6 m to the left:
+    /// `camera()` sees left to y / x = 621 / 700, so of its side only the 1.2 m from x = 4.05
+    /// on, and its front; the rest is out of view.
+    fn beside() -> SceneBox {
+        SceneBox {
+            cx: 3.0,
+            cy: 4.5,
+            l: 4.5,
+            w: 1.8,
+            h: 1.5,
+            bottom: -1.73,
+        }
+    }
+
+    /// The car detected on what the camera sees of it (its box at the image's left edge),
+    /// with `more` in the scan.
+    fn car(more: &[SceneBox], p: &FuseParams) -> Object {
+        let mut boxes = vec![beside()];
+        boxes.extend_from_slice(more);
+        let pts = scan(flat, &boxes, 2000);
+        let objects = fuse_segmented(&pts, false, 0.3, p, |seg| {
+            let c = seg
+                .clusters
+                .iter()
+                .find(|c| c.min[1] > 3.0 && c.max[0] > 4.5)
+                .expect("the car's seen part is a cluster");
+            let mut b = c.image_box;
+            b.x1 = 0.0;
+            one(CocoClass::CAR, b, 0.8)
+        });
+        let cars: Vec<Object> = objects
+            .into_iter()
+            .filter(|o| o.class_id == Class::Car)
+            .collect();
+        assert_eq!(cars.len(), 1, "{cars:?}");
+        cars[0].clone()
+    }
+
+    /// The heading's error from the car's axis (x), over half a turn, degrees.
+    fn axis_error(o: &Object) -> f32 {
+        let yaw = o
+            .box_3d
+            .as_ref()
+            .unwrap()
+            .yaw
+            .to_degrees()
+            .rem_euclid(180.0);
+        yaw.min(180.0 - yaw)
+    }
+
+    #[test]
+    fn a_car_the_image_cuts_gets_its_box_from_the_whole_scan() {
+        let on = car(&[], &FuseParams::default());
+        let b = on.box_3d.as_ref().unwrap();
+        assert!(axis_error(&on) < 5.0, "{b:?}");
+        assert!((b.size[0] - 4.5).abs() < 0.3, "the whole length: {b:?}");
+        assert!(
+            (b.center[0] - 3.0).abs() < 0.3 && (b.center[1] - 4.5).abs() < 0.3,
+            "{b:?}"
+        );
+        // The class, score and points stay what the camera saw.
+        let off = car(
+            &[],
+            &FuseParams {
+                unseen_parts: false,
+                ..FuseParams::default()
+            },
+        );
+        assert_eq!((on.score, on.num_points), (off.score, off.num_points));
+        // Seen alone, the sliver of side is shorter than a car is wide: the length axis is a
+        // guess and the length the prior's, the box completed from the seen end.
+        let seen = off.box_3d.as_ref().unwrap();
+        assert!(!b.heading_ambiguous && seen.heading_ambiguous, "{seen:?}");
+        assert!((seen.size[0] - 3.9).abs() < 0.01, "{seen:?}");
+    }
+
+    #[test]
+    fn a_cut_car_against_a_wall_keeps_the_box_of_what_was_seen() {
+        // A wall along the car's far side, out of view, 12 m long: joined to the car it is
+        // longer than any car, so the box is what the camera's part gives.
+        let wall = SceneBox {
+            cx: -2.0,
+            cy: 5.6,
+            l: 12.0,
+            w: 0.3,
+            h: 1.4,
+            bottom: -1.73,
+        };
+        let off = FuseParams {
+            unseen_parts: false,
+            ..FuseParams::default()
+        };
+        let with_wall = car(&[wall], &FuseParams::default());
+        let seen = car(&[wall], &off);
+        assert_eq!(with_wall.box_3d, seen.box_3d);
+        assert_ne!(with_wall.box_3d, car(&[], &FuseParams::default()).box_3d);
+    }
+}

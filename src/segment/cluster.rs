@@ -205,23 +205,24 @@ fn merge_rings(
     if a.is_empty() || b.is_empty() {
         return;
     }
+    // Ring b as slices of its own: the walk indexes them without bounds checks in the loop.
+    let (pb, sb) = (&pts[b.clone()], &seg[b]);
+    let (pa, sa) = (&pts[a.clone()], &seg[a]);
+    let last = pb.len() - 1;
     // Segments are long runs, so consecutive returns mostly test the same pair of segments:
     // once a pair is joined, its further pairs are skipped unmeasured.
     let mut joined = (u32::MAX, u32::MAX);
-    let mut j = b.start;
-    for k in a {
-        let pa = &pts[k];
-        while j + 1 < b.end && pts[j + 1].azimuth <= pa.azimuth {
+    let mut j = 0;
+    for (p, &s) in pa.iter().zip(sa) {
+        while j < last && pb[j + 1].azimuth <= p.azimuth {
             j += 1;
         }
-        // Candidates: the last return at or left of `pa` and the next one.
-        for jj in [j, j + 1] {
-            if jj >= b.end || joined == (seg[k], seg[jj]) {
-                continue;
-            }
-            if linked(pa, &pts[jj]) {
-                uf.union(seg[k], seg[jj]);
-                joined = (seg[k], seg[jj]);
+        // Candidates: the last return at or left of `p` and the next one.
+        for jj in [j, (j + 1).min(last)] {
+            let t = sb[jj];
+            if joined != (s, t) && linked(p, &pb[jj]) {
+                uf.union(s, t);
+                joined = (s, t);
             }
         }
     }

@@ -7,7 +7,7 @@
 //!
 //! `cargo run --release --example detector_cost [RUNS]` (after scripts/setup.sh; `RYOLO_MODEL`,
 //! `ORT_DYLIB_PATH` as for every command; one ONNX Runtime thread, the service's default).
-use ryolo::detect::yolox::{default_model, default_ort_lib, Yolox, YoloxConfig};
+use ryolo::detect::yolox::{Yolox, YoloxConfig};
 use ryolo::detect::{Detector, TensorShape};
 use std::time::Instant;
 
@@ -28,16 +28,8 @@ fn main() {
         .nth(1)
         .and_then(|s| s.parse().ok())
         .unwrap_or(30);
-    let cfg = YoloxConfig {
-        model: std::env::var_os("RYOLO_MODEL")
-            .map(Into::into)
-            .unwrap_or_else(default_model),
-        ort_lib: std::env::var_os("ORT_DYLIB_PATH")
-            .map(Into::into)
-            .unwrap_or_else(default_ort_lib),
-        intra_threads: 1,
-        arena: Default::default(),
-    };
+    // `RYOLO_MODEL`, `ORT_DYLIB_PATH`; one thread, the default arena.
+    let cfg = YoloxConfig::default();
     let mut yolox = Yolox::load(&cfg).expect("the model loads (run scripts/setup.sh)");
     // A mid-grey tensor: the cost of a run does not depend on what it shows, only on how many
     // candidates pass the threshold, which 0.3 keeps near none.

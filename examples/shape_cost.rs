@@ -5,7 +5,7 @@
 //!
 //! `cargo run --release --example shape_cost [ROUNDS]` (one ONNX Runtime thread, the default
 //! arena; `RYOLO_MODEL`, `ORT_DYLIB_PATH` as for every command).
-use ryolo::detect::yolox::{default_model, default_ort_lib, Yolox, YoloxConfig};
+use ryolo::detect::yolox::{Yolox, YoloxConfig};
 use ryolo::detect::{Detector, TensorShape};
 use std::time::Instant;
 
@@ -14,16 +14,8 @@ fn main() {
         .nth(1)
         .and_then(|s| s.parse().ok())
         .unwrap_or(3);
-    let cfg = YoloxConfig {
-        model: std::env::var_os("RYOLO_MODEL")
-            .map(Into::into)
-            .unwrap_or_else(default_model),
-        ort_lib: std::env::var_os("ORT_DYLIB_PATH")
-            .map(Into::into)
-            .unwrap_or_else(default_ort_lib),
-        intra_threads: 1,
-        arena: Default::default(),
-    };
+    // `RYOLO_MODEL`, `ORT_DYLIB_PATH`; one thread, the default arena.
+    let cfg = YoloxConfig::default();
     let mut first = Vec::new();
     let mut again = Vec::new();
     // Region-like shapes (multiples of 32), a different set each round so each is new.

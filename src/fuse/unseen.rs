@@ -13,6 +13,11 @@ use std::collections::HashMap;
 /// crop (`segment.min_range_m`).
 const MIN_RANGE_M: f32 = 2.0;
 
+/// Most returns the join may compare before it gives up (the seen box stays): a real car's
+/// out-of-view side takes well under a million; a scan built to stack returns in one cell
+/// would otherwise cost the square of their number.
+const MAX_COMPARISONS: usize = 1 << 23;
+
 /// The scan's returns outside the camera's view, found once a frame when a cut car asks.
 pub(super) struct Unseen<'a> {
     scan: &'a [[f32; 4]],
@@ -81,6 +86,7 @@ impl<'a> Unseen<'a> {
             .collect();
         let mut joined: Vec<[f32; 4]> = Vec::new();
         let link2 = link * link;
+        let mut compared = 0usize;
         while let Some(a) = frontier.pop() {
             let (cx, cy) = cell(a[0], a[1]);
             for dx in -1..=1 {
@@ -88,6 +94,10 @@ impl<'a> Unseen<'a> {
                     let Some(members) = grid.get_mut(&(cx + dx, cy + dy)) else {
                         continue;
                     };
+                    compared += members.len();
+                    if compared > MAX_COMPARISONS {
+                        return None;
+                    }
                     members.retain(|&i| {
                         let q = self.scan[i as usize];
                         let d2 =
@@ -207,6 +217,36 @@ mod tests {
         let seen = off.box_3d.as_ref().unwrap();
         assert!(!b.heading_ambiguous && seen.heading_ambiguous, "{seen:?}");
         assert!((seen.size[0] - 3.9).abs() < 0.01, "{seen:?}");
+    }
+
+    #[test]
+    fn returns_stacked_in_one_place_out_of_view_cost_bounded_work() {
+        // Out of view on the cut car's roof, 100,000 returns stacked at one place, and 0.75 m
+        // above them in the same cell another 100,000 that join nothing: each return joined
+        // would be compared with all of those, 10^10 times.
+        let car_alone = car(&[], &FuseParams::default());
+        let mut pts = scan(flat, &[beside()], 2000);
+        for z in [-0.25, 0.5] {
+            pts.extend((0..100_000).map(|k| [1.0 + k as f32 * 1e-7, 4.6, z, 0.5]));
+        }
+        let t = std::time::Instant::now();
+        let objects = fuse_segmented(&pts, false, 0.3, &FuseParams::default(), |seg| {
+            let c = seg
+                .clusters
+                .iter()
+                .find(|c| c.min[1] > 3.0 && c.max[0] > 4.5)
+                .expect("the car's seen part is a cluster");
+            let mut b = c.image_box;
+            b.x1 = 0.0;
+            one(CocoClass::CAR, b, 0.8)
+        });
+        assert!(t.elapsed().as_secs() < 10, "{:?}", t.elapsed());
+        let cars: Vec<_> = objects
+            .iter()
+            .filter(|o| o.class_id == Class::Car)
+            .collect();
+        assert_eq!(cars.len(), 1);
+        assert_eq!(cars[0].score, car_alone.score);
     }
 
     #[test]

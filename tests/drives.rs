@@ -106,9 +106,10 @@ fn raw_drive_projects_and_finds_road_users() {
 /// Frames 11, 12, 15, 17 and 18 of the raw drive show a silver car 4 m ahead on the left, cut
 /// by the image's left edge (seen in the images; its cluster is 4 m away). With the ground
 /// climbing from the seed over a full `ground_max_gap_m` (`ground_seed_gap_m` 5, as before
-/// that parameter) its underside is ground, the car floats, and too low and cut to look like
-/// a whole road user it is the first the pixel budget leaves out of the regions: the coarse
-/// look at the left-out near ROIs is what names it a car. (With the default seed gap it stands
+/// that parameter) and a face only from a 0.3 m rise (`ground_face_height_m`, as before session
+/// 25) its underside is ground, the car floats, and too low and cut to look like a whole road
+/// user it is the first the pixel budget leaves out of the regions: the coarse look at the
+/// left-out near ROIs is what names it a car. (With the default seed gap or face rise it stands
 /// on the road and is found either way.)
 #[test]
 fn a_near_car_the_budget_leaves_out_is_seen_coarsely() {
@@ -117,6 +118,7 @@ fn a_near_car_the_budget_leaves_out_is_seen_coarsely() {
     let drive = &discover(&date).unwrap()[0];
     let mut on = ryolo::pipeline::Config::default();
     on.segment.ground_seed_gap_m = on.segment.ground_max_gap_m;
+    on.segment.ground_face_height_m = 0.3;
     let mut off = on.clone();
     // No coarse look at all: neither for the ROIs the budget left out nor for the near ROIs
     // split from a mixed region (frame 18's car is one of those).

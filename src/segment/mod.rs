@@ -52,7 +52,7 @@ crate::params! {
         /// `ground_face_height_m` holds a vertical face ...
         pub ground_face_range_m: f32 = 0.5,
         /// ... (the rise that makes a face) ...
-        pub ground_face_height_m: f32 = 0.3,
+        pub ground_face_height_m: f32 = 0.2,
         /// ... and its foot is ground only within this of the ground before it.
         pub ground_face_step_m: f32 = 0.12,
         /// Two neighbouring returns belong to one object when closer than

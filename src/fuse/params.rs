@@ -161,6 +161,11 @@ crate::params! {
         pub min_box_height_ratio: f32 = 0.6,
         /// ... and above this share too (a "car" box over a building's points).
         pub max_box_height_ratio: f32 = 1.7,
+        /// A box too short for its class is not contradicted when something nearer stands
+        /// right under it (`largely_occluded_share` of the returns in a band under its bottom
+        /// edge, half its height, `occluder_margin_m` nearer): a car behind a hedge shows the
+        /// camera its roof only.
+        pub short_box_hidden_exempt: bool = true,
         /// Points whose top stands less than this above the ground contradict a pedestrian or
         /// cyclist (a walking child's head is higher).
         pub person_min_height_m: f32 = 1.0,

@@ -55,8 +55,10 @@ pub(super) fn verified_score(
         .height_past_the_top(&d.bbox, p.top_edge_px, mean_cam, geom.ground_z)
         .map_or(geom.height(), |h| h.max(geom.height()));
     let person = matches!(class, Class::Pedestrian | Class::Cyclist);
+    // A box a nearer thing hides in part is as short as what shows of the object.
+    let short_seen = p.short_box_hidden_exempt && seen.hidden_below(&d.bbox, geom.distance);
     let contradicted = box_ratio
-        .is_some_and(|r| r < p.min_box_height_ratio || r > p.max_box_height_ratio)
+        .is_some_and(|r| (r < p.min_box_height_ratio && !short_seen) || r > p.max_box_height_ratio)
         || top > p.road_user_max_height_m
         || (person && top < p.person_min_height_m)
         || (person
@@ -353,6 +355,59 @@ mod tests {
             objects.iter().all(|o| o.class_id != Class::Pedestrian),
             "{objects:?}"
         );
+    }
+
+    /// A car 18-22 m ahead behind a wall 1.3 m tall at 10 m: over the wall the sensor sees the
+    /// car's top 0.6 m only, a box 24 px tall where a car at 18 m stands 60 px. The car's
+    /// detection, fused with the points over the wall, at `camera` score (gated, verified).
+    fn car_over_a_wall(camera: f32, p: &FuseParams) -> Vec<crate::api::Object> {
+        let car = SceneBox {
+            cx: 20.0,
+            ..car_ahead()
+        };
+        let wall = SceneBox {
+            cx: 10.0,
+            cy: 0.0,
+            l: 0.3,
+            w: 4.0,
+            h: 1.3,
+            bottom: -1.73,
+        };
+        let pts = scan(flat, &[car, wall], 2000);
+        fuse_segmented(&pts, true, 0.3, p, |seg| {
+            let c = seg
+                .clusters
+                .iter()
+                .find(|c| c.distance > 15.0)
+                .expect("the car's top is a cluster");
+            one(CocoClass::CAR, c.image_box, camera)
+        })
+    }
+
+    #[test]
+    fn a_car_seen_over_a_wall_is_not_too_short_for_a_car() {
+        let verified = FuseParams {
+            verify: true,
+            ..FuseParams::default()
+        };
+        let car = |p: &FuseParams| {
+            car_over_a_wall(0.5, p)
+                .into_iter()
+                .find(|o| o.class_id == Class::Car && o.score.is_some())
+        };
+        // Its box's height at its depth is 0.4 of a car's: alone, that contradicts it ...
+        let without = FuseParams {
+            short_box_hidden_exempt: false,
+            ..verified.clone()
+        };
+        assert!(car(&without).is_none(), "demoted under the threshold");
+        // ... but the wall right under the box says why it is short: the camera's score stays.
+        let kept = car(&verified).expect("the car over the wall");
+        assert_eq!(kept.score, Some(0.5));
+        // The rule's failure case, a short false box over a nearer thing: it is never lifted,
+        // so a box the camera barely believes stays under the threshold.
+        let weak = car_over_a_wall(0.25, &verified);
+        assert!(!weak.iter().any(|o| o.class_id == Class::Car), "{weak:?}");
     }
 
     #[test]

@@ -43,6 +43,16 @@ impl<'a> Estimator<'a> {
             .is_some_and(|share| self.p.occlusion(share) != Occlusion::Visible)
     }
 
+    /// Does something nearer stand right under `b` (most returns of a band under its bottom
+    /// edge, half its height tall, lie `occluder_margin_m` nearer than `nearest`): is the box
+    /// the part of the object that shows over an occluder?
+    pub fn hidden_below(&self, b: &Box2, nearest: f32) -> bool {
+        let band = Box2::new(b.x1, b.y2, b.x2, b.y2 + b.height() / 2.0);
+        self.returns
+            .nearer_share(&band, nearest - self.p.occluder_margin_m)
+            .is_some_and(|share| share >= self.p.largely_occluded_share)
+    }
+
     /// KITTI's truncation and occlusion of an object with LiDAR geometry.
     pub fn of(&self, o: &Found) -> Seen {
         let (Some(b3), Some(distance)) = (&o.box_3d, o.distance_m) else {

@@ -55,7 +55,7 @@ pub(super) fn verified_score(
         .height_past_the_top(&d.bbox, p.top_edge_px, mean_cam, geom.ground_z)
         .map_or(geom.height(), |h| h.max(geom.height()));
     let person = matches!(class, Class::Pedestrian | Class::Cyclist);
-    // A box a nearer thing hides in part is as short as what shows of the object.
+    // A box over a nearer thing is as short as what of the object shows over it.
     let short_seen = p.short_box_hidden_exempt && seen.hidden_below(&d.bbox, geom.distance);
     let contradicted = box_ratio
         .is_some_and(|r| (r < p.min_box_height_ratio && !short_seen) || r > p.max_box_height_ratio)

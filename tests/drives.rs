@@ -211,6 +211,33 @@ fn near_vehicles_stand_on_the_road() {
     assert!(seen >= 40, "{seen} near vehicles in 20 frames");
 }
 
+/// The silver car 4 m ahead on the left that the image's left edge cuts (frames 11-18, the
+/// coarse-look test above): the camera sees its bonnet, under its roof line, while the scan
+/// holds the whole car. Boxed from the scan as well, it stands as tall as a car (1.4 m or
+/// more; from the seen part alone 1.20-1.27 m).
+#[test]
+fn the_car_the_left_edge_cuts_is_as_tall_as_a_car() {
+    let Some(a) = common::assets() else { return };
+    let Some(date) = raw_date(&a) else { return };
+    let drive = &discover(&date).unwrap()[0];
+    let mut p = a.pipeline();
+    for k in [11, 12, 15, 17, 18] {
+        let f = drive.frames[k].load(&Limits::default()).unwrap();
+        let r = p.run(&f, &Options::default()).unwrap().result;
+        let car = r
+            .objects
+            .iter()
+            .find(|o| {
+                o.class_id == Class::Car
+                    && o.box_2d.x1 < 5.0
+                    && o.distance_m.is_some_and(|d| d < 6.0)
+            })
+            .unwrap_or_else(|| panic!("frame {k}: the cut car ({:?})", r.objects));
+        let b = car.box_3d.as_ref().unwrap();
+        assert!(b.size[2] >= 1.4, "frame {k}: {b:?}");
+    }
+}
+
 /// A tracking sequence (`velodyne/0000/`, `image_02/0000/`, `calib/0000.txt` with `R_rect` and
 /// `Tr_velo_cam` without colons, as the devkit writes them) made of an object frame gives
 /// that frame's result.

@@ -38,8 +38,7 @@ impl<'a> Estimator<'a> {
     /// Does something nearer hide a part of what `b` holds, for an object whose nearest point
     /// lies at `nearest` metres: would it be occluded by the measure of `of`?
     pub fn hidden_in_part(&self, b: &Box2, nearest: f32) -> bool {
-        self.returns
-            .nearer_share(b, nearest - self.p.occluder_margin_m)
+        self.occluded_share(b, nearest)
             .is_some_and(|share| self.p.occlusion(share) != Occlusion::Visible)
     }
 
@@ -48,9 +47,15 @@ impl<'a> Estimator<'a> {
     /// the part of the object that shows over an occluder?
     pub fn hidden_below(&self, b: &Box2, nearest: f32) -> bool {
         let band = Box2::new(b.x1, b.y2, b.x2, b.y2 + b.height() / 2.0);
-        self.returns
-            .nearer_share(&band, nearest - self.p.occluder_margin_m)
+        self.occluded_share(&band, nearest)
             .is_some_and(|share| share >= self.p.largely_occluded_share)
+    }
+
+    /// Of the returns inside `b`, the share at least `occluder_margin_m` nearer than `nearest`
+    /// (an object's nearest point); `None` when the box holds none.
+    fn occluded_share(&self, b: &Box2, nearest: f32) -> Option<f32> {
+        self.returns
+            .nearer_share(b, nearest - self.p.occluder_margin_m)
     }
 
     /// KITTI's truncation and occlusion of an object with LiDAR geometry.
@@ -63,8 +68,7 @@ impl<'a> Estimator<'a> {
                 .filter(|whole| whole.area() > 0.0)
                 .map(|whole| (1.0 - whole.covered_by(&self.frame)).clamp(0.0, 1.0)),
             occlusion: self
-                .returns
-                .nearer_share(&o.box_2d, distance - self.p.occluder_margin_m)
+                .occluded_share(&o.box_2d, distance)
                 .map(|share| self.p.occlusion(share)),
         }
     }

@@ -162,8 +162,12 @@ mod tests {
     fn car(more: &[SceneBox], p: &FuseParams) -> Object {
         let mut boxes = vec![beside()];
         boxes.extend_from_slice(more);
-        let pts = scan(flat, &boxes, 2000);
-        let objects = fuse_segmented(&pts, false, 0.3, p, |seg| {
+        car_in(&scan(flat, &boxes, 2000), p)
+    }
+
+    /// `car` in the scan `pts`: the one car fused.
+    fn car_in(pts: &[[f32; 4]], p: &FuseParams) -> Object {
+        let objects = fuse_segmented(pts, false, 0.3, p, |seg| {
             let c = seg
                 .clusters
                 .iter()
@@ -230,23 +234,9 @@ mod tests {
             pts.extend((0..100_000).map(|k| [1.0 + k as f32 * 1e-7, 4.6, z, 0.5]));
         }
         let t = std::time::Instant::now();
-        let objects = fuse_segmented(&pts, false, 0.3, &FuseParams::default(), |seg| {
-            let c = seg
-                .clusters
-                .iter()
-                .find(|c| c.min[1] > 3.0 && c.max[0] > 4.5)
-                .expect("the car's seen part is a cluster");
-            let mut b = c.image_box;
-            b.x1 = 0.0;
-            one(CocoClass::CAR, b, 0.8)
-        });
+        let stacked = car_in(&pts, &FuseParams::default());
         assert!(t.elapsed().as_secs() < 10, "{:?}", t.elapsed());
-        let cars: Vec<_> = objects
-            .iter()
-            .filter(|o| o.class_id == Class::Car)
-            .collect();
-        assert_eq!(cars.len(), 1);
-        assert_eq!(cars[0].score, car_alone.score);
+        assert_eq!(stacked.score, car_alone.score);
     }
 
     #[test]

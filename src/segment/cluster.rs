@@ -205,7 +205,7 @@ fn merge_rings(
     if a.is_empty() || b.is_empty() {
         return;
     }
-    // Ring b as slices of its own: the walk indexes them without bounds checks in the loop.
+    // Both rings as slices of their own: the walk indexes them without bounds checks.
     let (pb, sb) = (&pts[b.clone()], &seg[b]);
     let (pa, sa) = (&pts[a.clone()], &seg[a]);
     let last = pb.len() - 1;

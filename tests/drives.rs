@@ -103,8 +103,16 @@ fn raw_drive_projects_and_finds_road_users() {
     );
 }
 
-/// Frames 11, 12, 15, 17 and 18 of the raw drive show a silver car 4 m ahead on the left, cut
-/// by the image's left edge (seen in the images; its cluster is 4 m away). With the ground
+/// The raw drive's frames that show a silver car 4 m ahead on the left, cut by the image's
+/// left edge (seen in the images; its cluster is 4 m away) ...
+const SILVER_CAR_FRAMES: [usize; 5] = [11, 12, 15, 17, 18];
+
+/// ... and that car among a frame's objects: a car box from the left edge, under 6 m away.
+fn is_the_silver_car(o: &ryolo::api::Object) -> bool {
+    o.class_id == Class::Car && o.box_2d.x1 < 5.0 && o.distance_m.is_some_and(|d| d < 6.0)
+}
+
+/// In `SILVER_CAR_FRAMES`, with the ground
 /// climbing from the seed over a full `ground_max_gap_m` (`ground_seed_gap_m` 5, as before
 /// that parameter) and a face only from a 0.3 m rise (`ground_face_height_m`, as before session
 /// 25) its underside is ground, the car floats, and too low and cut to look like a whole road
@@ -127,14 +135,11 @@ fn a_near_car_the_budget_leaves_out_is_seen_coarsely() {
     let mut on = ryolo::pipeline::Pipeline::load(&a.yolox(), on).unwrap();
     let mut off = ryolo::pipeline::Pipeline::load(&a.yolox(), off).unwrap();
     let near_left_car = |r: &DetectResult| {
-        r.objects.iter().any(|o| {
-            o.class_id == Class::Car
-                && o.box_2d.x1 < 5.0
-                && o.distance_m.is_some_and(|d| d < 6.0)
-                && o.score.is_some_and(|s| s >= 0.5)
-        })
+        r.objects
+            .iter()
+            .any(|o| is_the_silver_car(o) && o.score.is_some_and(|s| s >= 0.5))
     };
-    for k in [11, 12, 15, 17, 18] {
+    for k in SILVER_CAR_FRAMES {
         let f = drive.frames[k].load(&Limits::default()).unwrap();
         let with = on.run(&f, &Options::default()).unwrap().result;
         assert!(near_left_car(&with), "frame {k}: {:?}", with.objects);
@@ -211,8 +216,8 @@ fn near_vehicles_stand_on_the_road() {
     assert!(seen >= 40, "{seen} near vehicles in 20 frames");
 }
 
-/// The silver car 4 m ahead on the left that the image's left edge cuts (frames 11-18, the
-/// coarse-look test above): the camera sees its bonnet, under its roof line, while the scan
+/// The silver car 4 m ahead on the left that the image's left edge cuts (`SILVER_CAR_FRAMES`,
+/// the coarse-look test above): the camera sees its bonnet, under its roof line, while the scan
 /// holds the whole car. Boxed from the scan as well, it stands as tall as a car (1.4 m or
 /// more; from the seen part alone 1.20-1.27 m).
 #[test]
@@ -221,17 +226,13 @@ fn the_car_the_left_edge_cuts_is_as_tall_as_a_car() {
     let Some(date) = raw_date(&a) else { return };
     let drive = &discover(&date).unwrap()[0];
     let mut p = a.pipeline();
-    for k in [11, 12, 15, 17, 18] {
+    for k in SILVER_CAR_FRAMES {
         let f = drive.frames[k].load(&Limits::default()).unwrap();
         let r = p.run(&f, &Options::default()).unwrap().result;
         let car = r
             .objects
             .iter()
-            .find(|o| {
-                o.class_id == Class::Car
-                    && o.box_2d.x1 < 5.0
-                    && o.distance_m.is_some_and(|d| d < 6.0)
-            })
+            .find(|o| is_the_silver_car(o))
             .unwrap_or_else(|| panic!("frame {k}: the cut car ({:?})", r.objects));
         let b = car.box_3d.as_ref().unwrap();
         assert!(b.size[2] >= 1.4, "frame {k}: {b:?}");

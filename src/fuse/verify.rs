@@ -55,11 +55,12 @@ pub(super) fn verified_score(
         .height_past_the_top(&d.bbox, p.top_edge_px, mean_cam, geom.ground_z)
         .map_or(geom.height(), |h| h.max(geom.height()));
     let person = matches!(class, Class::Pedestrian | Class::Cyclist);
-    // A box over a nearer thing is as short as what of the object shows over it.
-    let short_seen = p.short_box_hidden_exempt && seen.hidden_below(&d.bbox, geom.distance);
-    let contradicted = box_ratio
-        .is_some_and(|r| (r < p.min_box_height_ratio && !short_seen) || r > p.max_box_height_ratio)
-        || top > p.road_user_max_height_m
+    // A box over a nearer thing is as short as what of the object shows over it (asked only
+    // of a box too short).
+    let short_seen = || p.short_box_hidden_exempt && seen.hidden_below(&d.bbox, geom.distance);
+    let contradicted = box_ratio.is_some_and(|r| {
+        (r < p.min_box_height_ratio && !short_seen()) || r > p.max_box_height_ratio
+    }) || top > p.road_user_max_height_m
         || (person && top < p.person_min_height_m)
         || (person
             && input.seg.unit_reflectance

@@ -7,7 +7,7 @@ mod common;
 #[path = "common/server.rs"]
 mod srv;
 
-use ryolo::api::{Class, DetectResult, Mode, Options, Source};
+use ryolo::api::{Class, DetectResult, Look, Mode, Options, Source};
 use ryolo::frame::{discover, find_frame, Layout, Limits};
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -148,7 +148,8 @@ fn a_near_car_the_budget_leaves_out_is_seen_coarsely() {
             !near_left_car(&without),
             "frame {k} without the coarse look"
         );
-        assert!(with.regions.len() > without.regions.len());
+        let coarse = |r: &DetectResult| r.regions.iter().any(|g| g.look == Look::Coarse);
+        assert!(coarse(&with) && !coarse(&without), "frame {k}");
     }
 }
 

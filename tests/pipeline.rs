@@ -307,6 +307,40 @@ fn cars_the_image_side_cuts_face_as_labelled() {
     assert_eq!(checked, 3, "the cut cars of the two frames");
 }
 
+/// 000017's car 46 m ahead (26 px tall, 9 returns): its cluster's region starts inside the
+/// car, so the first pass sees only its right part (IoU under KITTI's 0.7). The second look at
+/// what the region cut completes it; without it (`detect.second_look_runs` 0) the box stays cut.
+#[test]
+fn a_car_a_regions_edge_cuts_is_completed_by_a_second_look() {
+    let Some(a) = common::assets() else { return };
+    let paths = a.paths("000017");
+    let car = labelled(&paths, "Car")
+        .into_iter()
+        .find(|g| g.bbox.height() < 30.0 && g.location[2] > 40.0)
+        .expect("the far car's label");
+    let best = |runs: u32| {
+        let mut c = ryolo::pipeline::Config::default();
+        c.detect.second_look_runs = runs;
+        let mut p = Pipeline::load(&a.yolox(), c).unwrap();
+        let r = detect(&mut p, &paths);
+        let iou = r
+            .objects
+            .iter()
+            .filter(|o| o.class_id == Class::Car)
+            .map(|o| common::iou(&o.box_2d, &car.bbox))
+            .fold(0.0f32, f32::max);
+        let looks = r.regions.iter().filter(|g| g.look == Look::Second).count();
+        (iou, looks)
+    };
+    let (with, looks) = best(1);
+    assert!(with >= 0.7 && looks == 1, "IoU {with}, {looks} looks");
+    let (without, looks) = best(0);
+    assert!(
+        without < 0.7 && looks == 0,
+        "IoU {without} without the look"
+    );
+}
+
 #[test]
 fn roadside_posts_with_reflectors_are_not_people() {
     // 000012 and 000027 (fold b) label no pedestrian or cyclist; the detector takes roadside

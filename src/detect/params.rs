@@ -11,16 +11,15 @@ crate::params! {
         /// ... and its score is multiplied by this (8 of 9 such detections on the 22 KITTI
         /// frames were false positives).
         pub cut_score_factor: f32 = 0.5,
-        /// A road-user detection a region's edge cut, scored `second_look_min_score` or more
-        /// before that factor, is seen again: a crop grown past the cut side by the box's own
-        /// size, at the region's scale; its box of the whole object joins the others. At most
-        /// this many such looks a frame (0, the default: none; at 4 the 22 frames gain one
-        /// labelled car and lose none, for 6% more detector pixels; README) ...
-        pub second_look_runs: u32 = 0,
-        /// ... each at most this many tensor pixels (a larger crop is seen at a smaller
-        /// scale), all within the frame's pixel cap (`regions.max_share`,
+        /// A road-user detection a fine region's edge cut, scored `second_look_min_score` or
+        /// more before that factor, that no other region saw whole, is seen again: a crop
+        /// grown past the cut side by the box's own size, at the region's scale; its box of the
+        /// whole object joins the others. At most this many such looks a frame (0: none) ...
+        pub second_look_runs: u32 = 1,
+        /// ... each at most this many tensor pixels at its region's scale (a larger one is not
+        /// taken), all within the frame's pixel cap (`regions.max_share`,
         /// `limits.max_detector_pixels`).
-        pub second_look_max_px: u32 = 65536,
+        pub second_look_max_px: u32 = 16384,
         /// The detector's score a cut box needs for a second look (the operating threshold's
         /// default; fixed, so that where the detector looks does not hang on the threshold a
         /// request asks for).

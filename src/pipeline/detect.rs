@@ -2,7 +2,7 @@
 //! back to the image, the second looks at what a region's edge cut, NMS.
 
 use super::{timed, Deadline, Pipeline};
-use crate::api::{Class, Options, Timings};
+use crate::api::{Box2, Class, Options, Timings};
 use crate::detect::{nms, pool_vehicles, RawDetection};
 use crate::error::Result;
 use crate::frame::Frame;
@@ -63,23 +63,30 @@ impl Pipeline {
             .detector_floor(opts.gate_enabled(), opts.score_threshold);
         let mut raw: Vec<RawDetection> = Vec::new();
         let mut cuts: Vec<Cut> = Vec::new();
+        // The road users a region saw uncut, with their region: a cut one of them completes
+        // needs no second look.
+        let mut whole: Vec<(Box2, usize)> = Vec::new();
         for (i, r) in regions.iter().enumerate() {
             for (d, cut) in self.look(frame, r, regions, opts, floor, deadline, t)? {
                 let road_user = matches!(
                     d.class(),
                     Class::Car | Class::Truck | Class::Pedestrian | Class::Cyclist
                 );
-                if let Some(score) = cut.filter(|s| road_user && *s >= rp.second_look_min_score) {
-                    cuts.push(Cut {
-                        bbox: d.bbox,
-                        score,
-                        region: i,
-                    });
+                let score = cut.unwrap_or(d.score);
+                if road_user && score >= rp.second_look_min_score {
+                    match cut {
+                        Some(_) => cuts.push(Cut {
+                            bbox: d.bbox,
+                            score,
+                            region: i,
+                        }),
+                        None => whole.push((d.bbox, i)),
+                    }
                 }
                 raw.push(d);
             }
         }
-        let looks = self.second_looks(&cuts, regions, w, h);
+        let looks = self.second_looks(&cuts, &whole, regions, w, h);
         for (l, cut) in &looks {
             for (d, _) in self.look(frame, l, regions, opts, floor, deadline, t)? {
                 if cut.completed_by(&d.bbox, regions) {
@@ -107,6 +114,7 @@ impl Pipeline {
     fn second_looks(
         &self,
         cuts: &[Cut],
+        whole: &[(Box2, usize)],
         regions: &[PlannedRegion],
         w: u32,
         h: u32,
@@ -129,7 +137,7 @@ impl Pipeline {
             budget_px: cap.saturating_sub(used),
             edge_px: rp.cut_edge_px,
         };
-        second_looks(cuts, regions, (w, h), stride, &limits)
+        second_looks(cuts, whole, regions, (w, h), stride, &limits)
     }
 
     /// The detector on one region: its detections in image pixels, each with its score before

@@ -5,6 +5,8 @@
 //! second crop at the same scale, grown past the cut side by the box's own size, shows the
 //! object whole: its detection of that object (the box holding most of the cut one) joins the
 //! others when it reaches past the region's crop, and NMS then prefers it to the cut part.
+//! Only what a fine region (`Look::Rois`) cut is looked at again, only at that region's scale,
+//! and only where no other region's detection already holds the object whole.
 
 use super::PlannedRegion;
 use crate::api::{Box2, Look};
@@ -51,15 +53,27 @@ pub struct SecondLookLimits {
 }
 
 /// The second looks for `cuts` (the best-scored first), each at its region's scale, with the
-/// cut it is for, within `limits`; a cut box a look already holds gets none of its own.
+/// cut it is for, within `limits`. None for a cut box a look already holds, for one another
+/// region's detection in `whole` (image box, region) completes (its box stands; a look would
+/// add a copy), for a cut of a coarse look (it sees near objects loosely by design: a look at
+/// its scale only adds another loose box), nor for a look over `limits.max_px` (shrunk, it
+/// would see the object coarser than its region did).
 pub fn second_looks(
     cuts: &[Cut],
+    whole: &[(Box2, usize)],
     regions: &[PlannedRegion],
     (width, height): (u32, u32),
     stride: u32,
     limits: &SecondLookLimits,
 ) -> Vec<SecondLook> {
-    let mut order: Vec<&Cut> = cuts.iter().collect();
+    let mut order: Vec<&Cut> = cuts
+        .iter()
+        .filter(|c| {
+            !whole
+                .iter()
+                .any(|(b, region)| *region != c.region && c.completed_by(b, regions))
+        })
+        .collect();
     order.sort_by(|a, b| b.score.total_cmp(&a.score));
     let mut looks: Vec<SecondLook> = Vec::new();
     let mut left = limits.budget_px;
@@ -70,14 +84,10 @@ pub fn second_looks(
         if looks.iter().any(|(l, _)| l.holds(&c.bbox)) {
             continue;
         }
-        let Some(r) = regions.get(c.region) else {
+        let Some(r) = regions.get(c.region).filter(|r| r.look == Look::Rois) else {
             continue;
         };
-        let mut look = grown(&c.bbox, r, (width, height), limits.edge_px, stride);
-        if look.pixels() > limits.max_px {
-            let factor = (limits.max_px as f32 / look.pixels() as f32).sqrt();
-            look = look.rescaled(factor, stride);
-        }
+        let look = grown(&c.bbox, r, (width, height), limits.edge_px, stride);
         if look.pixels() > limits.max_px || look.pixels() as u64 > left || !look.holds(&c.bbox) {
             continue;
         }
@@ -136,7 +146,7 @@ mod tests {
             score: 0.84,
             region: 0,
         };
-        let looks = second_looks(&[cut], &[r], (1242, 375), 32, &limits(4, 1 << 20));
+        let looks = second_looks(&[cut], &[], &[r], (1242, 375), 32, &limits(4, 1 << 20));
         assert_eq!(looks.len(), 1);
         let l = looks[0].0;
         assert_eq!((l.x0, l.y0, l.x1, l.y1), (673, 170, 801, 205));
@@ -154,20 +164,55 @@ mod tests {
             score: 0.7,
             region: 0,
         };
-        let looks = second_looks(&[low], &[r], (1242, 375), 32, &limits(4, 1 << 20));
+        let looks = second_looks(&[low], &[], &[r], (1242, 375), 32, &limits(4, 1 << 20));
         let l = looks[0].0;
         // Down by its height and a quarter (55 + 13.75), left only to the image's edge.
         assert_eq!((l.x0, l.y0, l.x1, l.y1), (0, 187, 74, 325));
         // Too few pixels left, or no runs: none.
-        assert!(second_looks(&[low], &[r], (1242, 375), 32, &limits(4, 1000)).is_empty());
-        assert!(second_looks(&[low], &[r], (1242, 375), 32, &limits(0, 1 << 20)).is_empty());
-        // A look over the pixel cap is seen at a smaller scale.
+        assert!(second_looks(&[low], &[], &[r], (1242, 375), 32, &limits(4, 1000)).is_empty());
+        assert!(second_looks(&[low], &[], &[r], (1242, 375), 32, &limits(0, 1 << 20)).is_empty());
+        // A look over the pixel cap (74 x 138 px at 2x: 160 x 288 = 46,080) is not taken,
+        // not shrunk.
         let capped = SecondLookLimits {
-            max_px: 8192,
+            max_px: 46_079,
             ..limits(4, 1 << 20)
         };
-        let small = second_looks(&[low], &[r], (1242, 375), 32, &capped)[0].0;
-        assert!(small.scale < 2.0 && small.pixels() <= 8192, "{small:?}");
+        assert!(second_looks(&[low], &[], &[r], (1242, 375), 32, &capped).is_empty());
+        let fits = SecondLookLimits {
+            max_px: 46_080,
+            ..capped
+        };
+        let l = second_looks(&[low], &[], &[r], (1242, 375), 32, &fits)[0].0;
+        assert_eq!((l.scale, l.pixels()), (2.0, 46_080));
+    }
+
+    #[test]
+    fn a_cut_another_region_saw_whole_or_a_coarse_look_cut_gets_no_look() {
+        // A 1x region from x 736 cuts a car's left end (737-788); a second region to the left
+        // saw the whole car (700-788).
+        let fine = PlannedRegion::new(736, 128, 1184, 256, 1.0, 32);
+        let left = PlannedRegion::new(320, 128, 768, 256, 1.0, 32);
+        let cut = Cut {
+            bbox: Box2::new(737.0, 176.0, 788.0, 199.0),
+            score: 0.84,
+            region: 0,
+        };
+        let run = |whole: &[(Box2, usize)], regions: &[PlannedRegion]| {
+            second_looks(&[cut], whole, regions, (1242, 375), 32, &limits(4, 1 << 20)).len()
+        };
+        let seen = Box2::new(700.0, 175.0, 788.0, 200.0);
+        assert_eq!(run(&[(seen, 1)], &[fine, left]), 0);
+        // The same region's box, or another's that holds under half the cut box, completes
+        // nothing: the look is taken.
+        assert_eq!(run(&[(seen, 0)], &[fine, left]), 1);
+        let beside = Box2::new(700.0, 175.0, 760.0, 200.0);
+        assert_eq!(run(&[(beside, 1)], &[fine, left]), 1);
+        // The coarse look's cuts are its own: no look.
+        let coarse = PlannedRegion {
+            look: Look::Coarse,
+            ..PlannedRegion::new(736, 0, 1242, 375, 0.5, 32)
+        };
+        assert_eq!(run(&[], &[coarse]), 0);
     }
 
     #[test]
@@ -181,6 +226,7 @@ mod tests {
         // Two boxes on the same cut edge, the second inside the first's look.
         let looks = second_looks(
             &[cut(737.0, 0.4), cut(736.5, 0.9)],
+            &[],
             &[r],
             (1242, 375),
             32,
@@ -196,6 +242,7 @@ mod tests {
         };
         let one = second_looks(
             &[cut(737.0, 0.4), far],
+            &[],
             &[r],
             (1242, 375),
             32,

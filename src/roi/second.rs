@@ -44,7 +44,7 @@ pub type SecondLook = (PlannedRegion, Cut);
 pub struct SecondLookLimits {
     /// Looks a frame at most.
     pub runs: usize,
-    /// A look's tensor pixels at most (a larger crop is seen at a smaller scale).
+    /// A look's tensor pixels at most, at its region's scale (a larger look is not taken).
     pub max_px: usize,
     /// The tensor pixels the frame has left for them.
     pub budget_px: u64,

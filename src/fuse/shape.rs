@@ -14,38 +14,76 @@ const L_SHAPE_REFINE: usize = 6;
 /// Points nearer an edge than this count as on it (beam noise), in the closeness criterion.
 const L_SHAPE_MIN_DIST_M: f32 = 0.01;
 
-/// Zhang et al.'s closeness of points (in a rectangle's axes) to the rectangle: on each axis
-/// the nearer of its two edges for the set as a whole, then per point the nearer of those
-/// two edges; the sum of inverse distances.
-fn closeness(pts: &[[f32; 2]]) -> f32 {
-    let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
-    for p in pts {
-        lo = [lo[0].min(p[0]), lo[1].min(p[1])];
-        hi = [hi[0].max(p[0]), hi[1].max(p[1])];
-    }
-    let (mut to_lo, mut to_hi) = ([0.0f32; 2], [0.0f32; 2]);
-    for p in pts {
-        for k in 0..2 {
-            to_lo[k] += (p[k] - lo[k]).powi(2);
-            to_hi[k] += (hi[k] - p[k]).powi(2);
+/// Zhang et al.'s closeness of points (`a`, `b`: their coordinates in a rectangle's axes,
+/// `lo` and `hi` their extent) to the rectangle: on each axis the nearer of its two edges for
+/// the set as a whole, then per point the nearer of those two edges; the sum of inverse
+/// distances. Sums run in `LANES` partial sums, so the loops vectorize.
+fn closeness(a: &[f32], b: &[f32], lo: [f32; 2], hi: [f32; 2]) -> f32 {
+    let (mut to_lo, mut to_hi) = ([[0.0f32; LANES]; 2], [[0.0f32; LANES]; 2]);
+    for (k, v) in [a, b].into_iter().enumerate() {
+        let (ca, cb) = (v.chunks_exact(LANES), v.chunks_exact(LANES).remainder());
+        for c in ca {
+            for l in 0..LANES {
+                to_lo[k][l] += (c[l] - lo[k]) * (c[l] - lo[k]);
+                to_hi[k][l] += (hi[k] - c[l]) * (hi[k] - c[l]);
+            }
+        }
+        for (l, &x) in cb.iter().enumerate() {
+            to_lo[k][l] += (x - lo[k]) * (x - lo[k]);
+            to_hi[k][l] += (hi[k] - x) * (hi[k] - x);
         }
     }
     // Per axis: the edge the points lie along (its coordinate and which way is inside).
     let edge = |k: usize| {
-        if to_lo[k] <= to_hi[k] {
+        if to_lo[k].iter().sum::<f32>() <= to_hi[k].iter().sum::<f32>() {
             (lo[k], 1.0)
         } else {
             (hi[k], -1.0)
         }
     };
     let (e0, e1) = (edge(0), edge(1));
-    pts.iter()
-        .map(|p| {
-            let d0 = (p[0] - e0.0) * e0.1;
-            let d1 = (p[1] - e1.0) * e1.1;
-            1.0 / d0.min(d1).max(L_SHAPE_MIN_DIST_M)
-        })
-        .sum()
+    let inverse = |x: f32, y: f32| {
+        let d0 = (x - e0.0) * e0.1;
+        let d1 = (y - e1.0) * e1.1;
+        1.0 / d0.min(d1).max(L_SHAPE_MIN_DIST_M)
+    };
+    let mut sum = [0.0f32; LANES];
+    let n = a.len() - a.len() % LANES;
+    for (ca, cb) in a[..n].chunks_exact(LANES).zip(b[..n].chunks_exact(LANES)) {
+        for l in 0..LANES {
+            sum[l] += inverse(ca[l], cb[l]);
+        }
+    }
+    for (l, (&x, &y)) in a[n..].iter().zip(&b[n..]).enumerate() {
+        sum[l] += inverse(x, y);
+    }
+    sum.iter().sum()
+}
+
+/// Partial sums in `closeness`.
+const LANES: usize = 8;
+
+/// The least and the greatest of `v` (infinite when empty), in `LANES` partial ones. The
+/// points are finite (the scan parser refuses others), so plain comparisons do, and they
+/// compile to vector min and max where `f32::min`'s NaN rule does not.
+fn span(v: &[f32]) -> (f32, f32) {
+    let (mut lo, mut hi) = ([f32::INFINITY; LANES], [f32::NEG_INFINITY; LANES]);
+    let chunks = v.chunks_exact(LANES);
+    let mut take = |l: usize, x: f32| {
+        lo[l] = if x < lo[l] { x } else { lo[l] };
+        hi[l] = if x > hi[l] { x } else { hi[l] };
+    };
+    for (l, &x) in chunks.remainder().iter().enumerate() {
+        take(l, x);
+    }
+    for c in chunks {
+        for (l, &x) in c.iter().enumerate() {
+            take(l, x);
+        }
+    }
+    let lo = lo.iter().fold(f32::INFINITY, |m, &x| m.min(x));
+    let hi = hi.iter().fold(f32::NEG_INFINITY, |m, &x| m.max(x));
+    (lo, hi)
 }
 
 /// The 3D extent of a set of clusters.
@@ -162,14 +200,18 @@ impl Geometry {
 
     fn search_rectangle(&self) -> Rectangle {
         let step = (self.xy.len() / 256).max(1);
-        let pts: Vec<[f32; 2]> = self.xy.iter().step_by(step).copied().collect();
-        let mut along = vec![[0.0f32; 2]; pts.len()];
+        let (xs, ys): (Vec<f32>, Vec<f32>) =
+            self.xy.iter().step_by(step).map(|q| (q[0], q[1])).unzip();
+        let (mut a, mut b) = (vec![0.0f32; xs.len()], vec![0.0f32; xs.len()]);
         let mut score_at = |th: f32| {
             let (s, c) = th.sin_cos();
-            for (a, q) in along.iter_mut().zip(&pts) {
-                *a = [c * q[0] + s * q[1], -s * q[0] + c * q[1]];
+            for (((u, v), &x), &y) in a.iter_mut().zip(b.iter_mut()).zip(&xs).zip(&ys) {
+                *u = c * x + s * y;
+                *v = -s * x + c * y;
             }
-            closeness(&along)
+            let ((alo, ahi), (blo, bhi)) = (span(&a), span(&b));
+            let (lo, hi) = ([alo, blo], [ahi, bhi]);
+            closeness(&a, &b, lo, hi)
         };
         // Coarse steps over the quarter turn, then fine ones around the best.
         let coarse = std::f32::consts::FRAC_PI_2 / L_SHAPE_STEPS as f32;
@@ -340,6 +382,31 @@ mod tests {
     use crate::detect::RawDetection;
     use crate::fuse::fixtures::fuse_one;
     use crate::segment::synthetic::SceneBox;
+
+    /// By hand: five points on the edges x = 0 and y = 0 (each 0.01 m or nearer: 100 each) and
+    /// one at (1, 1) (1 m from both: 1); the extent [0, 2] x [0, 1.5]. Twice over, the lanes'
+    /// path and the remainder's both run.
+    #[test]
+    fn closeness_sums_inverse_distances_to_the_edges_the_points_hug() {
+        let pts = [
+            [0.0, 0.5],
+            [0.0, 1.0],
+            [0.0, 1.5],
+            [1.0, 0.0],
+            [2.0, 0.0],
+            [1.0, 1.0],
+        ];
+        for copies in [1, 2] {
+            let (a, b): (Vec<f32>, Vec<f32>) = (0..copies)
+                .flat_map(|_| pts.iter().map(|p: &[f32; 2]| (p[0], p[1])))
+                .unzip();
+            let ((alo, ahi), (blo, bhi)) = (super::span(&a), super::span(&b));
+            assert_eq!((alo, ahi, blo, bhi), (0.0, 2.0, 0.0, 1.5));
+            let c = super::closeness(&a, &b, [alo, blo], [ahi, bhi]);
+            assert!((c - 501.0 * copies as f32).abs() < 1e-2, "{c}");
+        }
+        assert_eq!(super::span(&[]), (f32::INFINITY, f32::NEG_INFINITY));
+    }
 
     /// A car (4.0 x 1.7 x 1.5 m, its length along x) at (cx, cy); a car detection on its
     /// cluster's image box; the fused object's 3D box.

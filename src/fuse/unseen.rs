@@ -7,7 +7,6 @@
 use super::shape::Geometry;
 use super::{FuseInput, FuseParams};
 use std::cell::OnceCell;
-use std::collections::HashMap;
 
 /// Returns nearer the sensor than this (horizontally) are its own vehicle's, as in the view
 /// crop (`segment.min_range_m`).
@@ -17,6 +16,40 @@ const MIN_RANGE_M: f32 = 2.0;
 /// out-of-view side takes well under a million; a scan built to stack returns in one cell
 /// would otherwise cost the square of their number.
 const MAX_COMPARISONS: usize = 1 << 23;
+
+/// Most cells the join's grid may hold (a link wide, over the seen extent and the reach round
+/// it): a car's takes about 45 x 45 at the defaults, and seen points, all within the view's
+/// 80 m, at most 382 x 382. A grid past it (a link far under the defaults) keeps the seen box.
+const MAX_CELLS: usize = 1 << 18;
+
+/// Out-of-view returns by cell, a link wide, over the box the join can reach: an index per
+/// cell, not a hash, so no scan can make a lookup slow.
+struct Cells {
+    origin: (i32, i32),
+    nx: usize,
+    ny: usize,
+    members: Vec<Vec<u32>>,
+}
+
+impl Cells {
+    /// The cells from `lo` to `hi` (cell indices, inclusive), empty; `None` past `MAX_CELLS`.
+    fn new(lo: (i32, i32), hi: (i32, i32)) -> Option<Cells> {
+        let nx = usize::try_from(i64::from(hi.0) - i64::from(lo.0) + 1).ok()?;
+        let ny = usize::try_from(i64::from(hi.1) - i64::from(lo.1) + 1).ok()?;
+        (nx.checked_mul(ny)? <= MAX_CELLS).then(|| Cells {
+            origin: lo,
+            nx,
+            ny,
+            members: vec![Vec::new(); nx * ny],
+        })
+    }
+
+    fn get_mut(&mut self, (cx, cy): (i32, i32)) -> Option<&mut Vec<u32>> {
+        let i = usize::try_from(i64::from(cx) - i64::from(self.origin.0)).ok()?;
+        let j = usize::try_from(i64::from(cy) - i64::from(self.origin.1)).ok()?;
+        (i < self.nx && j < self.ny).then(|| &mut self.members[j * self.nx + i])
+    }
+}
 
 /// The scan's returns outside the camera's view, found once a frame when a cut car asks.
 pub(super) struct Unseen<'a> {
@@ -62,7 +95,11 @@ impl<'a> Unseen<'a> {
         let in_view = self.in_view(input);
         let link = p.unseen_link_m;
         let cell = |x: f32, y: f32| ((x / link).floor() as i32, (y / link).floor() as i32);
-        let mut grid: HashMap<(i32, i32), Vec<u32>> = HashMap::new();
+        let mut grid = Cells::new(
+            cell(lo[0] - reach, lo[1] - reach),
+            cell(hi[0] + reach, hi[1] + reach),
+        )?;
+        let mut filed = 0usize;
         for (i, q) in self.scan.iter().enumerate() {
             let inside = q[0] >= lo[0] - reach
                 && q[0] <= hi[0] + reach
@@ -72,10 +109,13 @@ impl<'a> Unseen<'a> {
                 && q[2] <= zhi
                 && q[0] * q[0] + q[1] * q[1] >= MIN_RANGE_M * MIN_RANGE_M;
             if inside && !in_view.get(i).copied().unwrap_or(true) {
-                grid.entry(cell(q[0], q[1])).or_default().push(i as u32);
+                if let Some(members) = grid.get_mut(cell(q[0], q[1])) {
+                    members.push(i as u32);
+                    filed += 1;
+                }
             }
         }
-        if grid.is_empty() {
+        if filed == 0 {
             return None;
         }
         let mut frontier: Vec<[f32; 3]> = geom
@@ -91,7 +131,7 @@ impl<'a> Unseen<'a> {
             let (cx, cy) = cell(a[0], a[1]);
             for dx in -1..=1 {
                 for dy in -1..=1 {
-                    let Some(members) = grid.get_mut(&(cx + dx, cy + dy)) else {
+                    let Some(members) = grid.get_mut((cx + dx, cy + dy)) else {
                         continue;
                     };
                     compared += members.len();
@@ -237,6 +277,24 @@ mod tests {
         let stacked = car_in(&pts, &FuseParams::default());
         assert!(t.elapsed().as_secs() < 10, "{:?}", t.elapsed());
         assert_eq!(stacked.score, car_alone.score);
+    }
+
+    #[test]
+    fn a_link_too_fine_for_the_grid_keeps_the_seen_box() {
+        // At 1 mm a link, the seen 1.2 m and the 6 m reach round it would take some 10^8
+        // cells: the join gives up and the box is what the camera's part gives, at once.
+        let fine = FuseParams {
+            unseen_link_m: 0.001,
+            ..FuseParams::default()
+        };
+        let off = FuseParams {
+            unseen_parts: false,
+            ..FuseParams::default()
+        };
+        let t = std::time::Instant::now();
+        let o = car(&[], &fine);
+        assert!(t.elapsed().as_secs() < 10, "{:?}", t.elapsed());
+        assert_eq!(o.box_3d, car(&[], &off).box_3d);
     }
 
     #[test]

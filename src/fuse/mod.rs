@@ -28,6 +28,7 @@ mod facing;
 pub mod far;
 mod gate;
 mod hidden;
+mod lshape;
 mod params;
 mod shape;
 mod unseen;

@@ -43,8 +43,6 @@ impl Preprocessor {
         } = *crop;
         let (tensor_w, tensor_h) = (tensor.width, tensor.height);
         let plane = tensor_w * tensor_h;
-        self.tensor.clear();
-        self.tensor.resize(3 * plane, PAD);
         let (iw, _) = img.dimensions();
         let src = img.as_raw();
         let (dst_w, dst_h) = (dst_w.min(tensor_w as u32), dst_h.min(tensor_h as u32));
@@ -72,6 +70,16 @@ impl Preprocessor {
                     dst_h as usize,
                 )
             };
+        // Only what the picture leaves uncovered is padded: the right of its rows, the rows
+        // below it (writing 114 everywhere first was a third of this function's time).
+        self.tensor.truncate(3 * plane);
+        self.tensor.resize(3 * plane, PAD);
+        for p in self.tensor.chunks_exact_mut(plane) {
+            for row in p.chunks_exact_mut(tensor_w).take(h) {
+                row[w..].fill(PAD);
+            }
+            p[h * tensor_w..].fill(PAD);
+        }
         to_planes(&mut self.tensor, tensor_w, rows, stride, (w, h));
     }
 }
@@ -211,5 +219,24 @@ mod tests {
         pre.fill(&flat, &crop(0, 0, 8, 6, (16, 12)));
         assert_eq!(pre.tensor[15 + 11 * 32], 30.0);
         assert_eq!(pre.tensor[16], PAD);
+
+        // Reused for a smaller picture, and after a larger tensor, the buffer holds padding
+        // wherever the new picture does not reach.
+        pre.fill(&img, &crop(2, 1, 4, 3, (4, 3)));
+        assert_eq!(pre.tensor.len(), 3 * plane);
+        assert_eq!(pre.tensor[2 * plane + 5], PAD); // was the flat picture's
+        assert_eq!(pre.tensor[2 * plane + 4 * 32], PAD); // row 4, was the flat picture's
+        let wide = Crop {
+            tensor: TensorShape {
+                width: 64,
+                height: 32,
+            },
+            ..crop(0, 0, 8, 6, (64, 12))
+        };
+        pre.fill(&flat, &wide);
+        pre.fill(&img, &crop(2, 1, 4, 3, (4, 3)));
+        assert_eq!(pre.tensor.len(), 3 * plane);
+        let pads = |t: &[f32]| t.iter().filter(|&&v| v == PAD).count();
+        assert_eq!(pads(&pre.tensor), 3 * (plane - 4 * 3));
     }
 }

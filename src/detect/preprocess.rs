@@ -43,6 +43,10 @@ impl Preprocessor {
         } = *crop;
         let (tensor_w, tensor_h) = (tensor.width, tensor.height);
         let plane = tensor_w * tensor_h;
+        if plane == 0 {
+            self.tensor.clear();
+            return;
+        }
         let (iw, _) = img.dimensions();
         let src = img.as_raw();
         let (dst_w, dst_h) = (dst_w.min(tensor_w as u32), dst_h.min(tensor_h as u32));
@@ -238,5 +242,15 @@ mod tests {
         assert_eq!(pre.tensor.len(), 3 * plane);
         let pads = |t: &[f32]| t.iter().filter(|&&v| v == PAD).count();
         assert_eq!(pads(&pre.tensor), 3 * (plane - 4 * 3));
+        // A tensor of no pixels is an empty buffer, not a panic.
+        let none = Crop {
+            tensor: TensorShape {
+                width: 0,
+                height: 32,
+            },
+            ..crop(2, 1, 4, 3, (4, 3))
+        };
+        pre.fill(&img, &none);
+        assert!(pre.tensor.is_empty());
     }
 }

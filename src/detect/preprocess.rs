@@ -230,27 +230,17 @@ mod tests {
         assert_eq!(pre.tensor.len(), 3 * plane);
         assert_eq!(pre.tensor[2 * plane + 5], PAD); // was the flat picture's
         assert_eq!(pre.tensor[2 * plane + 4 * 32], PAD); // row 4, was the flat picture's
-        let wide = Crop {
-            tensor: TensorShape {
-                width: 64,
-                height: 32,
-            },
-            ..crop(0, 0, 8, 6, (64, 12))
+        let in_tensor = |width, height, c: Crop| Crop {
+            tensor: TensorShape { width, height },
+            ..c
         };
-        pre.fill(&flat, &wide);
+        pre.fill(&flat, &in_tensor(64, 32, crop(0, 0, 8, 6, (64, 12))));
         pre.fill(&img, &crop(2, 1, 4, 3, (4, 3)));
         assert_eq!(pre.tensor.len(), 3 * plane);
         let pads = |t: &[f32]| t.iter().filter(|&&v| v == PAD).count();
         assert_eq!(pads(&pre.tensor), 3 * (plane - 4 * 3));
         // A tensor of no pixels is an empty buffer, not a panic.
-        let none = Crop {
-            tensor: TensorShape {
-                width: 0,
-                height: 32,
-            },
-            ..crop(2, 1, 4, 3, (4, 3))
-        };
-        pre.fill(&img, &none);
+        pre.fill(&img, &in_tensor(0, 32, crop(2, 1, 4, 3, (4, 3))));
         assert!(pre.tensor.is_empty());
     }
 }

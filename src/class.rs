@@ -139,6 +139,7 @@ impl CocoClass {
     pub const BICYCLE: CocoClass = CocoClass(1);
     pub const CAR: CocoClass = CocoClass(2);
     pub const BUS: CocoClass = CocoClass(5);
+    pub const TRAIN: CocoClass = CocoClass(6);
     pub const TRUCK: CocoClass = CocoClass(7);
     pub const COUNT: usize = COCO_NAMES.len();
 

@@ -100,10 +100,13 @@ pub fn nms(mut dets: Vec<RawDetection>, iou_threshold: f32) -> Vec<RawDetection>
 /// pickup gets two boxes of two classes). Boxes of these classes overlapping a better-scored
 /// one of another of them by at least `iou` are that vehicle: they join it, it keeps its box
 /// and class and takes the chance that at least one of the group is right,
-/// `1 - (1 - s1)(1 - s2)...`. `dets` sorted by score, descending (as `nms` leaves them); so
-/// is the result.
+/// `1 - (1 - s1)(1 - s2)...`. A `train` box there (a truck's or bus's back, a tram) is the
+/// same vehicle named a third way: it joins too, but adds no chance (a kiosk the detector
+/// calls a bus and a train weakly would otherwise pass the threshold). `dets` sorted by
+/// score, descending (as `nms` leaves them); so is the result.
 pub fn pool_vehicles(dets: Vec<RawDetection>, iou: f32) -> Vec<RawDetection> {
-    let vehicle = |c: CocoClass| matches!(c, CocoClass::CAR | CocoClass::TRUCK | CocoClass::BUS);
+    let road = |c: CocoClass| matches!(c, CocoClass::CAR | CocoClass::TRUCK | CocoClass::BUS);
+    let vehicle = |c: CocoClass| road(c) || c == CocoClass::TRAIN;
     let mut kept: Vec<RawDetection> = Vec::with_capacity(dets.len());
     for d in dets {
         let joins = vehicle(d.coco).then(|| {
@@ -111,7 +114,10 @@ pub fn pool_vehicles(dets: Vec<RawDetection>, iou: f32) -> Vec<RawDetection> {
                 .find(|k| vehicle(k.coco) && k.coco != d.coco && k.bbox.iou(&d.bbox) >= iou)
         });
         match joins.flatten() {
-            Some(k) => k.score = 1.0 - (1.0 - k.score) * (1.0 - d.score),
+            Some(k) if road(k.coco) && road(d.coco) => {
+                k.score = 1.0 - (1.0 - k.score) * (1.0 - d.score)
+            }
+            Some(_) => {}
             None => kept.push(d),
         }
     }
@@ -250,6 +256,39 @@ mod tests {
         assert_eq!((out[2].coco, out[2].score), (CocoClass::TRUCK, 0.05));
         // Off: nothing joins.
         assert_eq!(pool_vehicles(out.clone(), 1.1), out);
+    }
+
+    #[test]
+    fn a_train_box_on_a_vehicle_joins_it_without_raising_its_score() {
+        let d = |x1: f32, x2: f32, s: f32, c: CocoClass| RawDetection {
+            bbox: Box2::new(x1, 0.0, x2, 10.0),
+            score: s,
+            coco: c,
+        };
+        // A truck's back named bus (0.67) and train (0.34): one truck at 0.67.
+        let out = pool_vehicles(
+            vec![
+                d(0.0, 10.0, 0.67, CocoClass::BUS),
+                d(0.0, 9.5, 0.34, CocoClass::TRAIN),
+            ],
+            0.7,
+        );
+        assert_eq!(out, vec![d(0.0, 10.0, 0.67, CocoClass::BUS)]);
+        // A kiosk named train (0.2) and truck (0.2): still 0.2, under a 0.3 threshold.
+        let out = pool_vehicles(
+            vec![
+                d(0.0, 10.0, 0.2, CocoClass::TRAIN),
+                d(0.0, 9.5, 0.2, CocoClass::TRUCK),
+            ],
+            0.7,
+        );
+        assert_eq!(out, vec![d(0.0, 10.0, 0.2, CocoClass::TRAIN)]);
+        // Two trains side by side stay two (NMS's business, not the pooling's).
+        let two = vec![
+            d(0.0, 10.0, 0.5, CocoClass::TRAIN),
+            d(0.0, 9.5, 0.4, CocoClass::TRAIN),
+        ];
+        assert_eq!(pool_vehicles(two.clone(), 0.7), two);
     }
 
     #[test]

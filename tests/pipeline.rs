@@ -342,6 +342,43 @@ fn a_car_a_regions_edge_cuts_is_completed_by_a_second_look() {
 }
 
 #[test]
+fn far_vans_and_trucks_the_tall_level_left_out_are_found() {
+    // 000001's truck 69 m ahead and 000021's van 21 m off are taller than any car; on both
+    // frames the budget step leaves out every such cluster at once, and with them these two.
+    let Some(a) = common::assets() else { return };
+    for (id, kind) in [("000001", "Truck"), ("000021", "Van")] {
+        let paths = a.paths(id);
+        let labels = labelled(&paths, kind);
+        let [vehicle] = labels.as_slice() else {
+            panic!("{id}: one {kind} label")
+        };
+        let run = |runs: usize| {
+            let mut c = ryolo::pipeline::Config::default();
+            c.regions.refill_runs = runs;
+            let mut p = Pipeline::load(&a.yolox(), c).unwrap();
+            detect(&mut p, &paths)
+        };
+        let on = run(1);
+        assert!(
+            found(&on.objects, Class::Truck, &vehicle.bbox, 0.5),
+            "{id}: no truck over the {kind}"
+        );
+        let off = run(0);
+        assert!(
+            !off.regions
+                .iter()
+                .any(|g| vehicle.bbox.covered_by(&g.box_2d) >= 0.5),
+            "{id}: the {kind} was in a region without the refill"
+        );
+        // The regions planned before are all still there, and one more.
+        assert_eq!(on.regions.len(), off.regions.len() + 1, "{id}");
+        for g in &off.regions {
+            assert!(on.regions.contains(g), "{id}: {g:?} changed");
+        }
+    }
+}
+
+#[test]
 fn roadside_posts_with_reflectors_are_not_people() {
     // 000012 and 000027 (fold b) label no pedestrian or cyclist; the detector takes roadside
     // posts for people there (person-sized, person-tall points), but their reflectors return

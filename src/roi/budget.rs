@@ -4,6 +4,7 @@
 use super::merge::{merge, Item, Wanted};
 use super::{fit, Canvas, PlannedRegion, RegionParams, RoiInput};
 use crate::api::Look;
+use crate::segment::Priority;
 
 /// One step toward the pixel budget (see `plan`); false when no step is left.
 pub(super) fn cut_once(
@@ -95,4 +96,67 @@ pub(super) fn coarse(
         })
         .collect();
     fit(regions, budget as u64, canvas.stride)
+}
+
+/// Spends what the budget steps left unspent on the far ROIs of vehicle size, taller than a road
+/// user, that they left out: a far van or truck goes with every cluster taller than a car when
+/// pixels are short, and that step leaves out a whole level at once, often far more than it
+/// needed. They get regions of their own (at most `runs`), at 1x at most, where the baseline
+/// finds them, the smallest first, while the fine regions (`planned`) stay within `budget`;
+/// the regions already planned are not touched, so what those find is unchanged. `left_out`:
+/// the ROIs no region holds.
+pub(super) fn refill(
+    planned: &[PlannedRegion],
+    left_out: &[RoiInput],
+    canvas: &Canvas,
+    runs: usize,
+    budget: f32,
+    p: &RegionParams,
+) -> Vec<PlannedRegion> {
+    let pixels = |it: &Item| p.snap(it, canvas).pixels() as f32;
+    let mut total: f32 = planned.iter().map(|r| r.pixels() as f32).sum();
+    let mut order: Vec<RoiInput> = left_out
+        .iter()
+        .filter(|r| {
+            r.priority == Priority::Tall
+                && !p.is_near(r.height)
+                && r.footprint_m >= p.refill_min_footprint_m
+        })
+        .copied()
+        .collect();
+    order.sort_by(|a, b| a.ctx.area().total_cmp(&b.ctx.area()));
+    let mut items: Vec<Item> = Vec::new();
+    for roi in order {
+        let scale = p.desired_scale(roi.height).min(1.0);
+        let alone = Item {
+            b: roi.ctx,
+            scale,
+            members: Vec::new(),
+        };
+        // The cheapest place: a region of its own while one is left, or the refill region it
+        // grows least.
+        let mut best = (items.len() < runs).then(|| (pixels(&alone), None));
+        for (k, it) in items.iter().enumerate() {
+            let grown = Item {
+                b: it.b.union(&roi.ctx),
+                scale: it.scale.max(scale),
+                members: Vec::new(),
+            };
+            let added = pixels(&grown) - pixels(it);
+            if best.is_none_or(|(c, _)| added < c) {
+                best = Some((added, Some(k)));
+            }
+        }
+        if let Some((added, at)) = best.filter(|&(c, _)| total + c <= budget) {
+            total += added;
+            match at {
+                Some(k) => {
+                    items[k].b = items[k].b.union(&roi.ctx);
+                    items[k].scale = items[k].scale.max(scale);
+                }
+                None => items.push(alone),
+            }
+        }
+    }
+    items.iter().map(|it| p.snap(it, canvas)).collect()
 }

@@ -18,7 +18,7 @@ mod tests;
 
 use crate::api::Box2;
 use crate::segment::Priority;
-use budget::{coarse, cut_once};
+use budget::{coarse, cut_once, refill};
 use merge::{merge, Wanted};
 pub use region::PlannedRegion;
 
@@ -51,6 +51,13 @@ crate::params! {
         /// near ROIs (at least `large_height_px` / 2 tall) and far ones gives its near ones to
         /// the coarse look, which then sees them at `downscale`, whatever its budget.
         pub split_mixed: bool = true,
+        /// At most this many regions of their own, at 1x at most, for the far ROIs taller than
+        /// a road user that the budget steps left out (far vans and trucks), within what those
+        /// steps left unspent of `pixel_budget` (0: none) ...
+        pub refill_runs: usize = 1,
+        /// ... whose cluster's footprint spans at least this (metres, its diagonal: a van or
+        /// truck shows at least its width, 1.6 m or more; poles and trunks are under 1 m).
+        pub refill_min_footprint_m: f32 = 1.4,
         /// Above 0: most detector pixels a frame's regions hold together, fine and coarse
         /// looks, as a share of the whole image's tensor at 1x (the `full-native` baseline's);
         /// over it, every region is scaled down alike, a bound on the slowest frame's cost
@@ -79,6 +86,8 @@ pub struct RoiInput {
     /// short, the lowest priority present is left out of the regions first, then the next
     /// (those clusters stay obstacles, only unseen by the detector).
     pub priority: Priority,
+    /// The diagonal of the cluster's footprint, metres (a thin face's length at any angle).
+    pub footprint_m: f32,
 }
 
 impl RegionParams {
@@ -172,7 +181,19 @@ pub fn plan(
         f32::INFINITY
     };
     left_out.extend(split);
+    let fine = regions.len();
     regions.extend(coarse(&left_out, canvas, max_regions, coarse_budget, p));
+    if p.refill_runs > 0 {
+        left_out.retain(|r| {
+            !regions
+                .iter()
+                .any(|g| r.ctx.covered_by(&g.crop_box()) >= p.seen_share)
+        });
+        let (planned, coarse) = regions.split_at(fine);
+        let extra = refill(planned, &left_out, canvas, p.refill_runs, budget, p);
+        debug_assert!(coarse.iter().all(|g| g.look == crate::api::Look::Coarse));
+        regions.extend(extra);
+    }
     if p.max_share > 0.0 {
         let whole = PlannedRegion::whole(width, height, canvas.stride).pixels() as f32;
         regions = fit(regions, (p.max_share * whole) as u64, canvas.stride);

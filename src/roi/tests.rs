@@ -30,6 +30,7 @@ fn merges_to_at_most_n_on_the_stride_grid() {
             ctx: *b,
             height: h,
             priority: Priority::RoadUser,
+            footprint_m: 2.0,
         })
         .collect();
     let r = plan(&inputs, &KITTI, 2, &p);
@@ -78,6 +79,7 @@ fn budget_drops_the_upscale() {
             ctx: *b,
             height: 30.0,
             priority: Priority::RoadUser,
+            footprint_m: 2.0,
         })
         .collect();
     let r = plan(&inputs, &KITTI, 1, &p);
@@ -107,6 +109,7 @@ fn budget_leaves_out_the_lowest_priority_first() {
         ctx: Box2::new(x0, 120.0, x1, 300.0),
         height: 150.0,
         priority,
+        footprint_m: 2.0,
     };
     // A road user in the middle, a fragment left of it, a tall hedge at the right edge.
     let inputs = [
@@ -152,6 +155,7 @@ fn left_out_large_rois_get_a_coarse_region() {
         ctx: Box2::new(x0, y0, x1, y1),
         height: y1 - y0,
         priority,
+        footprint_m: 2.0,
     };
     // A far car (2x), a near van taller than any car, a short post far off to the right.
     let inputs = [
@@ -201,6 +205,7 @@ fn a_mixed_region_gives_its_near_rois_to_the_coarse_look() {
         ctx: Box2::new(x0, y0, x1, y1),
         height: y1 - y0,
         priority: Priority::RoadUser,
+        footprint_m: 2.0,
     };
     let near = roi(0.0, 420.0, 170.0, 375.0);
     let far = roi(1100.0, 1140.0, 170.0, 200.0);
@@ -296,6 +301,7 @@ fn cached_merging_matches_costing_every_pair_again() {
                 ctx: Box2::new(x, y, (x + w).min(1242.0), (y + h).min(375.0)),
                 height: h,
                 priority: Priority::RoadUser,
+                footprint_m: 2.0,
             };
             Wanted {
                 roi,
@@ -325,6 +331,7 @@ fn cached_merging_matches_costing_every_pair_again() {
                 ctx: Box2::new(x, 160.0, x + 30.0, 190.0),
                 height: 30.0,
                 priority: Priority::RoadUser,
+                footprint_m: 2.0,
             },
             scale: 1.0,
         });
@@ -385,6 +392,7 @@ fn max_share_caps_a_frame_no_step_brings_within_budget() {
             ctx: Box2::new(k as f32 * 103.0, 120.0, k as f32 * 103.0 + 100.0, 360.0),
             height: 60.0,
             priority: Priority::RoadUser,
+            footprint_m: 2.0,
         })
         .collect();
     let total = |r: &[PlannedRegion]| r.iter().map(|g| g.pixels()).sum::<usize>();
@@ -410,4 +418,59 @@ fn max_share_caps_a_frame_no_step_brings_within_budget() {
                 && (c.scale / u.scale - capped[0].scale / uncapped[0].scale).abs() < 1e-6
         );
     }
+}
+
+/// The budget step leaves out every cluster taller than a road user at once; what it leaves
+/// unspent goes to a far one of vehicle size (a truck's back, 2.6 m) in a 1x region of its own,
+/// and the regions planned before are untouched. A pole of that height is not looked at, nor a
+/// second tall ROI once the one refill run is spent.
+#[test]
+fn unspent_budget_looks_at_a_far_truck_the_tall_level_left_out() {
+    let roi = |x0: f32, x1: f32, y0: f32, y1: f32, priority: Priority, footprint_m: f32| RoiInput {
+        ctx: Box2::new(x0, y0, x1, y1),
+        height: y1 - y0,
+        priority,
+        footprint_m,
+    };
+    let car = roi(500.0, 600.0, 150.0, 250.0, Priority::RoadUser, 4.0);
+    let hedge = roi(100.0, 300.0, 150.0, 250.0, Priority::Tall, 6.0);
+    let truck = roi(900.0, 940.0, 160.0, 200.0, Priority::Tall, 2.6);
+    let pole = Priority::Tall;
+    let at = |inputs: &[RoiInput], runs: usize| {
+        let p = RegionParams {
+            // 37,260 px: the car (128 x 128 at 1x) and one 128 x 128 look more, not the hedge.
+            pixel_budget: 0.08,
+            coarse_pixel_budget: 0.0,
+            refill_runs: runs,
+            ..Default::default()
+        };
+        plan(inputs, &KITTI, 2, &p)
+    };
+    let off = at(&[car, hedge, truck], 0);
+    assert_eq!(off.len(), 1, "{off:?}");
+    assert!(off[0].holds(&car.ctx));
+    let on = at(&[car, hedge, truck], 1);
+    assert!(on.contains(&off[0]), "{on:?}");
+    let look: Vec<_> = on.iter().filter(|g| g.holds(&truck.ctx)).collect();
+    assert_eq!(look.len(), 1, "{on:?}");
+    // 40 px tall asks for 2x; the refill gives 1x: the crop grown to 96 px, on the 32 px grid.
+    assert_eq!((look[0].scale, look[0].look), (1.0, Look::Rois));
+    assert_eq!(
+        (look[0].x0, look[0].y0, look[0].x1, look[0].y1),
+        (864, 128, 992, 256)
+    );
+    assert!(!on.iter().any(|g| g.holds(&hedge.ctx)), "{on:?}");
+    let total: usize = on.iter().map(|g| g.pixels()).sum();
+    assert_eq!(total, 2 * 128 * 128);
+    // The same ROI as thin as a pole is not a vehicle's face.
+    let post = roi(900.0, 940.0, 160.0, 200.0, pole, 0.4);
+    let r = at(&[car, hedge, post], 1);
+    assert_eq!(r, off);
+    // Without room for its 16,384 px (a 23,287 px budget), the truck stays unseen.
+    let p = RegionParams {
+        pixel_budget: 0.05,
+        coarse_pixel_budget: 0.0,
+        ..Default::default()
+    };
+    assert_eq!(plan(&[car, hedge, truck], &KITTI, 2, &p), off);
 }

@@ -190,8 +190,15 @@ pub fn plan(
                 .any(|g| r.ctx.covered_by(&g.crop_box()) >= p.seen_share)
         });
         let (planned, coarse) = regions.split_at(fine);
-        let extra = refill(planned, &left_out, canvas, p.refill_runs, budget, p);
-        debug_assert!(coarse.iter().all(|g| g.look == crate::api::Look::Coarse));
+        // Nor past the cap below: over it, every region would be shrunk for this one.
+        let coarse_px: usize = coarse.iter().map(|g| g.pixels()).sum();
+        let room = if p.max_share > 0.0 {
+            let whole = PlannedRegion::whole(width, height, canvas.stride).pixels() as f32;
+            budget.min(p.max_share * whole - coarse_px as f32)
+        } else {
+            budget
+        };
+        let extra = refill(planned, &left_out, canvas, p.refill_runs, room, p);
         regions.extend(extra);
     }
     if p.max_share > 0.0 {

@@ -473,4 +473,13 @@ fn unspent_budget_looks_at_a_far_truck_the_tall_level_left_out() {
         ..Default::default()
     };
     assert_eq!(plan(&[car, hedge, truck], &KITTI, 2, &p), off);
+    // Nor past `max_share` (26,000 px of the 1248 x 384 tensor here), which would shrink
+    // every region for it.
+    let p = RegionParams {
+        pixel_budget: 0.08,
+        coarse_pixel_budget: 0.0,
+        max_share: 26_000.0 / 479_232.0,
+        ..Default::default()
+    };
+    assert_eq!(plan(&[car, hedge, truck], &KITTI, 2, &p), off);
 }

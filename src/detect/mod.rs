@@ -265,30 +265,23 @@ mod tests {
             score: s,
             coco: c,
         };
-        // A truck's back named bus (0.67) and train (0.34): one truck at 0.67.
-        let out = pool_vehicles(
-            vec![
-                d(0.0, 10.0, 0.67, CocoClass::BUS),
-                d(0.0, 9.5, 0.34, CocoClass::TRAIN),
-            ],
-            0.7,
-        );
-        assert_eq!(out, vec![d(0.0, 10.0, 0.67, CocoClass::BUS)]);
-        // A kiosk named train (0.2) and truck (0.2): still 0.2, under a 0.3 threshold.
-        let out = pool_vehicles(
-            vec![
-                d(0.0, 10.0, 0.2, CocoClass::TRAIN),
-                d(0.0, 9.5, 0.2, CocoClass::TRUCK),
-            ],
-            0.7,
-        );
-        assert_eq!(out, vec![d(0.0, 10.0, 0.2, CocoClass::TRAIN)]);
-        // Two trains side by side stay two (NMS's business, not the pooling's).
-        let two = vec![
-            d(0.0, 10.0, 0.5, CocoClass::TRAIN),
-            d(0.0, 9.5, 0.4, CocoClass::TRAIN),
+        let (bus, train, truck) = (CocoClass::BUS, CocoClass::TRAIN, CocoClass::TRUCK);
+        let cases = [
+            // A truck's back named bus (0.67) and train (0.34): one bus box at 0.67.
+            ((0.67, bus), (0.34, train), vec![d(0.0, 10.0, 0.67, bus)]),
+            // A kiosk named train (0.2) and truck (0.2): still 0.2, under a 0.3 threshold.
+            ((0.2, train), (0.2, truck), vec![d(0.0, 10.0, 0.2, train)]),
+            // Two train boxes on one place are one class's: NMS's business, not the pooling's.
+            (
+                (0.5, train),
+                (0.4, train),
+                vec![d(0.0, 10.0, 0.5, train), d(0.0, 9.5, 0.4, train)],
+            ),
         ];
-        assert_eq!(pool_vehicles(two.clone(), 0.7), two);
+        for ((s1, c1), (s2, c2), want) in cases {
+            let out = pool_vehicles(vec![d(0.0, 10.0, s1, c1), d(0.0, 9.5, s2, c2)], 0.7);
+            assert_eq!(out, want);
+        }
     }
 
     #[test]

@@ -123,11 +123,13 @@ async fn worst_requests_and_an_upload_flood_stay_under_the_pod_limit() {
     let _ = child.wait();
 }
 
-/// Waits (up to 10 s) for the resident size of `pid` to fall to `limit`; returns the last read.
+/// Waits (up to a minute, the throughput issue's bound: on a loaded 2-core runner the queued
+/// calls and the idle trim took longer than 10 s) for the resident size of `pid` to fall to
+/// `limit`; returns the last read.
 async fn settles_to(pid: u32, limit: u64) -> u64 {
     let t0 = std::time::Instant::now();
     let mut rss = status_bytes(pid, "VmRSS:");
-    while rss > limit && t0.elapsed() < Duration::from_secs(10) {
+    while rss > limit && t0.elapsed() < Duration::from_secs(60) {
         tokio::time::sleep(Duration::from_millis(200)).await;
         rss = status_bytes(pid, "VmRSS:");
     }

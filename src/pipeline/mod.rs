@@ -258,7 +258,7 @@ impl Pipeline {
                         ctx: with_margin(&c.image_box, &self.config.roi, w, h),
                         height: c.image_box.height(),
                         priority: c.priority(sp),
-                        footprint_m: (c.max[0] - c.min[0]).hypot(c.max[1] - c.min[1]),
+                        footprint_m: c.footprint_diagonal(),
                     })
                     .collect();
                 let canvas = Canvas {

@@ -135,7 +135,7 @@ pub(super) fn refill(
         };
         // The cheapest place: a region of its own while one is left, or the refill region it
         // grows least.
-        let mut best = (items.len() < runs).then(|| (pixels(&alone), None));
+        let mut best = (items.len() < runs).then(|| (pixels(&alone), None, alone));
         for (k, it) in items.iter().enumerate() {
             let grown = Item {
                 b: it.b.union(&roi.ctx),
@@ -143,18 +143,15 @@ pub(super) fn refill(
                 members: Vec::new(),
             };
             let added = pixels(&grown) - pixels(it);
-            if best.is_none_or(|(c, _)| added < c) {
-                best = Some((added, Some(k)));
+            if best.as_ref().is_none_or(|(c, _, _)| added < *c) {
+                best = Some((added, Some(k), grown));
             }
         }
-        if let Some((added, at)) = best.filter(|&(c, _)| total + c <= budget) {
+        if let Some((added, at, item)) = best.filter(|(c, _, _)| total + c <= budget) {
             total += added;
             match at {
-                Some(k) => {
-                    items[k].b = items[k].b.union(&roi.ctx);
-                    items[k].scale = items[k].scale.max(scale);
-                }
-                None => items.push(alone),
+                Some(k) => items[k] = item,
+                None => items.push(item),
             }
         }
     }

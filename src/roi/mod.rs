@@ -169,11 +169,15 @@ pub fn plan(
             break regions;
         }
     };
-    left_out.retain(|r| {
-        !regions
-            .iter()
-            .any(|g| r.ctx.covered_by(&g.crop_box()) >= p.seen_share)
-    });
+    // A left-out ROI mostly inside a region was seen there.
+    let unseen = |left_out: &mut Vec<RoiInput>, regions: &[PlannedRegion]| {
+        left_out.retain(|r| {
+            !regions
+                .iter()
+                .any(|g| r.ctx.covered_by(&g.crop_box()) >= p.seen_share)
+        })
+    };
+    unseen(&mut left_out, &regions);
     // A near object split from a far one would have been seen at 1x: it is not shrunk further.
     let coarse_budget = if split.is_empty() {
         p.coarse_pixel_budget * width as f32 * height as f32
@@ -183,27 +187,19 @@ pub fn plan(
     left_out.extend(split);
     let fine = regions.len();
     regions.extend(coarse(&left_out, canvas, max_regions, coarse_budget, p));
+    let cap = (p.max_share > 0.0)
+        .then(|| p.max_share * PlannedRegion::whole(width, height, canvas.stride).pixels() as f32);
     if p.refill_runs > 0 {
-        left_out.retain(|r| {
-            !regions
-                .iter()
-                .any(|g| r.ctx.covered_by(&g.crop_box()) >= p.seen_share)
-        });
+        unseen(&mut left_out, &regions);
         let (planned, coarse) = regions.split_at(fine);
         // Nor past the cap below: over it, every region would be shrunk for this one.
         let coarse_px: usize = coarse.iter().map(|g| g.pixels()).sum();
-        let room = if p.max_share > 0.0 {
-            let whole = PlannedRegion::whole(width, height, canvas.stride).pixels() as f32;
-            budget.min(p.max_share * whole - coarse_px as f32)
-        } else {
-            budget
-        };
+        let room = cap.map_or(budget, |c| budget.min(c - coarse_px as f32));
         let extra = refill(planned, &left_out, canvas, p.refill_runs, room, p);
         regions.extend(extra);
     }
-    if p.max_share > 0.0 {
-        let whole = PlannedRegion::whole(width, height, canvas.stride).pixels() as f32;
-        regions = fit(regions, (p.max_share * whole) as u64, canvas.stride);
+    if let Some(cap) = cap {
+        regions = fit(regions, cap as u64, canvas.stride);
     }
     regions.sort_by_key(|r| (r.y0, r.x0));
     regions

@@ -435,7 +435,6 @@ fn unspent_budget_looks_at_a_far_truck_the_tall_level_left_out() {
     let car = roi(500.0, 600.0, 150.0, 250.0, Priority::RoadUser, 4.0);
     let hedge = roi(100.0, 300.0, 150.0, 250.0, Priority::Tall, 6.0);
     let truck = roi(900.0, 940.0, 160.0, 200.0, Priority::Tall, 2.6);
-    let pole = Priority::Tall;
     let at = |inputs: &[RoiInput], runs: usize| {
         let p = RegionParams {
             // 37,260 px: the car (128 x 128 at 1x) and one 128 x 128 look more, not the hedge.
@@ -463,7 +462,7 @@ fn unspent_budget_looks_at_a_far_truck_the_tall_level_left_out() {
     let total: usize = on.iter().map(|g| g.pixels()).sum();
     assert_eq!(total, 2 * 128 * 128);
     // The same ROI as thin as a pole is not a vehicle's face.
-    let post = roi(900.0, 940.0, 160.0, 200.0, pole, 0.4);
+    let post = roi(900.0, 940.0, 160.0, 200.0, Priority::Tall, 0.4);
     let r = at(&[car, hedge, post], 1);
     assert_eq!(r, off);
     // Without room for its 16,384 px (a 23,287 px budget), the truck stays unseen.

@@ -192,6 +192,10 @@ impl Cluster {
     pub fn length(&self) -> f32 {
         (self.max[0] - self.min[0]).max(self.max[1] - self.min[1])
     }
+    /// The diagonal of the footprint's box: a thin face's length at any angle.
+    pub fn footprint_diagonal(&self) -> f32 {
+        (self.max[0] - self.min[0]).hypot(self.max[1] - self.min[1])
+    }
 }
 
 #[derive(Debug, Clone, Default)]

@@ -316,6 +316,13 @@ pub struct Region {
     /// Why the detector looked there.
     #[serde(default)]
     pub look: Look,
+    /// The detector run that saw this region, from 0: regions of about one height share one
+    /// run, side by side on one tensor (`detect.pack_runs`).
+    #[serde(default)]
+    pub run: u32,
+    /// That run's input size, `[width, height]` (`input` where the region ran alone).
+    #[serde(default)]
+    pub run_input: [u32; 2],
 }
 
 /// Why the detector looked at a region.
@@ -350,12 +357,24 @@ impl Box3d {
 }
 
 impl DetectResult {
-    /// Detector input pixels of all regions together (what the detector cost scales with).
+    /// Detector input pixels of all runs together (what the detector cost scales with): each
+    /// run's tensor once, with the padding between regions that share it.
     pub fn detector_pixels(&self) -> u64 {
+        let mut seen = std::collections::BTreeSet::new();
         self.regions
             .iter()
-            .map(|g| g.input[0] as u64 * g.input[1] as u64)
+            .filter(|g| seen.insert(g.run))
+            .map(|g| match g.run_input {
+                [0, 0] => g.input[0] as u64 * g.input[1] as u64,
+                [w, h] => w as u64 * h as u64,
+            })
             .sum()
+    }
+
+    /// Detector runs: regions that shared a run count once.
+    pub fn detector_runs(&self) -> usize {
+        let runs: std::collections::BTreeSet<u32> = self.regions.iter().map(|g| g.run).collect();
+        runs.len()
     }
 }
 

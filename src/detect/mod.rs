@@ -68,7 +68,7 @@ pub trait Detector: Send {
 }
 
 /// The spatial size of a detector input tensor, in tensor pixels.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct TensorShape {
     pub width: usize,
     pub height: usize,

@@ -30,6 +30,10 @@ crate::params! {
         pub flip: bool = false,
         /// The smallest region scale the flip pass runs at (2: only the upscaled far regions).
         pub flip_min_scale: f32 = 0.0,
+        /// Regions of about one height share a detector run, side by side on one canvas with
+        /// a stride of padding between them (`roi::pack`), where that adds fewer pixels than a
+        /// run costs (`regions.run_overhead_px`).
+        pub pack_runs: bool = false,
         /// Boxes of the two passes overlapping by more than this IoU are one.
         pub wbf_iou: f32 = 0.55,
         /// A car, truck or bus box overlapping a better-scored box of another of these classes

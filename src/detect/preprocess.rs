@@ -33,47 +33,13 @@ impl Preprocessor {
     /// Fills `self.tensor` (3 x height x width of `crop.tensor`, BGR, 0-255) with `crop` of
     /// `img`, padded with 114.
     pub fn fill(&mut self, img: &RgbImage, crop: &Crop) {
-        let Crop {
-            x0,
-            y0,
-            width: crop_w,
-            height: crop_h,
-            resized: (dst_w, dst_h),
-            tensor,
-        } = *crop;
-        let (tensor_w, tensor_h) = (tensor.width, tensor.height);
+        let (tensor_w, tensor_h) = (crop.tensor.width, crop.tensor.height);
         let plane = tensor_w * tensor_h;
         if plane == 0 {
             self.tensor.clear();
             return;
         }
-        let (iw, _) = img.dimensions();
-        let src = img.as_raw();
-        let (dst_w, dst_h) = (dst_w.min(tensor_w as u32), dst_h.min(tensor_h as u32));
-        // Rows of RGB bytes to copy from: the crop itself at scale 1, a resized copy otherwise.
-        let (rows, stride, w, h): (&[u8], usize, usize, usize) =
-            if dst_w == crop_w && dst_h == crop_h {
-                (
-                    &src[(y0 as usize * iw as usize + x0 as usize) * 3..],
-                    iw as usize * 3,
-                    crop_w as usize,
-                    crop_h as usize,
-                )
-            } else {
-                resize_into(
-                    &mut self.scratch,
-                    &mut self.resizer,
-                    img,
-                    crop,
-                    (dst_w, dst_h),
-                );
-                (
-                    &self.scratch[..],
-                    dst_w as usize * 3,
-                    dst_w as usize,
-                    dst_h as usize,
-                )
-            };
+        let (rows, stride, w, h) = picture(&mut self.scratch, &mut self.resizer, img, crop);
         // Only what the picture leaves uncovered is padded: the right of its rows, the rows
         // below it (writing 114 everywhere first was a third of this function's time).
         self.tensor.truncate(3 * plane);
@@ -84,7 +50,61 @@ impl Preprocessor {
             }
             p[h * tensor_w..].fill(PAD);
         }
-        to_planes(&mut self.tensor, tensor_w, rows, stride, (w, h));
+        to_planes(&mut self.tensor, tensor_w, 0, rows, stride, (w, h));
+    }
+
+    /// Starts a canvas of `shape` in `self.tensor`, all padding, for `paste`.
+    pub fn canvas(&mut self, shape: TensorShape) {
+        self.tensor.clear();
+        self.tensor.resize(3 * shape.pixels(), PAD);
+    }
+
+    /// Pastes `crop` of `img`, resized as `fill` would, into the canvas `canvas` (started by
+    /// `Preprocessor::canvas`) with its top-left corner at column `x`; the crop's own tensor
+    /// must lie inside the canvas.
+    pub fn paste(&mut self, img: &RgbImage, crop: &Crop, canvas: TensorShape, x: usize) {
+        debug_assert!(x + crop.tensor.width <= canvas.width && crop.tensor.height <= canvas.height);
+        let (rows, stride, w, h) = picture(&mut self.scratch, &mut self.resizer, img, crop);
+        to_planes(&mut self.tensor, canvas.width, x, rows, stride, (w, h));
+    }
+}
+
+/// The rows of RGB bytes `crop` puts in its tensor: the image itself at scale 1, a resized copy
+/// in `scratch` otherwise; with their stride in bytes and the picture's width and height.
+fn picture<'a>(
+    scratch: &'a mut Vec<u8>,
+    resizer: &mut Option<fr::Resizer>,
+    img: &'a RgbImage,
+    crop: &Crop,
+) -> (&'a [u8], usize, usize, usize) {
+    let Crop {
+        x0,
+        y0,
+        width: crop_w,
+        height: crop_h,
+        resized: (dst_w, dst_h),
+        tensor,
+    } = *crop;
+    let iw = img.width() as usize;
+    let (dst_w, dst_h) = (
+        dst_w.min(tensor.width as u32),
+        dst_h.min(tensor.height as u32),
+    );
+    if dst_w == crop_w && dst_h == crop_h {
+        (
+            &img.as_raw()[(y0 as usize * iw + x0 as usize) * 3..],
+            iw * 3,
+            crop_w as usize,
+            crop_h as usize,
+        )
+    } else {
+        resize_into(scratch, resizer, img, crop, (dst_w, dst_h));
+        (
+            &scratch[..],
+            dst_w as usize * 3,
+            dst_w as usize,
+            dst_h as usize,
+        )
     }
 }
 
@@ -114,10 +134,11 @@ fn resize_into(
 }
 
 /// Copies `h` rows of `w` RGB pixels, `stride` bytes apart, into the tensor's B, G and R
-/// planes (`tensor_w` wide), top-left.
+/// planes (`tensor_w` wide), from the top row at column `x`.
 fn to_planes(
     tensor: &mut [f32],
     tensor_w: usize,
+    x: usize,
     rows: &[u8],
     stride: usize,
     (w, h): (usize, usize),
@@ -127,11 +148,11 @@ fn to_planes(
     let (g_plane, r_plane) = rest.split_at_mut(plane);
     for y in 0..h {
         let row = &rows[y * stride..y * stride + w * 3];
-        let o = y * tensor_w;
-        for (x, px) in row.chunks_exact(3).enumerate() {
-            r_plane[o + x] = px[0] as f32;
-            g_plane[o + x] = px[1] as f32;
-            b_plane[o + x] = px[2] as f32;
+        let o = y * tensor_w + x;
+        for (i, px) in row.chunks_exact(3).enumerate() {
+            r_plane[o + i] = px[0] as f32;
+            g_plane[o + i] = px[1] as f32;
+            b_plane[o + i] = px[2] as f32;
         }
     }
 }
@@ -242,5 +263,55 @@ mod tests {
         // A tensor of no pixels is an empty buffer, not a panic.
         pre.fill(&img, &in_tensor(0, 32, crop(2, 1, 4, 3, (4, 3))));
         assert!(pre.tensor.is_empty());
+    }
+
+    /// Two crops pasted side by side: each holds what `fill` gives it alone, at its column;
+    /// the gutter and the shorter crop's rows below are padding.
+    #[test]
+    fn pastes_crops_side_by_side_as_fill_would_alone() {
+        let mut img = RgbImage::new(40, 20);
+        for (x, y, p) in img.enumerate_pixels_mut() {
+            *p = image::Rgb([x as u8, y as u8, 7]);
+        }
+        let shape = |width, height| TensorShape { width, height };
+        let a = Crop {
+            x0: 3,
+            y0: 2,
+            width: 10,
+            height: 10,
+            resized: (20, 20),
+            tensor: shape(32, 32),
+        };
+        let b = Crop {
+            x0: 20,
+            y0: 4,
+            width: 5,
+            height: 3,
+            resized: (5, 3),
+            tensor: shape(32, 32),
+        };
+        let canvas = shape(96, 32);
+        let mut pre = Preprocessor::default();
+        pre.canvas(canvas);
+        pre.paste(&img, &a, canvas, 0);
+        pre.paste(&img, &b, canvas, 64);
+        let packed = pre.tensor.clone();
+        let at = |t: &[f32], w: usize, c: usize, x: usize, y: usize| t[c * w * 32 + y * w + x];
+        for (crop, x0) in [(a, 0), (b, 64)] {
+            pre.fill(&img, &crop);
+            for c in 0..3 {
+                for y in 0..32 {
+                    for x in 0..32 {
+                        assert_eq!(at(&packed, 96, c, x0 + x, y), at(&pre.tensor, 32, c, x, y));
+                    }
+                }
+            }
+        }
+        // The gutter, columns 32-63, is padding in every plane.
+        assert!((0..3).all(|c| (0..32).all(|y| (32..64).all(|x| at(&packed, 96, c, x, y) == PAD))));
+        // b at scale 1: tensor (64, 0) is image pixel (20, 4), R plane = x, G plane = y.
+        assert_eq!(at(&packed, 96, 2, 64, 0), 20.0);
+        assert_eq!(at(&packed, 96, 1, 64, 0), 4.0);
+        assert_eq!(at(&packed, 96, 0, 64, 0), 7.0);
     }
 }

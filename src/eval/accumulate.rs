@@ -271,7 +271,7 @@ impl Gathered {
         {
             acc.costliest = Some((id.to_string(), pixels));
         }
-        acc.detector_runs += out.result.regions.len();
+        acc.detector_runs += out.result.detector_runs();
         self.ap.push(EvalFrame {
             gt: gt.to_vec(),
             dets: low.unwrap_or_else(|| dets.clone()),

@@ -3,11 +3,26 @@
 
 use super::{timed, Deadline, Pipeline};
 use crate::api::{Box2, Class, Options, Timings};
-use crate::detect::{nms, pool_vehicles, RawDetection};
+use crate::detect::{nms, pool_vehicles, RawDetection, TensorShape};
 use crate::error::Result;
 use crate::frame::Frame;
+use crate::roi::pack::{pack, PackLimits, Run};
 use crate::roi::second::{second_looks, Cut, SecondLook, SecondLookLimits};
 use crate::roi::PlannedRegion;
+
+/// One region's detections in image pixels, each with its score before the cut rule when
+/// the region's edge cut it.
+type Seen = Vec<(RawDetection, Option<f32>)>;
+
+/// What the detection stage found.
+pub(super) struct Detected {
+    pub detections: Vec<RawDetection>,
+    /// The second looks taken, after the planned regions.
+    pub looks: Vec<SecondLook>,
+    /// The detector run of each planned region, then of each second look, and its tensor:
+    /// packed regions share one.
+    pub runs: Vec<(usize, TensorShape)>,
+}
 
 impl Pipeline {
     /// The detector again on the mirrored tensor of `crop`; each pass's detections after NMS
@@ -44,8 +59,8 @@ impl Pipeline {
 
     /// The detector on each region, detections mapped back to the image (a detection at a crop
     /// edge inside the image scored down), then a second look around the road users a region's
-    /// edge cut (`roi::second`), then class-aware NMS. Returns the detections and the second
-    /// looks taken.
+    /// edge cut (`roi::second`), then class-aware NMS. Regions of about one height share a run
+    /// (`roi::pack`).
     pub(super) fn detect(
         &mut self,
         frame: &Frame,
@@ -53,7 +68,7 @@ impl Pipeline {
         opts: &Options,
         deadline: Deadline,
         t: &mut Timings,
-    ) -> Result<(Vec<RawDetection>, Vec<SecondLook>)> {
+    ) -> Result<Detected> {
         let (w, h) = frame.image.dimensions();
         let rp = self.config.detect.clone();
         let limits = self.config.limits;
@@ -66,8 +81,40 @@ impl Pipeline {
         // The road users a region saw uncut, with their region: a cut one of them completes
         // needs no second look.
         let mut whole: Vec<(Box2, usize)> = Vec::new();
-        for (i, r) in regions.iter().enumerate() {
-            for (d, cut) in self.look(frame, r, regions, opts, floor, deadline, t)? {
+        let stride = self.detector.stride();
+        let limits_pack = PackLimits {
+            gutter: stride,
+            max_added_px: if rp.pack_runs {
+                self.config.regions.run_overhead_px as usize
+            } else {
+                0
+            },
+            // No run wider than the whole image's at scale 1 (`full-native`).
+            max_width: PlannedRegion::whole(w, h, stride as u32).tensor.width,
+        };
+        // The flip pass mirrors a region's own tensor: such regions run alone.
+        let alone = |i: usize| rp.flip && regions[i].scale >= rp.flip_min_scale;
+        let mut seen: Vec<(usize, Seen)> = Vec::new();
+        let canvases = pack(regions, alone, &limits_pack);
+        let mut runs = vec![(0, TensorShape::default()); regions.len()];
+        for (run, c) in canvases.iter().enumerate() {
+            for &(i, _) in &c.slots {
+                runs[i] = (run, c.tensor);
+            }
+        }
+        for c in &canvases {
+            if let [(i, _)] = c.slots[..] {
+                seen.push((
+                    i,
+                    self.look(frame, &regions[i], regions, opts, floor, deadline, t)?,
+                ));
+            } else {
+                seen.extend(self.look_packed(frame, c, regions, floor, deadline, t)?);
+            }
+        }
+        seen.sort_by_key(|s| s.0);
+        for (i, found) in seen {
+            for (d, cut) in found {
                 let road_user = matches!(
                     d.class(),
                     Class::Car | Class::Truck | Class::Pedestrian | Class::Cyclist
@@ -87,6 +134,12 @@ impl Pipeline {
             }
         }
         let looks = self.second_looks(&cuts, &whole, regions, w, h);
+        runs.extend(
+            looks
+                .iter()
+                .enumerate()
+                .map(|(k, (l, _))| (canvases.len() + k, l.tensor)),
+        );
         for (l, cut) in &looks {
             for (d, _) in self.look(frame, l, regions, opts, floor, deadline, t)? {
                 if cut.completed_by(&d.bbox, regions) {
@@ -106,7 +159,11 @@ impl Pipeline {
             kept
         });
         t.detection = t.preprocess + t.inference + t.postprocess;
-        Ok((kept, looks))
+        Ok(Detected {
+            detections: kept,
+            looks,
+            runs,
+        })
     }
 
     /// The second looks for `cuts`, within the pixels the frame has left under
@@ -166,25 +223,85 @@ impl Pipeline {
             found = self.flip_pass(found, &crop, opts, floor, deadline, t)?;
         }
         Ok(timed(&mut t.postprocess, || {
-            found
-                .into_iter()
-                .filter_map(|d| {
-                    let bbox = r.to_image(&d.bbox).clip(w, h);
-                    // Where a finer region saw the whole box, its own detections stand.
-                    if regions.iter().any(|o| o.scale > r.scale && o.holds(&bbox)) {
-                        return None;
+            self.read_back(found, r, regions, (w, h), floor)
+        }))
+    }
+
+    /// The detector once on the canvas `c` of several regions (`roi::pack`): each region's
+    /// detections as `look` gives them, with its index.
+    fn look_packed(
+        &mut self,
+        frame: &Frame,
+        c: &Run,
+        regions: &[PlannedRegion],
+        floor: f32,
+        deadline: Deadline,
+        t: &mut Timings,
+    ) -> Result<Vec<(usize, Seen)>> {
+        let (w, h) = frame.image.dimensions();
+        deadline.check("detection")?;
+        timed(&mut t.preprocess, || {
+            self.pre.canvas(c.tensor);
+            for &(i, x) in &c.slots {
+                self.pre
+                    .paste(&frame.image, &regions[i].crop(), c.tensor, x);
+            }
+        });
+        let found = timed(&mut t.inference, || {
+            self.detector.infer(&self.pre.tensor, c.tensor, floor)
+        })?;
+        Ok(timed(&mut t.postprocess, || {
+            let mut by_region: Vec<(usize, Vec<RawDetection>)> =
+                c.slots.iter().map(|&(i, _)| (i, Vec::new())).collect();
+            for d in found {
+                if let Some((i, bbox)) = c.read_back(&d.bbox, regions) {
+                    if let Some(slot) = by_region.iter_mut().find(|s| s.0 == i) {
+                        slot.1.push(RawDetection { bbox, ..d });
                     }
-                    let cut = r.cuts(&bbox, w, h, rp.cut_edge_px).then_some(d.score);
-                    let score = d.score
-                        * if cut.is_some() {
-                            rp.cut_score_factor
-                        } else {
-                            1.0
-                        };
-                    (score >= floor).then_some((RawDetection { bbox, score, ..d }, cut))
+                }
+            }
+            by_region
+                .into_iter()
+                .map(|(i, found)| {
+                    (
+                        i,
+                        self.read_back(found, &regions[i], regions, (w, h), floor),
+                    )
                 })
                 .collect()
         }))
+    }
+
+    /// A region's detections (in its tensor's pixels) in image pixels, each with its score
+    /// before the cut rule when the region's edge cut it. A detection a finer region holds
+    /// whole is left to that region.
+    fn read_back(
+        &self,
+        found: Vec<RawDetection>,
+        r: &PlannedRegion,
+        regions: &[PlannedRegion],
+        (w, h): (u32, u32),
+        floor: f32,
+    ) -> Vec<(RawDetection, Option<f32>)> {
+        let rp = &self.config.detect;
+        found
+            .into_iter()
+            .filter_map(|d| {
+                let bbox = r.to_image(&d.bbox).clip(w, h);
+                // Where a finer region saw the whole box, its own detections stand.
+                if regions.iter().any(|o| o.scale > r.scale && o.holds(&bbox)) {
+                    return None;
+                }
+                let cut = r.cuts(&bbox, w, h, rp.cut_edge_px).then_some(d.score);
+                let score = d.score
+                    * if cut.is_some() {
+                        rp.cut_score_factor
+                    } else {
+                        1.0
+                    };
+                (score >= floor).then_some((RawDetection { bbox, score, ..d }, cut))
+            })
+            .collect()
     }
 }
 
@@ -215,9 +332,10 @@ mod tests {
         let mut p = Pipeline::new(Box::new(crate::detect::Canned(two)), Config::default());
         let mut t = Timings::default();
         let opts = Options::default();
-        let (dets, _) = p
+        let dets = p
             .detect(&frame, &[coarse, fine], &opts, Deadline::NONE, &mut t)
-            .unwrap();
+            .unwrap()
+            .detections;
         let mut boxes: Vec<[f32; 4]> = dets.iter().map(|d| d.bbox.to_array()).collect();
         boxes.sort_by(|a, b| a[0].total_cmp(&b[0]));
         // By hand: image = tensor / scale + origin. Coarse: (200, 80, 220, 100) -> (400, 160,
@@ -231,5 +349,72 @@ mod tests {
                 [420.0, 168.0, 430.0, 178.0]
             ]
         );
+    }
+
+    /// Two 128 px tall regions share one run: a box is read back into the region under its
+    /// centre, at that region's origin and scale; a box over the gutter is no one's.
+    #[test]
+    fn packed_regions_read_their_boxes_back_into_the_image() {
+        let frame = Frame {
+            points: crate::frame::PointCloud::from_points(vec![]),
+            image: image::RgbImage::new(1242, 375),
+            calib: crate::segment::synthetic::camera(),
+        };
+        let far = PlannedRegion::new(544, 160, 608, 224, 2.0, 32);
+        let near = PlannedRegion::new(96, 200, 416, 328, 1.0, 32);
+        // Tensors 128 x 128 and 320 x 128: far at columns 0-127, the gutter 128-159, near at
+        // 160-479, so the run is 480 x 128.
+        let car = |x1, y1, x2, y2| RawDetection {
+            bbox: Box2::new(x1, y1, x2, y2),
+            score: 0.9,
+            coco: crate::class::CocoClass::CAR,
+        };
+        let found = vec![
+            car(40.0, 60.0, 80.0, 90.0),
+            car(200.0, 20.0, 300.0, 100.0),
+            car(130.0, 40.0, 150.0, 60.0),
+        ];
+        let mut packed = Config::default();
+        packed.detect.pack_runs = true;
+        let mut p = Pipeline::new(Box::new(crate::detect::Canned(found)), packed);
+        let mut t = Timings::default();
+        let got = p
+            .detect(
+                &frame,
+                &[far, near],
+                &Options::default(),
+                Deadline::NONE,
+                &mut t,
+            )
+            .unwrap();
+        let run = TensorShape {
+            width: 480,
+            height: 128,
+        };
+        assert_eq!(got.runs, vec![(0, run), (0, run)]);
+        let mut boxes: Vec<[f32; 4]> = got.detections.iter().map(|d| d.bbox.to_array()).collect();
+        boxes.sort_by(|a, b| a[0].total_cmp(&b[0]));
+        // By hand: far (2x, origin 544, 160): (40, 60, 80, 90) -> (564, 190, 584, 205); near
+        // (1x, origin 96, 200), its tensor from column 160: (200, 20, 300, 100) -> (40, 20,
+        // 140, 100) -> (136, 220, 236, 300). The third is centred in the gutter.
+        assert_eq!(
+            boxes,
+            [[136.0, 220.0, 236.0, 300.0], [564.0, 190.0, 584.0, 205.0]]
+        );
+        // Unpacked, every region is a run of its own.
+        let mut c = Config::default();
+        c.detect.pack_runs = false;
+        p.set_config(c).unwrap();
+        let alone = p
+            .detect(
+                &frame,
+                &[far, near],
+                &Options::default(),
+                Deadline::NONE,
+                &mut t,
+            )
+            .unwrap();
+        let runs: Vec<usize> = alone.runs.iter().map(|r| r.0).collect();
+        assert_eq!(runs[..2], [0, 1]);
     }
 }

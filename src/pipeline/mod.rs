@@ -5,7 +5,7 @@ use crate::api::{
 };
 use crate::detect::preprocess::Preprocessor;
 use crate::detect::yolox::{Yolox, YoloxConfig};
-use crate::detect::{Detector, RawDetection};
+use crate::detect::{Detector, RawDetection, TensorShape};
 use crate::error::{Error, Result};
 use crate::frame::Frame;
 use crate::fuse::{fuse, FuseInput, Fused};
@@ -162,7 +162,11 @@ impl Pipeline {
         let rois = timed(&mut t.rois, || rois(&seg));
         let regions = timed(&mut t.regions, || self.plan(&seg, opts, w, h));
         deadline.check("regions")?;
-        let (detections, looks) = self.detect(frame, &regions, opts, deadline, &mut t)?;
+        let detect::Detected {
+            detections,
+            looks,
+            runs,
+        } = self.detect(frame, &regions, opts, deadline, &mut t)?;
         deadline.check("detection")?;
         let fused = timed(&mut t.fusion, || self.fuse(frame, &seg, &detections, opts));
         t.total = ms(t_all);
@@ -179,7 +183,8 @@ impl Pipeline {
             regions: regions
                 .iter()
                 .chain(looks.iter().map(|(l, _)| l))
-                .map(region)
+                .zip(runs)
+                .map(|(r, run)| region(r, run))
                 .collect(),
             detections: detections
                 .iter()
@@ -288,11 +293,13 @@ fn rois(seg: &Segmentation) -> Vec<Roi> {
         .collect()
 }
 
-fn region(r: &PlannedRegion) -> Region {
+fn region(r: &PlannedRegion, (run, tensor): (usize, TensorShape)) -> Region {
     Region {
         box_2d: r.crop_box(),
         scale: r.scale,
         input: [r.tensor.width as u32, r.tensor.height as u32],
         look: r.look,
+        run: run as u32,
+        run_input: [tensor.width as u32, tensor.height as u32],
     }
 }

@@ -11,6 +11,7 @@
 
 mod budget;
 mod merge;
+pub mod pack;
 mod region;
 pub mod second;
 #[cfg(test)]

@@ -370,10 +370,15 @@ fn far_vans_and_trucks_the_tall_level_left_out_are_found() {
                 .any(|g| vehicle.bbox.covered_by(&g.box_2d) >= 0.5),
             "{id}: the {kind} was in a region without the refill"
         );
-        // The regions planned before are all still there, and one more.
+        // The regions planned before are all still there, and one more (which runs they
+        // share may change with it).
         assert_eq!(on.regions.len(), off.regions.len() + 1, "{id}");
+        let crop = |g: &ryolo::api::Region| (g.box_2d, g.scale, g.input, g.look);
         for g in &off.regions {
-            assert!(on.regions.contains(g), "{id}: {g:?} changed");
+            assert!(
+                on.regions.iter().any(|o| crop(o) == crop(g)),
+                "{id}: {g:?} changed"
+            );
         }
     }
 }

@@ -33,7 +33,7 @@ crate::params! {
         /// Regions of about one height share a detector run, side by side on one canvas with
         /// a stride of padding between them (`roi::pack`), where that adds fewer pixels than a
         /// run costs (`regions.run_overhead_px`).
-        pub pack_runs: bool = false,
+        pub pack_runs: bool = true,
         /// Boxes of the two passes overlapping by more than this IoU are one.
         pub wbf_iou: f32 = 0.55,
         /// A car, truck or bus box overlapping a better-scored box of another of these classes

@@ -91,6 +91,7 @@ impl Pipeline {
             },
             // No run wider than the whole image's at scale 1 (`full-native`).
             max_width: PlannedRegion::whole(w, h, stride as u32).tensor.width,
+            max_total_px: self.pixel_cap(w, h) as usize,
         };
         // The flip pass mirrors a region's own tensor: such regions run alone.
         let alone = |i: usize| rp.flip && regions[i].scale >= rp.flip_min_scale;
@@ -182,19 +183,27 @@ impl Pipeline {
         }
         let stride = self.detector.stride() as u32;
         let used: u64 = regions.iter().map(|r| r.pixels() as u64).sum();
-        let mut cap = self.config.limits.max_detector_pixels;
-        let share = self.config.regions.max_share;
-        if share > 0.0 {
-            let whole = PlannedRegion::whole(w, h, stride).pixels() as f32;
-            cap = cap.min((share * whole) as u64);
-        }
         let limits = SecondLookLimits {
             runs: rp.second_look_runs as usize,
             max_px: rp.second_look_max_px as usize,
-            budget_px: cap.saturating_sub(used),
+            budget_px: self.pixel_cap(w, h).saturating_sub(used),
             edge_px: rp.cut_edge_px,
         };
         second_looks(cuts, whole, regions, (w, h), stride, &limits)
+    }
+
+    /// The frame's detector pixel cap: `limits.max_detector_pixels`, and `regions.max_share` of
+    /// the whole image's tensor at scale 1.
+    fn pixel_cap(&self, w: u32, h: u32) -> u64 {
+        let cap = self.config.limits.max_detector_pixels;
+        let share = self.config.regions.max_share;
+        if share > 0.0 {
+            let stride = self.detector.stride() as u32;
+            let whole = PlannedRegion::whole(w, h, stride).pixels() as f32;
+            cap.min((share * whole) as u64)
+        } else {
+            cap
+        }
     }
 
     /// The detector on one region: its detections in image pixels, each with its score before

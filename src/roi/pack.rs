@@ -26,6 +26,9 @@ pub struct PackLimits {
     pub max_added_px: usize,
     /// Widest canvas.
     pub max_width: usize,
+    /// Most tensor pixels of all runs together (the frame's pixel cap): no region joins a
+    /// canvas past it.
+    pub max_total_px: usize,
 }
 
 /// The canvases for `regions`, in the order of their first region; `alone(i)` keeps region `i`
@@ -39,12 +42,16 @@ pub fn pack(
     // Tallest first, so a region only ever pads below itself; ties by index for determinism.
     order.sort_by_key(|&i| (std::cmp::Reverse(regions[i].tensor.height), i));
     let mut canvases: Vec<Run> = Vec::new();
+    let mut total: usize = regions.iter().map(|r| r.pixels()).sum();
     for i in order {
         let t = regions[i].tensor;
         let fits = |c: &Run| {
             let width = c.tensor.width + lim.gutter + t.width;
             let added = c.tensor.height * (lim.gutter + t.width) - t.pixels();
-            (width <= lim.max_width && added <= lim.max_added_px).then_some(added)
+            (width <= lim.max_width
+                && added <= lim.max_added_px
+                && total + added <= lim.max_total_px)
+                .then_some(added)
         };
         let best = if alone(i) {
             None
@@ -57,7 +64,8 @@ pub fn pack(
                 .min()
         };
         match best {
-            Some((_, k)) => {
+            Some((added, k)) => {
+                total += added;
                 let c = &mut canvases[k];
                 let x = c.tensor.width + lim.gutter;
                 c.slots.push((i, x));
@@ -110,6 +118,7 @@ mod tests {
         gutter: 32,
         max_added_px: 8192,
         max_width: 1248,
+        max_total_px: 2_000_000,
     };
 
     /// 000017's five regions, worked by hand: the 192 px tall one would pad 14,336-26,624
@@ -158,6 +167,17 @@ mod tests {
             region(0, 448, 128),
         ];
         assert_eq!(pack(&wide, |_| false, &LIMITS).len(), 2);
+        // The frame's cap: the five regions hold 136,192 pixels, and the joins add 4,096,
+        // 4,096 and 7,168. Under a cap of 145,000 the first two fit (144,384) and the third
+        // would pass it (151,552): the 96 x 96 one runs alone.
+        let capped = PackLimits {
+            max_total_px: 145_000,
+            ..LIMITS
+        };
+        let runs = pack(&regions, |_| false, &capped);
+        assert_eq!(runs.len(), 3, "{runs:?}");
+        assert_eq!(runs[1].slots, vec![(1, 0)]);
+        assert_eq!(runs[2].slots, vec![(2, 0), (3, 160), (4, 512)]);
     }
 
     /// A box is read back by its centre, clipped to its region's tensor; one centred in a

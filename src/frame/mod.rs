@@ -33,7 +33,7 @@ crate::params! {
         /// Lowest score threshold a request may ask for: below it nearly every anchor is a
         /// candidate (threshold 0 made one request take minutes).
         pub min_score_threshold: f32 = 0.01,
-        /// Most detector pixels (tensor width x height, all regions together) one request
+        /// Most detector pixels (tensor width x height, all runs together) one request
         /// may cost: a larger full-native image, or larger regions, are scaled down to fit
         /// (4x a KITTI frame's 1248x384).
         pub max_detector_pixels: u64 = 2_000_000,

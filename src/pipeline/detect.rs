@@ -134,7 +134,9 @@ impl Pipeline {
                 raw.push(d);
             }
         }
-        let looks = self.second_looks(&cuts, &whole, regions, w, h);
+        // Gutters and padding count against the cap as the regions do.
+        let used = canvases.iter().map(|c| c.tensor.pixels() as u64).sum();
+        let looks = self.second_looks(&cuts, &whole, regions, used, (w, h));
         runs.extend(
             looks
                 .iter()
@@ -168,21 +170,21 @@ impl Pipeline {
     }
 
     /// The second looks for `cuts`, within the pixels the frame has left under
-    /// `regions.max_share` of the whole image and `limits.max_detector_pixels`.
+    /// `regions.max_share` of the whole image and `limits.max_detector_pixels` after the runs
+    /// that took `used` pixels.
     fn second_looks(
         &self,
         cuts: &[Cut],
         whole: &[(Box2, usize)],
         regions: &[PlannedRegion],
-        w: u32,
-        h: u32,
+        used: u64,
+        (w, h): (u32, u32),
     ) -> Vec<SecondLook> {
         let rp = &self.config.detect;
         if cuts.is_empty() || rp.second_look_runs == 0 {
             return Vec::new();
         }
         let stride = self.detector.stride() as u32;
-        let used: u64 = regions.iter().map(|r| r.pixels() as u64).sum();
         let limits = SecondLookLimits {
             runs: rp.second_look_runs as usize,
             max_px: rp.second_look_max_px as usize,

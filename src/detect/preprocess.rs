@@ -190,6 +190,21 @@ impl Crop {
 mod tests {
     use super::*;
 
+    /// `[x0, x0 + width) x [y0, y0 + height)` resized to `resized`, in a 32 x 32 tensor.
+    fn crop(x0: u32, y0: u32, width: u32, height: u32, resized: (u32, u32)) -> Crop {
+        Crop {
+            x0,
+            y0,
+            width,
+            height,
+            resized,
+            tensor: TensorShape {
+                width: 32,
+                height: 32,
+            },
+        }
+    }
+
     #[test]
     fn crops_pads_and_swaps_to_bgr() {
         let mut img = RgbImage::new(8, 6);
@@ -197,18 +212,6 @@ mod tests {
             *p = image::Rgb([x as u8, y as u8, 200]);
         }
         let mut pre = Preprocessor::default();
-        let t32 = TensorShape {
-            width: 32,
-            height: 32,
-        };
-        let crop = |x0, y0, width, height, resized| Crop {
-            x0,
-            y0,
-            width,
-            height,
-            resized,
-            tensor: t32,
-        };
         pre.fill(&img, &crop(2, 1, 4, 3, (4, 3)));
         let t = &pre.tensor;
         let plane = 32 * 32;
@@ -273,24 +276,11 @@ mod tests {
         for (x, y, p) in img.enumerate_pixels_mut() {
             *p = image::Rgb([x as u8, y as u8, 7]);
         }
-        let shape = |width, height| TensorShape { width, height };
-        let a = Crop {
-            x0: 3,
-            y0: 2,
-            width: 10,
-            height: 10,
-            resized: (20, 20),
-            tensor: shape(32, 32),
+        let (a, b) = (crop(3, 2, 10, 10, (20, 20)), crop(20, 4, 5, 3, (5, 3)));
+        let canvas = TensorShape {
+            width: 96,
+            height: 32,
         };
-        let b = Crop {
-            x0: 20,
-            y0: 4,
-            width: 5,
-            height: 3,
-            resized: (5, 3),
-            tensor: shape(32, 32),
-        };
-        let canvas = shape(96, 32);
         let mut pre = Preprocessor::default();
         pre.canvas(canvas);
         pre.paste(&img, &a, canvas, 0);

@@ -262,18 +262,16 @@ impl Pipeline {
             self.detector.infer(&self.pre.tensor, c.tensor, floor)
         })?;
         Ok(timed(&mut t.postprocess, || {
-            let mut by_region: Vec<(usize, Vec<RawDetection>)> =
-                c.slots.iter().map(|&(i, _)| (i, Vec::new())).collect();
+            let mut by_slot: Vec<Vec<RawDetection>> = vec![Vec::new(); c.slots.len()];
             for d in found {
-                if let Some((i, bbox)) = c.read_back(&d.bbox, regions) {
-                    if let Some(slot) = by_region.iter_mut().find(|s| s.0 == i) {
-                        slot.1.push(RawDetection { bbox, ..d });
-                    }
+                if let Some((k, bbox)) = c.slot_of(&d.bbox, regions) {
+                    by_slot[k].push(RawDetection { bbox, ..d });
                 }
             }
-            by_region
-                .into_iter()
-                .map(|(i, found)| {
+            c.slots
+                .iter()
+                .zip(by_slot)
+                .map(|(&(i, _), found)| {
                     (
                         i,
                         self.read_back(found, &regions[i], regions, (w, h), floor),

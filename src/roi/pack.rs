@@ -85,15 +85,17 @@ pub fn pack(
 }
 
 impl Run {
-    /// The slot a box found on this canvas belongs to: the region whose tensor holds the box's
-    /// centre, with the box clipped to that tensor and in its own pixels. None for a box centred
-    /// in a gutter or with less than half its width inside its region (it spans two).
-    pub fn read_back(&self, b: &Box2, regions: &[PlannedRegion]) -> Option<(usize, Box2)> {
+    /// The slot (index into `slots`) a box found on this canvas belongs to: the one whose
+    /// region's tensor holds the box's centre, with the box clipped to that tensor and in its
+    /// own pixels. None for a box centred in a gutter or with less than half its width inside
+    /// its region (it spans two).
+    pub fn slot_of(&self, b: &Box2, regions: &[PlannedRegion]) -> Option<(usize, Box2)> {
         let cx = 0.5 * (b.x1 + b.x2);
-        let &(i, x) = self.slots.iter().find(|&&(i, x)| {
+        let k = self.slots.iter().position(|&(i, x)| {
             let x = x as f32;
             cx >= x && cx < x + regions[i].tensor.width as f32
         })?;
+        let (i, x) = self.slots[k];
         let t = regions[i].tensor;
         let x = x as f32;
         let local = Box2::new(
@@ -102,7 +104,7 @@ impl Run {
             (b.x2 - x).min(t.width as f32),
             b.y2.min(t.height as f32),
         );
-        (local.width() >= 0.5 * b.width() && local.height() > 0.0).then_some((i, local))
+        (local.width() >= 0.5 * b.width() && local.height() > 0.0).then_some((k, local))
     }
 }
 
@@ -190,7 +192,8 @@ mod tests {
             panic!("one canvas: {canvases:?}")
         };
         assert_eq!(c.slots, vec![(0, 0), (1, 160)]);
-        let back = |x1, x2| c.read_back(&Box2::new(x1, 10.0, x2, 50.0), &regions);
+        // Slot k holds region k here.
+        let back = |x1, x2| c.slot_of(&Box2::new(x1, 10.0, x2, 50.0), &regions);
         assert_eq!(
             back(10.0, 40.0),
             Some((0, Box2::new(10.0, 10.0, 40.0, 50.0)))

@@ -96,15 +96,17 @@ fn from_profile(ends: Ends, height: f32, near: f32, p: &FuseParams) -> Option<f3
 }
 
 /// The likelier direction with no cue: along the road (the axis nearer the sensor's x), cars
-/// in the lanes left of `facing_oncoming_left_m` come towards the sensor, the others drive
-/// ahead of it (right-hand traffic; 0 turns the lanes off); across the road, away from the
-/// sensor.
+/// in the lanes more than `facing_oncoming_left_m` to the left come towards the sensor, the
+/// others drive ahead of it (right-hand traffic; a negative value: the lanes more than its
+/// size to the right, left-hand traffic; 0 turns the lanes off); across the road, away from
+/// the sensor.
 fn likelier(center: [f32; 2], axis: [f32; 2], p: &FuseParams) -> f32 {
     let ahead = if axis[0] >= 0.0 { 1.0 } else { -1.0 };
     let along_road = axis[0].abs() >= axis[1].abs();
-    // Velodyne y points left.
-    if along_road && p.facing_oncoming_left_m > 0.0 {
-        if center[1] > p.facing_oncoming_left_m {
+    let lanes = p.facing_oncoming_left_m;
+    // Velodyne y points left; the sign of `lanes` says which side the oncoming lanes are on.
+    if along_road && lanes != 0.0 {
+        if center[1] * lanes.signum() > lanes.abs() {
             -ahead
         } else {
             ahead
@@ -162,5 +164,27 @@ mod tests {
         // Crossing ahead, axis along y: away from the sensor, whichever side it is on.
         assert_eq!(likelier([15.0, 4.0], [0.1, 1.0], &p), 1.0);
         assert_eq!(likelier([15.0, -4.0], [0.1, 1.0], &p), -1.0);
+    }
+
+    #[test]
+    fn left_hand_traffic_mirrors_the_lanes() {
+        let p = FuseParams {
+            facing_oncoming_left_m: -2.0,
+            ..FuseParams::default()
+        };
+        // The lane to the right (y -3.5 m) comes towards the sensor; the one to the left
+        // and the sensor's own drive ahead (+x).
+        assert_eq!(likelier([20.0, -3.5], [1.0, 0.0], &p), -1.0);
+        assert_eq!(likelier([20.0, 3.5], [1.0, 0.0], &p), 1.0);
+        assert_eq!(likelier([20.0, 0.0], [-1.0, 0.0], &p), -1.0);
+        // Within 2 m either way is the sensor's lane.
+        assert_eq!(likelier([20.0, -1.5], [1.0, 0.0], &p), 1.0);
+        // Off: away from the sensor, a car ahead as one behind.
+        let off = FuseParams {
+            facing_oncoming_left_m: 0.0,
+            ..FuseParams::default()
+        };
+        assert_eq!(likelier([20.0, -3.5], [1.0, 0.0], &off), 1.0);
+        assert_eq!(likelier([-20.0, -3.5], [1.0, 0.0], &off), -1.0);
     }
 }

@@ -135,7 +135,8 @@ crate::params! {
         /// height); between them (a saloon's boot) the profile does not say.
         pub facing_front_share: f32 = 0.72,
         /// Without a cue, a car along the road whose centre is more than this many metres
-        /// left of the sensor comes towards it, others drive ahead (right-hand traffic);
+        /// left of the sensor comes towards it, others drive ahead (right-hand traffic); a
+        /// negative value, more than its size right of the sensor (left-hand traffic: -2);
         /// 0: away from the sensor.
         pub facing_oncoming_left_m: f32 = 2.0,
         // LiDAR verification of scores (verify.rs), with the class heights.

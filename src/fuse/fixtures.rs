@@ -54,12 +54,22 @@ pub fn fuse_scene_reflecting(
     first: Option<f32>,
     dets: impl FnOnce(Box2) -> Vec<RawDetection>,
 ) -> Vec<Object> {
+    fuse_scene_reflecting_by(b, |_| reflectance, first, dets)
+}
+
+/// `fuse_scene_reflecting` with each return's reflectance from `reflectance(point)`.
+pub fn fuse_scene_reflecting_by(
+    b: SceneBox,
+    reflectance: impl Fn(&[f32; 4]) -> f32,
+    first: Option<f32>,
+    dets: impl FnOnce(Box2) -> Vec<RawDetection>,
+) -> Vec<Object> {
     let p = FuseParams {
         verify: true,
         ..FuseParams::default()
     };
     let mut pts = scan(flat, &[b], 2000);
-    pts.iter_mut().for_each(|q| q[3] = reflectance);
+    pts.iter_mut().for_each(|q| q[3] = reflectance(q));
     if let Some(r) = first {
         // A return on the road 10 m or more ahead is in view (the image shows the road from
         // 6.5 m on).

@@ -129,8 +129,8 @@ mod tests {
     use crate::api::{Box2, Class, Source};
     use crate::class::CocoClass;
     use crate::fuse::fixtures::{
-        face_box, fuse_scene, fuse_scene_reflecting, fuse_scene_with, fuse_segmented, one,
-        person_at, sigmoid,
+        face_box, fuse_scene, fuse_scene_reflecting, fuse_scene_reflecting_by, fuse_scene_with,
+        fuse_segmented, one, person_at, sigmoid,
     };
     use crate::fuse::FuseParams;
     use crate::segment::synthetic::SceneBox;
@@ -226,6 +226,39 @@ mod tests {
             (objects[0].score.unwrap() - want).abs() < 1e-4,
             "{objects:?}"
         );
+    }
+
+    #[test]
+    fn a_person_in_a_high_visibility_vest_stays_a_supported_person() {
+        // The failure case of the reflectance cue: a road worker whose vest returns at full
+        // scale from 0.55 to 1.3 m above his feet (more than a vest covers, and its
+        // retroreflective tape is only a few bands of it), the rest of him diffusely (0.3).
+        // That is under half his returns, so the median stays diffuse and the LiDAR lifts
+        // him as any person (their mean, 0.6, would have contradicted him).
+        let b = person_at(12.0, 1.75);
+        let det = |_| one(CocoClass::PERSON, face_box(b), 0.6);
+        let feet = b.bottom;
+        let vest = |q: &[f32; 4]| {
+            let up = q[2] - feet;
+            if (0.55..=1.3).contains(&up) {
+                0.95
+            } else {
+                0.3
+            }
+        };
+        let objects = fuse_scene_reflecting_by(b, vest, None, det);
+        assert_eq!(objects.len(), 1, "{objects:?}");
+        assert_eq!(objects[0].class_id, Class::Pedestrian);
+        let want = sigmoid(1.5f32.ln() + 1.0);
+        let got = objects[0].score.unwrap();
+        assert!((got - want).abs() < 1e-4, "{got} vs {want}");
+        // The same returns at full scale from his knees up (a post's reflectors, or a person
+        // read through a sign) hold most of the points: contradicted.
+        let post = |q: &[f32; 4]| if q[2] - feet >= 0.4 { 0.95 } else { 0.3 };
+        let objects = fuse_scene_reflecting_by(b, post, None, det);
+        let want = sigmoid(1.5f32.ln() - 3.0);
+        let got = objects[0].score.unwrap();
+        assert!((got - want).abs() < 1e-4, "{got} vs {want}");
     }
 
     #[test]

@@ -87,7 +87,10 @@ pub(super) fn claim(d: &Candidate, seg: &Segmentation, claims: &Claims, p: &Fuse
         .fold(f32::INFINITY, f32::min);
     let tol = p.depth_tolerance(d.class);
     let near = |r: f32| r >= base - p.depth_slack_m && r <= base + tol;
-    let chained = chain(&cands, primary, seg, near, p);
+    let mut chained = chain(&cands, primary, seg, near, p);
+    if d.class == Class::Car && p.join_max_car_width_m > 0.0 {
+        keep_car_wide(&mut chained, primary, seg, claims, p.join_max_car_width_m);
+    }
     for &(i, is_whole) in &cands {
         let c = seg.cluster(i);
         let before = out.points.len();
@@ -142,6 +145,50 @@ fn chain(
         }
     }
     out
+}
+
+/// Drops from `chained` (in joining order) each cluster that would make the car's footprint
+/// wider than `max_width` (its shorter side, from the L-shape fit): over-segmented parts of a
+/// car lie within its width, a cluster beside it does not. A primary cluster already wider (a
+/// car with the hedge behind it in one cluster) says nothing, and all stay.
+fn keep_car_wide(
+    chained: &mut Vec<ClusterId>,
+    primary: ClusterId,
+    seg: &Segmentation,
+    claims: &Claims,
+    max_width: f32,
+) {
+    if chained.len() < 2 {
+        return;
+    }
+    let ground_z = seg.cluster(primary).ground_z;
+    let free = |i: ClusterId| {
+        let c = seg.cluster(i);
+        c.view_points
+            .iter()
+            .copied()
+            .filter(|&vi| !claims.is_used(vi))
+    };
+    let narrow = |pts: &[ViewIdx]| {
+        let (_, [a, b], _) = Geometry::of(pts, seg, ground_z).rectangle();
+        a.min(b) <= max_width
+    };
+    let mut points: Vec<ViewIdx> = free(primary).collect();
+    if !narrow(&points) {
+        return;
+    }
+    chained.retain(|&i| {
+        if i == primary {
+            return true;
+        }
+        let before = points.len();
+        points.extend(free(i));
+        let fits = narrow(&points);
+        if !fits {
+            points.truncate(before);
+        }
+        fits
+    });
 }
 
 /// The clusters a detection may claim from: `true` for a whole candidate (mostly inside its
@@ -324,5 +371,80 @@ mod tests {
         };
         let semi = truck_of(&[cab, trailer], &FuseParams::default());
         assert!(length(&semi) > 9.0, "{semi:?}");
+    }
+
+    /// The scene segmented; one `car` detection over the nearest cluster's image box grown
+    /// to cover `share` of the others' widths from their right-hand side; the fused car.
+    fn car_of(boxes: &[SceneBox], share: f32, p: &FuseParams) -> Object {
+        let objects = fuse_segmented(&scan(flat, boxes, 2000), false, 0.3, p, |seg| {
+            assert_eq!(seg.clusters.len(), boxes.len(), "{:?}", seg.clusters);
+            let own = seg.clusters[0].image_box;
+            let bbox = seg.clusters[1..].iter().fold(own, |b, c| {
+                let x1 = c.image_box.x2 - share * c.image_box.width();
+                b.union(&Box2::new(
+                    x1,
+                    c.image_box.y1,
+                    c.image_box.x2,
+                    c.image_box.y2,
+                ))
+            });
+            one(CocoClass::CAR, bbox, 0.8)
+        });
+        let cars: Vec<Object> = objects
+            .into_iter()
+            .filter(|o| o.class_id == Class::Car)
+            .collect();
+        assert_eq!(cars.len(), 1, "{cars:?}");
+        cars.into_iter().next().unwrap()
+    }
+
+    /// A car 8-12 m ahead in the lane to the right, and a car parked 1.4 m beside it, 8.8-12.8
+    /// m away, whose cluster the detection's box covers 0.6 of: within the depth and the
+    /// chain gap, it joined and made a car 3.9 m wide; now the car holds its own points
+    /// only (off: it joins). A car the segmentation cut in two along its length (0.8 m
+    /// apart) is still one car.
+    #[test]
+    fn a_car_parked_alongside_is_no_part_of_the_car() {
+        let car = SceneBox {
+            cx: 10.0,
+            cy: -3.0,
+            l: 4.0,
+            w: 1.8,
+            h: 1.5,
+            bottom: -1.73,
+        };
+        let beside = SceneBox {
+            cx: 10.8,
+            cy: -6.2,
+            ..car
+        };
+        let width = |o: &Object| o.box_3d.as_ref().unwrap().size[1];
+        let on = FuseParams {
+            join_max_car_width_m: 2.5,
+            ..FuseParams::default()
+        };
+        let kept = car_of(&[car, beside], 0.6, &on);
+        assert_eq!(kept.clusters.len(), 1, "{kept:?}");
+        assert!(width(&kept) < 2.5, "{kept:?}");
+        let off = FuseParams {
+            join_max_car_width_m: 0.0,
+            ..FuseParams::default()
+        };
+        let joined = car_of(&[car, beside], 0.6, &off);
+        assert_eq!(joined.clusters.len(), 2, "{joined:?}");
+        assert!(width(&joined) > 3.0, "{joined:?}");
+        let rear = SceneBox {
+            cx: 9.0,
+            l: 2.0,
+            ..car
+        };
+        let front = SceneBox {
+            cx: 11.8,
+            l: 2.0,
+            ..car
+        };
+        let split = car_of(&[rear, front], 1.0, &on);
+        assert_eq!(split.clusters.len(), 2, "{split:?}");
+        assert!(width(&split) < 2.5, "{split:?}");
     }
 }

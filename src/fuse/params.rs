@@ -38,6 +38,11 @@ crate::params! {
         /// of the farthest return already joined, nearest first (a trailer follows its cab; a
         /// car queued behind a truck does not); 0: any cluster within the depth joins.
         pub chain_gap_m: f32 = 1.5,
+        /// ... and a car's only while its footprint's shorter side stays at most this (the
+        /// widest cars are 2.1 m and no road vehicle may be over 2.55 m): a hedge or a car
+        /// parked alongside that half lies in the box is no part of it; nor are out-of-view
+        /// returns that would widen it past this (`unseen_parts`; 0: off).
+        pub join_max_car_width_m: f32 = 0.0,
         /// How far behind its nearest point any other object's points may lie.
         pub other_depth_m: f32 = 2.5,
         // Class rules (classify.rs).

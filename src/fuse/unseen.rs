@@ -158,7 +158,8 @@ impl<'a> Unseen<'a> {
         }
         let grown = geom.with_points(&joined);
         let (_, ext, _) = grown.rectangle();
-        (ext[0].max(ext[1]) <= p.unseen_max_length_m).then_some(grown)
+        let wide = p.join_max_car_width_m > 0.0 && ext[0].min(ext[1]) > p.join_max_car_width_m;
+        (ext[0].max(ext[1]) <= p.unseen_max_length_m && !wide).then_some(grown)
     }
 }
 
@@ -317,5 +318,29 @@ mod tests {
         let seen = car(&[wall], &off);
         assert_eq!(with_wall.box_3d, seen.box_3d);
         assert_ne!(with_wall.box_3d, car(&[], &FuseParams::default()).box_3d);
+    }
+
+    #[test]
+    fn a_cut_car_beside_another_keeps_the_box_of_what_was_seen() {
+        // A second parked car 0.3 m past the cut car's far side, out of view and within the
+        // link: joined, the footprint is 3.9 m wide, as no car is, so the box is what the
+        // camera's part gives; without the width limit the join widens it.
+        let next = SceneBox {
+            cy: 6.6,
+            ..beside()
+        };
+        let on = FuseParams {
+            join_max_car_width_m: 2.5,
+            ..FuseParams::default()
+        };
+        let off = FuseParams {
+            unseen_parts: false,
+            ..on.clone()
+        };
+        let with_next = car(&[next], &on);
+        assert_eq!(with_next.box_3d, car(&[next], &off).box_3d);
+        let unlimited = car(&[next], &FuseParams::default());
+        let width = unlimited.box_3d.as_ref().unwrap().size[1];
+        assert!(width > 2.5, "{unlimited:?}");
     }
 }

@@ -42,7 +42,7 @@ crate::params! {
         /// widest cars are 2.1 m and no road vehicle may be over 2.55 m): a hedge or a car
         /// parked alongside that half lies in the box is no part of it; nor are out-of-view
         /// returns that would widen it past this (`unseen_parts`; 0: off).
-        pub join_max_car_width_m: f32 = 0.0,
+        pub join_max_car_width_m: f32 = 2.5,
         /// How far behind its nearest point any other object's points may lie.
         pub other_depth_m: f32 = 2.5,
         // Class rules (classify.rs).

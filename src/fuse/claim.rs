@@ -296,11 +296,31 @@ mod tests {
     use crate::api::{Box2, Class, Object};
     use crate::class::CocoClass;
     use crate::segment::synthetic::{flat, scan, SceneBox};
+    use crate::segment::Segmentation;
 
-    /// The scene's boxes ray-cast and segmented; one `truck` detection over the image boxes of
-    /// every cluster; the fused truck.
-    fn truck_of(boxes: &[SceneBox], p: &FuseParams) -> Object {
+    /// The scene's boxes ray-cast and segmented; one detection of `coco` on the box `bbox`
+    /// gives for the segmentation; the one object of `class` fused.
+    fn one_of(
+        boxes: &[SceneBox],
+        p: &FuseParams,
+        coco: CocoClass,
+        class: Class,
+        bbox: impl FnOnce(&Segmentation) -> Box2,
+    ) -> Object {
         let objects = fuse_segmented(&scan(flat, boxes, 2000), false, 0.3, p, |seg| {
+            one(coco, bbox(seg), 0.8)
+        });
+        let found: Vec<Object> = objects
+            .into_iter()
+            .filter(|o| o.class_id == class)
+            .collect();
+        assert_eq!(found.len(), 1, "{found:?}");
+        found.into_iter().next().unwrap()
+    }
+
+    /// One `truck` detection over the image boxes of every cluster; the fused truck.
+    fn truck_of(boxes: &[SceneBox], p: &FuseParams) -> Object {
+        one_of(boxes, p, CocoClass::TRUCK, Class::Truck, |seg| {
             assert!(!seg.clusters.is_empty());
             let b = seg
                 .clusters
@@ -308,15 +328,8 @@ mod tests {
                 .map(|c| c.image_box)
                 .reduce(|a, b| a.union(&b))
                 .unwrap();
-            let bbox = Box2::new(b.x1 - 2.0, b.y1 - 2.0, b.x2 + 2.0, b.y2 + 2.0);
-            one(CocoClass::TRUCK, bbox, 0.8)
-        });
-        let trucks: Vec<Object> = objects
-            .into_iter()
-            .filter(|o| o.class_id == Class::Truck)
-            .collect();
-        assert_eq!(trucks.len(), 1, "{trucks:?}");
-        trucks.into_iter().next().unwrap()
+            Box2::new(b.x1 - 2.0, b.y1 - 2.0, b.x2 + 2.0, b.y2 + 2.0)
+        })
     }
 
     /// A box truck 11.3-16.7 m ahead in the lane to the left, and a car 1.8 m behind it, seen
@@ -373,13 +386,13 @@ mod tests {
         assert!(length(&semi) > 9.0, "{semi:?}");
     }
 
-    /// The scene segmented; one `car` detection over the nearest cluster's image box grown
-    /// to cover `share` of the others' widths from their right-hand side; the fused car.
+    /// One `car` detection over the nearest cluster's image box grown to cover `share` of the
+    /// others' widths from their right-hand side; the fused car.
     fn car_of(boxes: &[SceneBox], share: f32, p: &FuseParams) -> Object {
-        let objects = fuse_segmented(&scan(flat, boxes, 2000), false, 0.3, p, |seg| {
-            assert_eq!(seg.clusters.len(), boxes.len(), "{:?}", seg.clusters);
+        one_of(boxes, p, CocoClass::CAR, Class::Car, |seg| {
+            assert_eq!(seg.clusters.len(), boxes.len());
             let own = seg.clusters[0].image_box;
-            let bbox = seg.clusters[1..].iter().fold(own, |b, c| {
+            seg.clusters[1..].iter().fold(own, |b, c| {
                 let x1 = c.image_box.x2 - share * c.image_box.width();
                 b.union(&Box2::new(
                     x1,
@@ -387,15 +400,8 @@ mod tests {
                     c.image_box.x2,
                     c.image_box.y2,
                 ))
-            });
-            one(CocoClass::CAR, bbox, 0.8)
-        });
-        let cars: Vec<Object> = objects
-            .into_iter()
-            .filter(|o| o.class_id == Class::Car)
-            .collect();
-        assert_eq!(cars.len(), 1, "{cars:?}");
-        cars.into_iter().next().unwrap()
+            })
+        })
     }
 
     /// A car 8-12 m ahead in the lane to the right, and a car parked 1.4 m beside it, 8.8-12.8

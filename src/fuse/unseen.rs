@@ -339,7 +339,13 @@ mod tests {
         };
         let with_next = car(&[next], &on);
         assert_eq!(with_next.box_3d, car(&[next], &off).box_3d);
-        let unlimited = car(&[next], &FuseParams::default());
+        let unlimited = car(
+            &[next],
+            &FuseParams {
+                join_max_car_width_m: 0.0,
+                ..FuseParams::default()
+            },
+        );
         let width = unlimited.box_3d.as_ref().unwrap().size[1];
         assert!(width > 2.5, "{unlimited:?}");
     }

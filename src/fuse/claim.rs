@@ -74,11 +74,20 @@ pub(super) fn claim(d: &Candidate, seg: &Segmentation, claims: &Claims, p: &Fuse
         whole: Vec::new(),
         points: Vec::new(),
     };
-    let Some((_, primary)) = cands
+    // The depth is set by the cluster that best fits the box (a far car's few returns, not
+    // the pole or hedge half in front of it), or by the one with most free points inside.
+    let fit = |i: ClusterId| {
+        if p.primary_best_fit {
+            seg.cluster(i).image_box.iou(&d.bbox)
+        } else {
+            0.0
+        }
+    };
+    let Some((_, _, primary)) = cands
         .iter()
-        .map(|&(i, _)| (free_inside(i).count(), i))
-        .filter(|&(n, _)| n > 0)
-        .max()
+        .map(|&(i, _)| (fit(i), free_inside(i).count(), i))
+        .filter(|&(_, n, _)| n > 0)
+        .max_by(|a, b| a.0.total_cmp(&b.0).then((a.1, a.2).cmp(&(b.1, b.2))))
     else {
         return out;
     };
@@ -291,7 +300,7 @@ pub(super) fn weighted_ground<'a>(clusters: impl Iterator<Item = &'a Cluster>) -
 
 #[cfg(test)]
 mod tests {
-    use super::super::fixtures::{fuse_segmented, one};
+    use super::super::fixtures::{face_box, fuse_segmented, one};
     use super::super::FuseParams;
     use crate::api::{Box2, Class, Object};
     use crate::class::CocoClass;
@@ -402,6 +411,61 @@ mod tests {
                 ))
             })
         })
+    }
+
+    /// A dark car 43-47 m ahead (a quarter of its returns come back) and a person 40 m
+    /// ahead walking past its left end: the person has more points in the car's box, but
+    /// the car's own cluster fits the box. Best fit, the car keeps its points and depth and
+    /// the person stays apart; by points, the car takes the person's points and depth.
+    #[test]
+    fn a_far_car_keeps_its_depth_behind_a_person_in_front_of_it() {
+        let car = SceneBox {
+            cx: 45.0,
+            cy: 0.0,
+            l: 4.0,
+            w: 1.8,
+            h: 1.5,
+            bottom: -1.73,
+        };
+        let person = SceneBox {
+            cx: 40.0,
+            cy: 0.7,
+            l: 0.4,
+            w: 0.6,
+            h: 1.7,
+            bottom: -1.73,
+        };
+        let mut k = 0;
+        let pts: Vec<[f32; 4]> = scan(flat, &[car, person], 2000)
+            .into_iter()
+            .filter(|q| {
+                let on_car = q[0] > 42.9 && q[1].abs() < 1.0 && q[2] > -1.7;
+                k += usize::from(on_car);
+                !on_car || k % 4 == 0
+            })
+            .collect();
+        let fused = |best_fit: bool| {
+            let p = FuseParams {
+                verify: true,
+                primary_best_fit: best_fit,
+                ..FuseParams::default()
+            };
+            // The detector boxes the whole car, the part behind the person too.
+            let objects = fuse_segmented(&pts, true, 0.05, &p, |_| {
+                one(CocoClass::CAR, face_box(car), 0.6)
+            });
+            let cars: Vec<Object> = objects
+                .into_iter()
+                .filter(|o| o.class_id == Class::Car)
+                .collect();
+            assert_eq!(cars.len(), 1, "{cars:?}");
+            cars.into_iter().next().unwrap()
+        };
+        let fit = fused(true);
+        assert!(fit.distance_m.unwrap() > 42.5, "{fit:?}");
+        let dense = fused(false);
+        assert!(dense.distance_m.unwrap() < 41.0, "{dense:?}");
+        assert!(dense.num_points > fit.num_points, "{dense:?}");
     }
 
     /// A car 8-12 m ahead in the lane to the right, and a car parked 1.4 m beside it, 8.8-12.8

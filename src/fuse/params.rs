@@ -20,6 +20,10 @@ crate::params! {
         /// cluster is a strip of a few rings that only partly overlaps its box.
         pub gate_point_share: f32 = 0.3,
         // Claiming points (claim.rs).
+        /// Of the clusters a detection claims from, the one whose image box best fits the
+        /// detection's (IoU) sets the object's depth; off: the one with most free points in
+        /// the box (a denser pole or hedge half in front of a far car's few returns).
+        pub primary_best_fit: bool = false,
         /// A view point belongs to a detection when it projects within this many pixels of
         /// the box.
         pub box_tolerance_px: f32 = 1.0,

@@ -23,7 +23,7 @@ crate::params! {
         /// Of the clusters a detection claims from, the one whose image box best fits the
         /// detection's (IoU) sets the object's depth; off: the one with most free points in
         /// the box (a denser pole or hedge half in front of a far car's few returns).
-        pub primary_best_fit: bool = false,
+        pub primary_best_fit: bool = true,
         /// A view point belongs to a detection when it projects within this many pixels of
         /// the box.
         pub box_tolerance_px: f32 = 1.0,

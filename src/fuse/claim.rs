@@ -98,7 +98,7 @@ pub(super) fn claim(d: &Candidate, seg: &Segmentation, claims: &Claims, p: &Fuse
     let near = |r: f32| r >= base - p.depth_slack_m && r <= base + tol;
     let mut chained = chain(&cands, primary, seg, near, p);
     if d.class == Class::Car && p.join_max_car_width_m > 0.0 {
-        keep_car_wide(&mut chained, primary, seg, claims, p.join_max_car_width_m);
+        keep_car_narrow(&mut chained, primary, seg, claims, p.join_max_car_width_m);
     }
     for &(i, is_whole) in &cands {
         let c = seg.cluster(i);
@@ -160,7 +160,7 @@ fn chain(
 /// wider than `max_width` (its shorter side, from the L-shape fit): over-segmented parts of a
 /// car lie within its width, a cluster beside it does not. A primary cluster already wider (a
 /// car with the hedge behind it in one cluster) says nothing, and all stay.
-fn keep_car_wide(
+fn keep_car_narrow(
     chained: &mut Vec<ClusterId>,
     primary: ClusterId,
     seg: &Segmentation,

@@ -7,6 +7,7 @@
 //! most free points inside the box sets the depth; the others join within the class's depth
 //! tolerance behind it (the paper's Fig. 5 -> Fig. 6).
 
+use super::lshape;
 use super::shape::Geometry;
 use super::{Candidate, Found, FuseInput, FuseParams};
 use crate::api::{Box2, Class, Source};
@@ -97,8 +98,8 @@ pub(super) fn claim(d: &Candidate, seg: &Segmentation, claims: &Claims, p: &Fuse
     let tol = p.depth_tolerance(d.class);
     let near = |r: f32| r >= base - p.depth_slack_m && r <= base + tol;
     let mut chained = chain(&cands, primary, seg, near, p);
-    if d.class == Class::Car && p.join_max_car_width_m > 0.0 {
-        keep_car_narrow(&mut chained, primary, seg, claims, p.join_max_car_width_m);
+    if d.class == Class::Car {
+        keep_car_narrow(&mut chained, primary, seg, claims, p);
     }
     for &(i, is_whole) in &cands {
         let c = seg.cluster(i);
@@ -157,44 +158,42 @@ fn chain(
 }
 
 /// Drops from `chained` (in joining order) each cluster that would make the car's footprint
-/// wider than `max_width` (its shorter side, from the L-shape fit): over-segmented parts of a
-/// car lie within its width, a cluster beside it does not. A primary cluster already wider (a
-/// car with the hedge behind it in one cluster) says nothing, and all stay.
+/// wider than any car (`FuseParams::wider_than_a_car`, on the L-shape fit's sides):
+/// over-segmented parts of a car lie within its width, a cluster beside it does not. A
+/// primary cluster already wider (a car with the hedge behind it in one cluster) says
+/// nothing, and all stay.
 fn keep_car_narrow(
     chained: &mut Vec<ClusterId>,
     primary: ClusterId,
     seg: &Segmentation,
     claims: &Claims,
-    max_width: f32,
+    p: &FuseParams,
 ) {
-    if chained.len() < 2 {
+    if chained.len() < 2 || p.join_max_car_width_m <= 0.0 {
         return;
     }
-    let ground_z = seg.cluster(primary).ground_z;
-    let free = |i: ClusterId| {
-        let c = seg.cluster(i);
-        c.view_points
+    // The footprint only: the fit reads x and y.
+    let free_xy = |i: ClusterId| {
+        seg.cluster(i)
+            .view_points
             .iter()
-            .copied()
-            .filter(|&vi| !claims.is_used(vi))
+            .filter(|&&vi| !claims.is_used(vi))
+            .map(|&vi| [seg.at(vi).x, seg.at(vi).y])
     };
-    let narrow = |pts: &[ViewIdx]| {
-        let (_, [a, b], _) = Geometry::of(pts, seg, ground_z).rectangle();
-        a.min(b) <= max_width
-    };
-    let mut points: Vec<ViewIdx> = free(primary).collect();
-    if !narrow(&points) {
+    let narrow = |xy: &[[f32; 2]]| !p.wider_than_a_car(lshape::fit(xy).1);
+    let mut xy: Vec<[f32; 2]> = free_xy(primary).collect();
+    if !narrow(&xy) {
         return;
     }
     chained.retain(|&i| {
         if i == primary {
             return true;
         }
-        let before = points.len();
-        points.extend(free(i));
-        let fits = narrow(&points);
+        let before = xy.len();
+        xy.extend(free_xy(i));
+        let fits = narrow(&xy);
         if !fits {
-            points.truncate(before);
+            xy.truncate(before);
         }
         fits
     });

@@ -278,4 +278,10 @@ impl FuseParams {
             _ => self.other_depth_m,
         }
     }
+
+    /// Is a footprint with these sides (the L-shape fit's) wider than any car
+    /// (`join_max_car_width_m`, 0: never)?
+    pub(super) fn wider_than_a_car(&self, sides: [f32; 2]) -> bool {
+        self.join_max_car_width_m > 0.0 && sides[0].min(sides[1]) > self.join_max_car_width_m
+    }
 }

@@ -158,8 +158,7 @@ impl<'a> Unseen<'a> {
         }
         let grown = geom.with_points(&joined);
         let (_, ext, _) = grown.rectangle();
-        let wide = p.join_max_car_width_m > 0.0 && ext[0].min(ext[1]) > p.join_max_car_width_m;
-        (ext[0].max(ext[1]) <= p.unseen_max_length_m && !wide).then_some(grown)
+        (ext[0].max(ext[1]) <= p.unseen_max_length_m && !p.wider_than_a_car(ext)).then_some(grown)
     }
 }
 

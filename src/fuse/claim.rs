@@ -58,9 +58,26 @@ impl Claims {
     }
 }
 
-/// The clusters a detection explains and the free points it takes from them.
-pub(super) fn claim(d: &Candidate, seg: &Segmentation, claims: &Claims, p: &FuseParams) -> Claim {
-    let cands = candidates(d, seg, claims, p);
+/// The clusters a detection explains and the free points it takes from them; `pending` are
+/// the detections ranked below it, still to claim.
+pub(super) fn claim(
+    d: &Candidate,
+    pending: &[Candidate],
+    input: &FuseInput,
+    claims: &Claims,
+    p: &FuseParams,
+) -> Claim {
+    let seg = input.seg;
+    let mut cands = candidates(d, seg, claims, p);
+    if p.share_people_clusters {
+        let people = pending
+            .iter()
+            .filter(|e| matches!(e.class, Class::Pedestrian | Class::Cyclist))
+            .filter(|e| e.score >= input.score_threshold);
+        for (i, whole) in &mut cands {
+            *whole &= !holds_another_person(d, seg.cluster(*i), people.clone());
+        }
+    }
     let free = |vi: &&ViewIdx| !claims.is_used(**vi);
     let inside = |vi: &&ViewIdx| p.in_box(seg.at(**vi), &d.bbox);
     let free_inside = |i: ClusterId| {
@@ -225,6 +242,19 @@ fn candidates(
         cands.extend(matches.filter(|&i| !claims.is_whole(i)).map(|i| (i, false)));
     }
     cands
+}
+
+/// Is one of `people` centred on the cluster's image box but off `d`'s box: a second person
+/// in the same cluster, not a duplicate of `d`?
+fn holds_another_person<'a>(
+    d: &Candidate,
+    c: &Cluster,
+    mut people: impl Iterator<Item = &'a Candidate>,
+) -> bool {
+    people.any(|e| {
+        let (u, v) = ((e.bbox.x1 + e.bbox.x2) / 2.0, (e.bbox.y1 + e.bbox.y2) / 2.0);
+        c.image_box.contains(u, v, 0.0) && !d.bbox.contains(u, v, 0.0)
+    })
 }
 
 /// Does the detection's box hold a point a better-ranked object took (it is a duplicate or
@@ -515,5 +545,89 @@ mod tests {
         let split = car_of(&[rear, front], 1.0, &on);
         assert_eq!(split.clusters.len(), 2, "{split:?}");
         assert!(width(&split) < 2.5, "{split:?}");
+    }
+
+    /// Two people walking 20 m ahead, the second half a metre behind the first and partly
+    /// hidden by him: one cluster (the link distance there is 0.69 m) whose image box the
+    /// first person's box covers more than half of. Shared, each pedestrian holds its own
+    /// points; taken whole (off), the first holds both and the second none.
+    #[test]
+    fn two_people_in_one_cluster_are_two_pedestrians() {
+        let walker = |cx: f32, cy: f32, w: f32| SceneBox {
+            cx,
+            cy,
+            l: 0.4,
+            w,
+            h: 1.7,
+            bottom: -1.73,
+        };
+        let (first, second) = (walker(20.0, 0.2, 0.6), walker(20.5, -0.3, 0.5));
+        let pts = scan(flat, &[first, second], 2000);
+        let people = |share: bool| {
+            let p = FuseParams {
+                share_people_clusters: share,
+                ..FuseParams::default()
+            };
+            let objects = fuse_segmented(&pts, false, 0.3, &p, |seg| {
+                assert_eq!(seg.clusters.len(), 1, "one cluster for both");
+                let cluster = seg.clusters[0].image_box;
+                assert!(
+                    cluster.covered_by(&face_box(first)) > p.cover,
+                    "{cluster:?}"
+                );
+                let mut dets = one(CocoClass::PERSON, face_box(first), 0.8);
+                dets.extend(one(CocoClass::PERSON, face_box(second), 0.7));
+                dets
+            });
+            let mut found: Vec<Object> = objects
+                .into_iter()
+                .filter(|o| o.class_id == Class::Pedestrian)
+                .collect();
+            found.sort_by(|a, b| b.camera_score.partial_cmp(&a.camera_score).unwrap());
+            assert_eq!(found.len(), 2, "{found:?}");
+            found
+        };
+        let y = |o: &Object| o.box_3d.as_ref().map(|b| b.center[1]);
+        let shared = people(true);
+        for (o, want) in shared.iter().zip([first.cy, second.cy]) {
+            assert!(o.num_points >= 5, "{o:?}");
+            assert!((y(o).unwrap() - want).abs() < 0.2, "{o:?}");
+        }
+        let whole = people(false);
+        assert!(whole[0].num_points > shared[0].num_points, "{whole:?}");
+        assert_eq!(whole[1].num_points, 0, "{whole:?}");
+    }
+
+    /// One person with a second box on it (a duplicate NMS left, its centre inside the first
+    /// box): no second person, and the first takes the whole cluster as without the rule.
+    #[test]
+    fn a_duplicate_box_does_not_split_a_person() {
+        let person = SceneBox {
+            cx: 20.0,
+            cy: 0.0,
+            l: 0.4,
+            w: 0.6,
+            h: 1.75,
+            bottom: -1.73,
+        };
+        let pts = scan(flat, &[person], 2000);
+        let fused = |share: bool| {
+            let p = FuseParams {
+                share_people_clusters: share,
+                ..FuseParams::default()
+            };
+            fuse_segmented(&pts, false, 0.3, &p, |_| {
+                let b = face_box(person);
+                let shift = b.width() / 4.0;
+                let mut dets = one(CocoClass::PERSON, b, 0.8);
+                let dup = Box2::new(b.x1 + shift, b.y1, b.x2 + shift, b.y2);
+                dets.extend(one(CocoClass::PERSON, dup, 0.7));
+                dets
+            })
+        };
+        let (on, off) = (fused(true), fused(false));
+        let points = |objects: &[Object]| objects.iter().map(|o| o.num_points).collect::<Vec<_>>();
+        assert_eq!(points(&on), points(&off));
+        assert!(on[0].num_points >= 20 && on[1].num_points == 0, "{on:?}");
     }
 }

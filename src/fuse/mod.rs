@@ -213,8 +213,8 @@ pub fn fuse(input: &FuseInput, p: &FuseParams) -> Fused {
     let verify = input.gate && p.verify;
     let seen = visibility::Estimator::new(seg, input.calib, &input.image, p);
     let unseen = unseen::Unseen::new(input);
-    for d in &dets {
-        let claim = claim::claim(d, seg, &claims, p);
+    for (k, d) in dets.iter().enumerate() {
+        let claim = claim::claim(d, &dets[k + 1..], input, &claims, p);
         if claim.points.is_empty() {
             let score = verify::pointless_score(d, verify, p);
             if score >= input.score_threshold {

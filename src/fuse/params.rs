@@ -24,6 +24,12 @@ crate::params! {
         /// detection's (IoU) sets the object's depth; off: the one with most free points in
         /// the box (a denser pole or hedge half in front of a far car's few returns).
         pub primary_best_fit: bool = true,
+        /// A cluster that also holds another, lower-ranked person box at or above the score
+        /// threshold (its centre inside the cluster's image box, outside this detection's) is
+        /// not taken whole: the detection takes its points inside its box and the next person
+        /// the rest (two people walking side by side are one cluster; whole, the first box
+        /// took both).
+        pub share_people_clusters: bool = false,
         /// A view point belongs to a detection when it projects within this many pixels of
         /// the box.
         pub box_tolerance_px: f32 = 1.0,

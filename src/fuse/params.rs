@@ -29,7 +29,7 @@ crate::params! {
         /// not taken whole: the detection takes its points inside its box and the next person
         /// the rest (two people walking side by side are one cluster; whole, the first box
         /// took both).
-        pub share_people_clusters: bool = false,
+        pub share_people_clusters: bool = true,
         /// A view point belongs to a detection when it projects within this many pixels of
         /// the box.
         pub box_tolerance_px: f32 = 1.0,

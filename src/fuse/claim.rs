@@ -1,11 +1,12 @@
 //! Who owns which points. Detections claim, best first, the clusters they explain and the
 //! free points inside their boxes; what no detection explains stays an obstacle.
 //!
-//! Whole candidates: clusters mostly inside the detection (over-segmented parts of it).
-//! Partial candidates: clusters the detection lies mostly inside (two people in one cluster,
-//! a person against a hedge); they give only their points inside the box. The candidate with
-//! most free points inside the box sets the depth; the others join within the class's depth
-//! tolerance behind it (the paper's Fig. 5 -> Fig. 6).
+//! Whole candidates: clusters mostly inside the detection (over-segmented parts of it), unless
+//! another person box still to claim is centred on them (two walkers, one half hidden behind
+//! the other). Partial candidates: clusters the detection lies mostly inside (two people in
+//! one cluster, a person against a hedge); they give only their points inside the box. The
+//! candidate whose image box best fits the detection's sets the depth; the others join within
+//! the class's depth tolerance behind it (the paper's Fig. 5 -> Fig. 6).
 
 use super::lshape;
 use super::shape::Geometry;

@@ -6,9 +6,13 @@ mirrored left to right. Needs numpy and Pillow (`.local/venv/bin/python`).
   scripts/kitti_variant.py SRC DST --mirror          # then: ryolo eval --kitti DST --explain
   scripts/kitti_variant.py SRC DST --jpeg 90          #   (--set fuse.facing_oncoming_left_m=-2
   scripts/kitti_variant.py SRC DST --brightness 0.8   #    for the mirror: its lanes are too)
+  scripts/kitti_variant.py SRC DST --calib-turn 0.5 0  # yaw, pitch (deg) of a miscalibration
 
 A re-encoded or re-exposed copy links the scans, calibrations and labels and writes the new
-image bytes under the PNG names (ryolo decodes by content). The mirror maps u -> W - 1 - u
+image bytes under the PNG names (ryolo decodes by content). A miscalibrated copy links all
+but the calibrations, whose Tr_velo_to_cam is turned in the camera frame by the yaw (about
+its y axis) and then the pitch (about its x axis): a positive yaw projects the scan right of
+where it belongs, a positive pitch above it. The mirror maps u -> W - 1 - u
 (KITTI's pixel centres are integers): the image flipped; the scan's y negated and its order
 reversed, so each ring still sweeps in the same direction of azimuth; P's cx and tx moved,
 R0_rect and Tr_velo_to_cam conjugated by the camera's and the LiDAR's mirrors; the labels'
@@ -57,6 +61,20 @@ def mirror_calib(text, width):
     return "\n".join(out) + "\n"
 
 
+def turned_calib(text, yaw_deg, pitch_deg):
+    a, b = math.radians(yaw_deg), math.radians(pitch_deg)
+    yaw = np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
+    pitch = np.array([[1, 0, 0], [0, math.cos(b), -math.sin(b)], [0, math.sin(b), math.cos(b)]])
+    turn = pitch @ yaw
+    out = []
+    for line in text.splitlines():
+        if line.startswith("Tr_velo_to_cam:"):
+            t = np.array(line.split(":", 1)[1].split(), dtype=float).reshape(3, 4)
+            line = "Tr_velo_to_cam: " + fmt(np.hstack([turn @ t[:, :3], (turn @ t[:, 3])[:, None]]))
+        out.append(line)
+    return "\n".join(out) + "\n"
+
+
 def mirror_labels(text, width):
     out = []
     for line in text.splitlines():
@@ -82,14 +100,23 @@ def main():
     change.add_argument("--mirror", action="store_true")
     change.add_argument("--jpeg", type=int, metavar="QUALITY")
     change.add_argument("--brightness", type=float, metavar="FACTOR")
+    change.add_argument("--calib-turn", type=float, nargs=2, metavar=("YAW", "PITCH"))
     args = ap.parse_args()
     src, dst = os.path.join(args.src, "training"), os.path.join(args.dst, "training")
+    changed = "calib" if args.calib_turn else "image_2"
     for sub in ("image_2", "velodyne", "calib", "label_2"):
-        if args.mirror or sub == "image_2":
+        if args.mirror or sub == changed:
             os.makedirs(os.path.join(dst, sub), exist_ok=True)
         elif not os.path.exists(os.path.join(dst, sub)):
             os.makedirs(dst, exist_ok=True)
             os.symlink(os.path.abspath(os.path.join(src, sub)), os.path.join(dst, sub))
+    if args.calib_turn:
+        for name in sorted(os.listdir(os.path.join(src, "calib"))):
+            with open(os.path.join(src, "calib", name)) as f:
+                text = turned_calib(f.read(), *args.calib_turn)
+            with open(os.path.join(dst, "calib", name), "w") as f:
+                f.write(text)
+        return
     for name in sorted(os.listdir(os.path.join(src, "image_2"))):
         frame = os.path.splitext(name)[0]
         image = Image.open(os.path.join(src, "image_2", name)).convert("RGB")

@@ -24,6 +24,16 @@ crate::params! {
         /// default; fixed, so that where the detector looks does not hang on the threshold a
         /// request asks for).
         pub second_look_min_score: f32 = 0.3,
+        /// A box a region's edge cut is dropped when a box of its class from another look holds
+        /// at least this share of it and reaches past that region's crop: the part of an
+        /// object another look saw whole, which NMS keeps when the part is small beside the
+        /// whole (0: off) ...
+        pub completed_cut_cover: f32 = 0.0,
+        /// ... and that box scores at least this times the cut box's score before
+        /// `cut_score_factor` (one object seen in two crops scores within a few hundredths; a
+        /// part the detector is much surer of may be a car of its own, half hidden behind the
+        /// one the bigger box outlines).
+        pub completed_cut_score_ratio: f32 = 0.9,
         /// A second detector pass on the mirror image of each region at `flip_min_scale` or
         /// more, the two passes merged by weighted box fusion (off: it helped one fold and hurt
         /// the other, at 1.7x the detector time; README).

@@ -77,6 +77,8 @@ impl Pipeline {
             .fuse
             .detector_floor(opts.gate_enabled(), opts.score_threshold);
         let mut raw: Vec<RawDetection> = Vec::new();
+        // For each of `raw`, the region whose edge cut it and its score before the cut rule.
+        let mut cut_by: Vec<Option<(usize, f32)>> = Vec::new();
         let mut cuts: Vec<Cut> = Vec::new();
         // The road users a region saw uncut, with their region: a cut one of them completes
         // needs no second look.
@@ -131,6 +133,7 @@ impl Pipeline {
                         None => whole.push((d.bbox, i)),
                     }
                 }
+                cut_by.push(cut.map(|s| (i, s)));
                 raw.push(d);
             }
         }
@@ -146,11 +149,16 @@ impl Pipeline {
         for (l, cut) in &looks {
             for (d, _) in self.look(frame, l, regions, opts, floor, deadline, t)? {
                 if cut.completed_by(&d.bbox, regions) {
+                    cut_by.push(None);
                     raw.push(d);
                 }
             }
         }
         let kept = timed(&mut t.postprocess, || {
+            if rp.completed_cut_cover > 0.0 {
+                let bar = (rp.completed_cut_cover, rp.completed_cut_score_ratio);
+                raw = drop_completed_cuts(raw, &cut_by, regions, bar);
+            }
             if raw.len() > limits.max_candidates {
                 let k = limits.max_candidates;
                 raw.select_nth_unstable_by(k, |a, b| b.score.total_cmp(&a.score));
@@ -312,6 +320,36 @@ impl Pipeline {
             })
             .collect()
     }
+}
+
+/// `raw` without each box a region's edge cut (`cut_by`: the region, the score before the cut
+/// rule) that a box of its COCO class holds (`cover` of the cut box inside it) reaching past
+/// the cutting region's crop, scored at least `ratio` times the cut box: another look saw that
+/// object whole (`detect.completed_cut_cover`, `completed_cut_score_ratio`).
+fn drop_completed_cuts(
+    raw: Vec<RawDetection>,
+    cut_by: &[Option<(usize, f32)>],
+    regions: &[PlannedRegion],
+    (cover, ratio): (f32, f32),
+) -> Vec<RawDetection> {
+    let completed = |d: &RawDetection, (r, score): (usize, f32)| {
+        raw.iter().any(|o| {
+            o.coco == d.coco
+                && o.score >= ratio * score
+                && !std::ptr::eq(o, d)
+                && d.bbox.covered_by(&o.bbox) >= cover
+                && regions.get(r).is_some_and(|region| !region.holds(&o.bbox))
+        })
+    };
+    let keep: Vec<bool> = raw
+        .iter()
+        .zip(cut_by)
+        .map(|(d, &cut)| cut.is_none_or(|cut| !completed(d, cut)))
+        .collect();
+    raw.into_iter()
+        .zip(keep)
+        .filter_map(|(d, k)| k.then_some(d))
+        .collect()
 }
 
 #[cfg(test)]

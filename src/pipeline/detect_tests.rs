@@ -102,3 +102,39 @@ fn packed_regions_read_their_boxes_back_into_the_image() {
     let runs: Vec<usize> = alone.runs.iter().map(|r| r.0).collect();
     assert_eq!(runs[..2], [0, 1]);
 }
+
+/// A near car 8 m ahead that a fine region's bottom edge (y = 256) cut, and the coarse look's
+/// box of the whole car (the raw drive's frame 0, by hand): the part is dropped. It stays when
+/// the detector is much surer of the part than of the whole (a car of its own half behind it),
+/// when the other box does not reach past the region's crop, or holds under `cover` of it.
+#[test]
+fn a_part_another_look_saw_whole_is_dropped() {
+    let fine = PlannedRegion::new(0, 128, 768, 256, 1.0, 32);
+    let coarse = PlannedRegion::new(512, 0, 1088, 375, 0.5, 32);
+    let regions = [coarse, fine];
+    let det = |b: [f32; 4], score: f32| RawDetection {
+        score,
+        ..car(b[0], b[1], b[2], b[3])
+    };
+    let part = det([549.0, 192.0, 699.0, 255.0], 0.39);
+    let cut_by = [None, Some((1, 0.79))];
+    let kept = |whole: RawDetection, cut_by: &[Option<(usize, f32)>]| {
+        drop_completed_cuts(vec![whole, part], cut_by, &regions, (0.8, 0.9)).len()
+    };
+    let whole = det([553.0, 191.0, 704.0, 325.0], 0.84);
+    assert_eq!(kept(whole, &cut_by), 1);
+    // The part scored 0.90 before the cut rule, the whole 0.617 (0.69x): a car of its own.
+    assert_eq!(
+        kept(
+            det([553.0, 191.0, 704.0, 325.0], 0.617),
+            &[None, Some((1, 0.9))]
+        ),
+        2
+    );
+    // Inside the fine crop the fine region saw it already: no whole view of more.
+    assert_eq!(kept(det([540.0, 190.0, 710.0, 250.0], 0.84), &cut_by), 2);
+    // A car beside holds 39% of the part.
+    assert_eq!(kept(det([640.0, 191.0, 900.0, 325.0], 0.84), &cut_by), 2);
+    // Not cut: nothing to drop.
+    assert_eq!(kept(whole, &[None, None]), 2);
+}

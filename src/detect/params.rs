@@ -28,7 +28,7 @@ crate::params! {
         /// at least this share of it and reaches past that region's crop: the part of an
         /// object another look saw whole, which NMS keeps when the part is small beside the
         /// whole (0: off) ...
-        pub completed_cut_cover: f32 = 0.0,
+        pub completed_cut_cover: f32 = 0.8,
         /// ... and that box scores at least this times the cut box's score before
         /// `cut_score_factor` (one object seen in two crops scores within a few hundredths; a
         /// part the detector is much surer of may be a car of its own, half hidden behind the

@@ -323,9 +323,10 @@ impl Pipeline {
 }
 
 /// `raw` without each box a region's edge cut (`cut_by`: the region, the score before the cut
-/// rule) that a box of its COCO class holds (`cover` of the cut box inside it) reaching past
-/// the cutting region's crop, scored at least `ratio` times the cut box: another look saw that
-/// object whole (`detect.completed_cut_cover`, `completed_cut_score_ratio`).
+/// rule) that an uncut box of its COCO class holds (`cover` of the cut box inside it) reaching
+/// past the cutting region's crop, scored at least `ratio` times the cut box: another look saw
+/// that object whole (`detect.completed_cut_cover`, `completed_cut_score_ratio`). Only uncut
+/// boxes complete others, so two parts of one object never drop each other.
 fn drop_completed_cuts(
     raw: Vec<RawDetection>,
     cut_by: &[Option<(usize, f32)>],
@@ -333,10 +334,10 @@ fn drop_completed_cuts(
     (cover, ratio): (f32, f32),
 ) -> Vec<RawDetection> {
     let completed = |d: &RawDetection, (r, score): (usize, f32)| {
-        raw.iter().any(|o| {
-            o.coco == d.coco
+        raw.iter().zip(cut_by).any(|(o, o_cut)| {
+            o_cut.is_none()
+                && o.coco == d.coco
                 && o.score >= ratio * score
-                && !std::ptr::eq(o, d)
                 && d.bbox.covered_by(&o.bbox) >= cover
                 && regions.get(r).is_some_and(|region| !region.holds(&o.bbox))
         })

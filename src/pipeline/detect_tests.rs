@@ -137,4 +137,17 @@ fn a_part_another_look_saw_whole_is_dropped() {
     assert_eq!(kept(det([640.0, 191.0, 900.0, 325.0], 0.84), &cut_by), 2);
     // Not cut: nothing to drop.
     assert_eq!(kept(whole, &[None, None]), 2);
+    // Two parts of one car, cut by two regions (the fine one's bottom edge, another's top
+    // edge at y = 200), each holding the other and reaching past the other's crop, scored
+    // as if uncut (`cut_score_factor` 1): neither drops the other.
+    let low = PlannedRegion::new(512, 200, 1088, 375, 0.5, 32);
+    let other = det([550.0, 200.0, 700.0, 257.0], 0.8);
+    let part_as_is = det([549.0, 192.0, 699.0, 255.0], 0.79);
+    let both = drop_completed_cuts(
+        vec![other, part_as_is],
+        &[Some((2, 0.8)), Some((1, 0.79))],
+        &[coarse, fine, low],
+        (0.8, 0.9),
+    );
+    assert_eq!(both.len(), 2);
 }

@@ -77,8 +77,8 @@ impl Pipeline {
             .fuse
             .detector_floor(opts.gate_enabled(), opts.score_threshold);
         let mut raw: Vec<RawDetection> = Vec::new();
-        // For each of `raw`, the region whose edge cut it and its score before the cut rule.
-        let mut cut_by: Vec<Option<(usize, f32)>> = Vec::new();
+        // For each of `raw`, the cut when a region's edge cut it.
+        let mut cut_by: Vec<Option<Cut>> = Vec::new();
         let mut cuts: Vec<Cut> = Vec::new();
         // The road users a region saw uncut, with their region: a cut one of them completes
         // needs no second look.
@@ -122,18 +122,19 @@ impl Pipeline {
                     d.class(),
                     Class::Car | Class::Truck | Class::Pedestrian | Class::Cyclist
                 );
-                let score = cut.unwrap_or(d.score);
+                let cut = cut.map(|score| Cut {
+                    bbox: d.bbox,
+                    score,
+                    region: i,
+                });
+                let score = cut.map_or(d.score, |c| c.score);
                 if road_user && score >= rp.second_look_min_score {
                     match cut {
-                        Some(_) => cuts.push(Cut {
-                            bbox: d.bbox,
-                            score,
-                            region: i,
-                        }),
+                        Some(c) => cuts.push(c),
                         None => whole.push((d.bbox, i)),
                     }
                 }
-                cut_by.push(cut.map(|s| (i, s)));
+                cut_by.push(cut);
                 raw.push(d);
             }
         }
@@ -322,30 +323,29 @@ impl Pipeline {
     }
 }
 
-/// `raw` without each box a region's edge cut (`cut_by`: the region, the score before the cut
-/// rule) that an uncut box of its COCO class holds (`cover` of the cut box inside it) reaching
-/// past the cutting region's crop, scored at least `ratio` times the cut box: another look saw
-/// that object whole (`detect.completed_cut_cover`, `completed_cut_score_ratio`). Only uncut
-/// boxes complete others, so two parts of one object never drop each other.
+/// `raw` without each box a region's edge cut (`cut_by`) that an uncut box of its COCO class
+/// completes (`Cut::completed_at`, `cover` of the cut box inside it), scored at least `ratio`
+/// times the cut box before the cut rule: another look saw that object whole
+/// (`detect.completed_cut_cover`, `completed_cut_score_ratio`). Only uncut boxes complete
+/// others, so two parts of one object never drop each other.
 fn drop_completed_cuts(
     raw: Vec<RawDetection>,
-    cut_by: &[Option<(usize, f32)>],
+    cut_by: &[Option<Cut>],
     regions: &[PlannedRegion],
     (cover, ratio): (f32, f32),
 ) -> Vec<RawDetection> {
-    let completed = |d: &RawDetection, (r, score): (usize, f32)| {
+    let completed = |d: &RawDetection, cut: &Cut| {
         raw.iter().zip(cut_by).any(|(o, o_cut)| {
             o_cut.is_none()
                 && o.coco == d.coco
-                && o.score >= ratio * score
-                && d.bbox.covered_by(&o.bbox) >= cover
-                && regions.get(r).is_some_and(|region| !region.holds(&o.bbox))
+                && o.score >= ratio * cut.score
+                && cut.completed_at(&o.bbox, regions, cover)
         })
     };
     let keep: Vec<bool> = raw
         .iter()
         .zip(cut_by)
-        .map(|(d, &cut)| cut.is_none_or(|cut| !completed(d, cut)))
+        .map(|(d, cut)| cut.as_ref().is_none_or(|cut| !completed(d, cut)))
         .collect();
     raw.into_iter()
         .zip(keep)

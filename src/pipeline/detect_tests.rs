@@ -117,8 +117,15 @@ fn a_part_another_look_saw_whole_is_dropped() {
         ..car(b[0], b[1], b[2], b[3])
     };
     let part = det([549.0, 192.0, 699.0, 255.0], 0.39);
-    let cut_by = [None, Some((1, 0.79))];
-    let kept = |whole: RawDetection, cut_by: &[Option<(usize, f32)>]| {
+    let cut = |d: &RawDetection, region: usize, score: f32| {
+        Some(Cut {
+            bbox: d.bbox,
+            score,
+            region,
+        })
+    };
+    let cut_by = [None, cut(&part, 1, 0.79)];
+    let kept = |whole: RawDetection, cut_by: &[Option<Cut>]| {
         drop_completed_cuts(vec![whole, part], cut_by, &regions, (0.8, 0.9)).len()
     };
     let whole = det([553.0, 191.0, 704.0, 325.0], 0.84);
@@ -127,7 +134,7 @@ fn a_part_another_look_saw_whole_is_dropped() {
     assert_eq!(
         kept(
             det([553.0, 191.0, 704.0, 325.0], 0.617),
-            &[None, Some((1, 0.9))]
+            &[None, cut(&part, 1, 0.9)]
         ),
         2
     );
@@ -145,7 +152,7 @@ fn a_part_another_look_saw_whole_is_dropped() {
     let part_as_is = det([549.0, 192.0, 699.0, 255.0], 0.79);
     let both = drop_completed_cuts(
         vec![other, part_as_is],
-        &[Some((2, 0.8)), Some((1, 0.79))],
+        &[cut(&other, 2, 0.8), cut(&part_as_is, 1, 0.79)],
         &[coarse, fine, low],
         (0.8, 0.9),
     );

@@ -27,7 +27,12 @@ impl Cut {
     /// least half of the cut box and reaches past the region's crop (inside it the region saw
     /// it already).
     pub fn completed_by(&self, b: &Box2, regions: &[PlannedRegion]) -> bool {
-        self.bbox.covered_by(b) >= 0.5 && regions.get(self.region).is_some_and(|r| !r.holds(b))
+        self.completed_at(b, regions, 0.5)
+    }
+
+    /// `completed_by` with `b` holding at least `cover` of the cut box.
+    pub fn completed_at(&self, b: &Box2, regions: &[PlannedRegion], cover: f32) -> bool {
+        self.bbox.covered_by(b) >= cover && regions.get(self.region).is_some_and(|r| !r.holds(b))
     }
 }
 

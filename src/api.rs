@@ -340,6 +340,9 @@ pub enum Look {
     Letterbox,
     /// A second look around a detection a region's edge cut, at that region's scale.
     Second,
+    /// R-YOLO: the far band (where road users 50-80 m out stand), upscaled, where the LiDAR
+    /// has far returns no cluster explains and no region looks (`regions.far_band_*`).
+    Band,
 }
 
 impl Box3d {

@@ -384,6 +384,52 @@ fn far_vans_and_trucks_the_tall_level_left_out_are_found() {
 }
 
 #[test]
+fn a_far_car_too_sparse_for_a_cluster_is_found_in_the_far_band() {
+    // 000001's car 58 m off to the left: 5 of its 9 returns pass for ground and 4 are too few
+    // for a cluster, so no ROI asks for it; the far band holds it at 2x.
+    let Some(a) = common::assets() else { return };
+    let paths = a.paths("000001");
+    let labels = labelled(&paths, "Car");
+    let [car] = labels.as_slice() else {
+        panic!("000001: one Car label")
+    };
+    let run = |budget: f32| {
+        let mut c = ryolo::pipeline::Config::default();
+        c.regions.far_band_pixel_budget = budget;
+        let mut p = Pipeline::load(&a.yolox(), c).unwrap();
+        detect(&mut p, &paths)
+    };
+    let off = run(0.0);
+    assert!(
+        !off.regions
+            .iter()
+            .any(|g| car.bbox.covered_by(&g.box_2d) >= 0.5),
+        "the car was in a region without the band"
+    );
+    assert!(!found(&off.objects, Class::Car, &car.bbox, 0.5));
+    let on = run(0.1);
+    let band: Vec<_> = on.regions.iter().filter(|g| g.look == Look::Band).collect();
+    assert!(
+        band.iter()
+            .any(|g| g.scale == 2.0 && car.bbox.covered_by(&g.box_2d) >= 0.999),
+        "{band:?}"
+    );
+    assert!(
+        found(&on.objects, Class::Car, &car.bbox, 0.7),
+        "{:?}",
+        on.objects
+    );
+    // The regions planned before are all still there.
+    let crop = |g: &ryolo::api::Region| (g.box_2d, g.scale, g.input, g.look);
+    for g in &off.regions {
+        assert!(
+            on.regions.iter().any(|o| crop(o) == crop(g)),
+            "{g:?} changed"
+        );
+    }
+}
+
+#[test]
 fn roadside_posts_with_reflectors_are_not_people() {
     // 000012 and 000027 (fold b) label no pedestrian or cyclist; the detector takes roadside
     // posts for people there (person-sized, person-tall points), but their reflectors return

@@ -7,10 +7,10 @@ use crate::detect::preprocess::Preprocessor;
 use crate::detect::yolox::{Yolox, YoloxConfig};
 use crate::detect::{Detector, RawDetection, TensorShape};
 use crate::error::{Error, Result};
-use crate::frame::Frame;
+use crate::frame::{Calib, Frame};
 use crate::fuse::{fuse, FuseInput, Fused};
 use crate::project::with_margin;
-use crate::roi::{plan, Canvas, PlannedRegion, RoiInput};
+use crate::roi::{plan, with_far_band, Canvas, FarBand, PlannedRegion, RoiInput};
 use crate::segment::{self, Segmentation};
 use std::time::Instant;
 
@@ -160,7 +160,7 @@ impl Pipeline {
         let seg = self.segment(frame, &mut t);
         deadline.check("segmentation")?;
         let rois = timed(&mut t.rois, || rois(&seg));
-        let regions = timed(&mut t.regions, || self.plan(&seg, opts, w, h));
+        let regions = timed(&mut t.regions, || self.plan(&seg, &frame.calib, opts, w, h));
         deadline.check("regions")?;
         let detect::Detected {
             detections,
@@ -239,15 +239,23 @@ impl Pipeline {
     }
 
     /// Where the detector looks in `mode`, within `limits.max_detector_pixels`.
-    fn plan(&self, seg: &Segmentation, opts: &Options, w: u32, h: u32) -> Vec<PlannedRegion> {
+    fn plan(
+        &self,
+        seg: &Segmentation,
+        calib: &Calib,
+        opts: &Options,
+        w: u32,
+        h: u32,
+    ) -> Vec<PlannedRegion> {
         let stride = self.detector.stride() as u32;
-        let regions = self.plan_uncapped(seg, opts, w, h);
+        let regions = self.plan_uncapped(seg, calib, opts, w, h);
         crate::roi::fit(regions, self.config.limits.max_detector_pixels, stride)
     }
 
     fn plan_uncapped(
         &self,
         seg: &Segmentation,
+        calib: &Calib,
         opts: &Options,
         w: u32,
         h: u32,
@@ -271,7 +279,11 @@ impl Pipeline {
                     height: h,
                     stride: self.detector.stride() as u32,
                 };
-                plan(&inputs, &canvas, opts.max_regions, &self.config.regions)
+                let rp = &self.config.regions;
+                let regions = plan(&inputs, &canvas, opts.max_regions, rp);
+                let rows = calib.image_rows();
+                let band = FarBand::of(seg, &rows, (w, h), rp, sp);
+                with_far_band(regions, band.as_ref(), &canvas, rp)
             }
             Mode::Full => vec![PlannedRegion::letterbox(w, h, self.detector.native_input())],
             Mode::FullNative => vec![PlannedRegion::whole(w, h, self.detector.stride() as u32)],

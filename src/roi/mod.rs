@@ -9,6 +9,7 @@
 //! where that is not enough, near objects that share a region with far ones are looked at apart,
 //! at half scale.
 
+pub mod band;
 mod budget;
 mod merge;
 pub mod pack;
@@ -19,6 +20,7 @@ mod tests;
 
 use crate::api::Box2;
 use crate::segment::Priority;
+pub use band::FarBand;
 use budget::{coarse, cut_once, refill};
 use merge::{merge, Wanted};
 pub use region::PlannedRegion;
@@ -64,6 +66,21 @@ crate::params! {
         /// over it, every region is scaled down alike, a bound on the slowest frame's cost
         /// (0: no cap; what the cap costs: README).
         pub max_share: f32 = 0.6,
+        /// Above 0: the far band, where road users `far_band_near_m` to `segment.max_range_m`
+        /// out stand (their returns too few for a cluster, or taken for ground), is looked at
+        /// at `upscale` in the columns where the LiDAR has far returns of components too small
+        /// or too low to be kept (not ground, walls or trees) and no fine region at 1x or more
+        /// looks, the fullest first, within this further share of the image's pixels (and
+        /// `max_share`) ...
+        pub far_band_pixel_budget: f32 = 0.0,
+        /// ... from this range out (nearer road users are 30 px or more tall: their ROIs ask
+        /// for regions) ...
+        pub far_band_near_m: f32 = 50.0,
+        /// ... up to this height over the ground (a truck's roof is cut, a car's or a
+        /// rider's is not) ...
+        pub far_band_top_m: f32 = 3.0,
+        /// ... where a span of columns holds at least this many such returns.
+        pub far_band_min_returns: usize = 3,
     }
 }
 
@@ -127,6 +144,20 @@ pub fn fit(regions: Vec<PlannedRegion>, max_pixels: u64, stride: u32) -> Vec<Pla
         }
         f *= 0.95;
     }
+}
+
+/// `regions` (`plan`'s) with the far band's looks (`regions.far_band_pixel_budget`).
+pub fn with_far_band(
+    mut regions: Vec<PlannedRegion>,
+    band: Option<&FarBand>,
+    canvas: &Canvas,
+    p: &RegionParams,
+) -> Vec<PlannedRegion> {
+    if let Some(band) = band.filter(|_| p.far_band_pixel_budget > 0.0) {
+        let looks = band::band_looks(band, &regions, canvas, p);
+        regions.extend(looks);
+    }
+    regions
 }
 
 /// Plans the regions for `rois`.

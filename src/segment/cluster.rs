@@ -270,6 +270,9 @@ pub struct Filtered {
     /// The points of components removed only for their size: those may hold a road user
     /// standing against a wall or hedge.
     pub oversized: Vec<ViewIdx>,
+    /// The points of components removed for too few returns or too little height (a part
+    /// of `background`): a far road user's few returns, or clutter.
+    pub sparse: Vec<ViewIdx>,
 }
 
 fn view_ids(members: &[u32]) -> impl Iterator<Item = ViewIdx> + '_ {
@@ -323,6 +326,7 @@ pub fn filter(
         // or copying their indices (the same verdict the checks below would give).
         if members.len() < p.min_points {
             out.background.extend(view_ids(members));
+            out.sparse.extend(view_ids(members));
             continue;
         }
         let c = extent(members, view, grid, image);
@@ -341,6 +345,9 @@ pub fn filter(
             out.oversized.extend_from_slice(&c.view_points);
         } else {
             out.background.extend_from_slice(&c.view_points);
+            if c.height_above_ground() < p.min_height_m {
+                out.sparse.extend_from_slice(&c.view_points);
+            }
         }
     }
     out.kept.sort_by(|a, b| a.distance.total_cmp(&b.distance));

@@ -213,6 +213,9 @@ pub struct Segmentation {
     pub clusters: Vec<Cluster>,
     /// Clusters removed as background (their view points).
     pub background: Vec<ViewIdx>,
+    /// The part of `background` removed for too few returns or too little height, before any
+    /// oversized cluster was cut again: where a far road user's few returns would be.
+    pub sparse: Vec<ViewIdx>,
     pub stats: SegmentStats,
     pub times: StageTimes,
     pub ground_model: ground::GroundGrid,
@@ -246,7 +249,7 @@ pub fn segment(
     let t_ground = ms(t);
 
     let t = Instant::now();
-    let (clusters, background, n_found) =
+    let (clusters, background, sparse, n_found) =
         clusters(&view, &ground_model, n_rings, (width, height), p);
     let t_clusters = ms(t);
 
@@ -264,6 +267,7 @@ pub fn segment(
         view,
         clusters,
         background,
+        sparse,
         stats,
         times: StageTimes {
             fov: t_fov,
@@ -275,15 +279,16 @@ pub fn segment(
     }
 }
 
-/// The kept clusters (nearest first), the background's points and how many components were
-/// found, the oversized ones cut again included.
+/// The kept clusters (nearest first), the background's points, its sparse part
+/// (`Segmentation::sparse`) and how many components were found, the oversized ones cut again
+/// included.
 fn clusters(
     view: &[ViewPoint],
     ground_model: &ground::GroundGrid,
     n_rings: usize,
     image: (u32, u32),
     p: &Params,
-) -> (Vec<Cluster>, Vec<ViewIdx>, usize) {
+) -> (Vec<Cluster>, Vec<ViewIdx>, Vec<ViewIdx>, usize) {
     let ring_order = cluster::RingOrder::non_ground(view, n_rings);
     let found = cluster::components(view, &ring_order, p);
     let mut n_found = found.len();
@@ -291,6 +296,7 @@ fn clusters(
         kept: mut clusters,
         mut background,
         oversized,
+        sparse,
     } = cluster::filter(&found, view, ground_model, image, p);
     // A person against a wall, or a car against a hedge, is joined to it and the whole is too
     // big. Cut what was too big again with half the link distance: the gap between a road user
@@ -314,7 +320,7 @@ fn clusters(
         background.extend(more.oversized);
         clusters.sort_by(|a, b| a.distance.total_cmp(&b.distance));
     }
-    (clusters, background, n_found)
+    (clusters, background, sparse, n_found)
 }
 
 impl Segmentation {

@@ -12,10 +12,9 @@ const KITTI: Canvas = Canvas {
 };
 
 fn on() -> RegionParams {
-    RegionParams {
-        far_band_pixel_budget: 0.1,
-        ..RegionParams::default()
-    }
+    let p = RegionParams::default();
+    assert_eq!(p.far_band_pixel_budget, 0.1, "on by default");
+    p
 }
 
 /// A band over rows 160-210 with `returns` unexplained far returns at each of `columns`.
@@ -138,8 +137,10 @@ fn the_fullest_spans_go_first_within_the_budget() {
 fn off_the_regions_are_unchanged() {
     let b = band(&[(600, 9)]);
     let fine = vec![PlannedRegion::new(0, 128, 320, 256, 1.0, 32)];
-    let off = RegionParams::default();
-    assert_eq!(off.far_band_pixel_budget, 0.0);
+    let off = RegionParams {
+        far_band_pixel_budget: 0.0,
+        ..RegionParams::default()
+    };
     assert_eq!(with_far_band(fine.clone(), Some(&b), &KITTI, &off), fine);
     assert_eq!(
         with_far_band(fine.clone(), Some(&b), &KITTI, &on()).len(),

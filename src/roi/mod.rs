@@ -72,7 +72,7 @@ crate::params! {
         /// or too low to be kept (not ground, walls or trees) and no fine region at 1x or more
         /// looks, the fullest first, within this further share of the image's pixels (and
         /// `max_share`) ...
-        pub far_band_pixel_budget: f32 = 0.0,
+        pub far_band_pixel_budget: f32 = 0.1,
         /// ... from this range out (nearer road users are 30 px or more tall: their ROIs ask
         /// for regions) ...
         pub far_band_near_m: f32 = 50.0,

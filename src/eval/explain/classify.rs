@@ -50,7 +50,11 @@ fn returns_in(g: &LabelObject, frame: &Frame, out: &Output, owner: &[Option<u32>
 
 /// The first detector region holding half of the cluster's box: its index and scale.
 fn region_of(out: &Output, cluster: u32) -> Option<(usize, f32)> {
-    let b = out.segmentation.clusters[cluster as usize].image_box;
+    region_holding(out, &out.segmentation.clusters[cluster as usize].image_box)
+}
+
+/// The first detector region holding half of `b`: its index and scale.
+fn region_holding(out: &Output, b: &crate::api::Box2) -> Option<(usize, f32)> {
     out.result
         .regions
         .iter()
@@ -134,7 +138,11 @@ pub(super) fn labelled(
     seg_params: &Params,
 ) -> Labelled {
     let n = returns_in(g, frame, out, owner);
-    let region = n.cluster.and_then(|c| region_of(out, c));
+    // Without a cluster, the region that holds its box (the far band's) saw it.
+    let region = match n.cluster {
+        Some(c) => region_of(out, c),
+        None => region_holding(out, &g.bbox),
+    };
     let seen = seeing(g, class, out);
     let clusters = &out.segmentation.clusters;
     Labelled {

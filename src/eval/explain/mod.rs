@@ -129,7 +129,8 @@ pub struct Labelled {
     /// The kept cluster holding most of them, and its planner priority.
     pub cluster: Option<u32>,
     pub priority: Option<String>,
-    /// The region that saw it (index, scale).
+    /// The region that saw it (index, scale): its cluster's, or without one the first
+    /// holding half its box (a far band look).
     pub region: Option<(usize, f32)>,
     pub best_detection: Option<Seen>,
     pub stage: Stage,

@@ -19,6 +19,34 @@ fn detect(p: &mut Pipeline, paths: &KittiPaths) -> DetectResult {
     p.run(&frame, &Options::default()).unwrap().result
 }
 
+/// The frame's result under the default configuration changed by `set`.
+fn detect_with(
+    a: &common::Assets,
+    paths: &KittiPaths,
+    set: impl FnOnce(&mut ryolo::pipeline::Config),
+) -> DetectResult {
+    let mut c = ryolo::pipeline::Config::default();
+    set(&mut c);
+    let mut p = Pipeline::load(&a.yolox(), c).unwrap();
+    detect(&mut p, paths)
+}
+
+/// Does a region hold half of `b`?
+fn in_a_region(r: &DetectResult, b: &Box2) -> bool {
+    r.regions.iter().any(|g| b.covered_by(&g.box_2d) >= 0.5)
+}
+
+/// Every region of `before` is in `after` unchanged (which runs they share may change).
+fn regions_kept(before: &DetectResult, after: &DetectResult, id: &str) {
+    let crop = |g: &ryolo::api::Region| (g.box_2d, g.scale, g.input, g.look);
+    for g in &before.regions {
+        assert!(
+            after.regions.iter().any(|o| crop(o) == crop(g)),
+            "{id}: {g:?} changed"
+        );
+    }
+}
+
 /// The frame's labelled objects of one KITTI type.
 fn labelled(paths: &KittiPaths, kind: &str) -> Vec<LabelObject> {
     let all = paths.labels().unwrap();
@@ -352,12 +380,7 @@ fn far_vans_and_trucks_the_tall_level_left_out_are_found() {
         let [vehicle] = labels.as_slice() else {
             panic!("{id}: one {kind} label")
         };
-        let run = |runs: usize| {
-            let mut c = ryolo::pipeline::Config::default();
-            c.regions.refill_runs = runs;
-            let mut p = Pipeline::load(&a.yolox(), c).unwrap();
-            detect(&mut p, &paths)
-        };
+        let run = |runs: usize| detect_with(&a, &paths, |c| c.regions.refill_runs = runs);
         let on = run(1);
         assert!(
             found(&on.objects, Class::Truck, &vehicle.bbox, 0.5),
@@ -365,21 +388,12 @@ fn far_vans_and_trucks_the_tall_level_left_out_are_found() {
         );
         let off = run(0);
         assert!(
-            !off.regions
-                .iter()
-                .any(|g| vehicle.bbox.covered_by(&g.box_2d) >= 0.5),
+            !in_a_region(&off, &vehicle.bbox),
             "{id}: the {kind} was in a region without the refill"
         );
-        // The regions planned before are all still there, and one more (which runs they
-        // share may change with it).
+        // The regions planned before are all still there, and one more.
         assert_eq!(on.regions.len(), off.regions.len() + 1, "{id}");
-        let crop = |g: &ryolo::api::Region| (g.box_2d, g.scale, g.input, g.look);
-        for g in &off.regions {
-            assert!(
-                on.regions.iter().any(|o| crop(o) == crop(g)),
-                "{id}: {g:?} changed"
-            );
-        }
+        regions_kept(&off, &on, id);
     }
 }
 
@@ -393,17 +407,10 @@ fn a_far_car_too_sparse_for_a_cluster_is_found_in_the_far_band() {
     let [car] = labels.as_slice() else {
         panic!("000001: one Car label")
     };
-    let run = |budget: f32| {
-        let mut c = ryolo::pipeline::Config::default();
-        c.regions.far_band_pixel_budget = budget;
-        let mut p = Pipeline::load(&a.yolox(), c).unwrap();
-        detect(&mut p, &paths)
-    };
+    let run = |budget: f32| detect_with(&a, &paths, |c| c.regions.far_band_pixel_budget = budget);
     let off = run(0.0);
     assert!(
-        !off.regions
-            .iter()
-            .any(|g| car.bbox.covered_by(&g.box_2d) >= 0.5),
+        !in_a_region(&off, &car.bbox),
         "the car was in a region without the band"
     );
     assert!(!found(&off.objects, Class::Car, &car.bbox, 0.5));
@@ -419,14 +426,7 @@ fn a_far_car_too_sparse_for_a_cluster_is_found_in_the_far_band() {
         "{:?}",
         on.objects
     );
-    // The regions planned before are all still there.
-    let crop = |g: &ryolo::api::Region| (g.box_2d, g.scale, g.input, g.look);
-    for g in &off.regions {
-        assert!(
-            on.regions.iter().any(|o| crop(o) == crop(g)),
-            "{g:?} changed"
-        );
-    }
+    regions_kept(&off, &on, "000001");
 }
 
 #[test]

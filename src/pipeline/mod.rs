@@ -7,7 +7,7 @@ use crate::detect::preprocess::Preprocessor;
 use crate::detect::yolox::{Yolox, YoloxConfig};
 use crate::detect::{Detector, RawDetection, TensorShape};
 use crate::error::{Error, Result};
-use crate::frame::{Calib, Frame};
+use crate::frame::Frame;
 use crate::fuse::{fuse, FuseInput, Fused};
 use crate::project::with_margin;
 use crate::roi::{plan, with_far_band, Canvas, FarBand, PlannedRegion, RoiInput};
@@ -160,7 +160,7 @@ impl Pipeline {
         let seg = self.segment(frame, &mut t);
         deadline.check("segmentation")?;
         let rois = timed(&mut t.rois, || rois(&seg));
-        let regions = timed(&mut t.regions, || self.plan(&seg, &frame.calib, opts, w, h));
+        let regions = timed(&mut t.regions, || self.plan(frame, &seg, opts));
         deadline.check("regions")?;
         let detect::Detected {
             detections,
@@ -239,27 +239,19 @@ impl Pipeline {
     }
 
     /// Where the detector looks in `mode`, within `limits.max_detector_pixels`.
-    fn plan(
-        &self,
-        seg: &Segmentation,
-        calib: &Calib,
-        opts: &Options,
-        w: u32,
-        h: u32,
-    ) -> Vec<PlannedRegion> {
+    fn plan(&self, frame: &Frame, seg: &Segmentation, opts: &Options) -> Vec<PlannedRegion> {
         let stride = self.detector.stride() as u32;
-        let regions = self.plan_uncapped(seg, calib, opts, w, h);
+        let regions = self.plan_uncapped(frame, seg, opts);
         crate::roi::fit(regions, self.config.limits.max_detector_pixels, stride)
     }
 
     fn plan_uncapped(
         &self,
+        frame: &Frame,
         seg: &Segmentation,
-        calib: &Calib,
         opts: &Options,
-        w: u32,
-        h: u32,
     ) -> Vec<PlannedRegion> {
+        let (w, h) = frame.image.dimensions();
         match opts.mode {
             Mode::Ryolo => {
                 let sp = &self.config.segment;
@@ -281,7 +273,7 @@ impl Pipeline {
                 };
                 let rp = &self.config.regions;
                 let regions = plan(&inputs, &canvas, opts.max_regions, rp);
-                let rows = calib.image_rows();
+                let rows = frame.calib.image_rows();
                 let band = FarBand::of(seg, &rows, (w, h), rp, sp);
                 with_far_band(regions, band.as_ref(), &canvas, rp)
             }

@@ -30,6 +30,8 @@ const ROW_MARGIN_PX: f32 = 4.0;
 /// Columns either side of a span's outermost unexplained return: the returns of a far car may
 /// lie at one end of it (a car side-on at 50 m is 65 px long).
 const SPAN_PAD_PX: f32 = 32.0;
+/// The narrowest part of a span worth a look: a car side-on at 50 m and a little context.
+const MIN_PART_PX: f32 = 96.0;
 
 impl FarBand {
     /// The band of the frame whose camera rows are `rows` (`Calib::image_rows`): the ground
@@ -77,7 +79,8 @@ impl FarBand {
 
 /// The band's looks: each span of columns with at least `far_band_min_returns` unexplained
 /// returns that no fine region at 1x or more holds, at `upscale`, the fullest spans first,
-/// within `far_band_pixel_budget` and what `max_share` leaves over `planned`.
+/// within `far_band_pixel_budget` and what `max_share` leaves over `planned` (a span wider
+/// than what is left is looked at where it is fullest).
 pub(super) fn band_looks(
     band: &FarBand,
     planned: &[PlannedRegion],
@@ -138,15 +141,61 @@ pub(super) fn band_looks(
     }
     looks.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.x0.cmp(&b.0.x0)));
     let mut total = 0.0f32;
-    let mut out = Vec::new();
+    let mut out: Vec<PlannedRegion> = Vec::new();
     for (r, _) in looks {
-        if total + r.pixels() as f32 <= budget {
+        // A look wider than what is left is cut down to its fullest part that fits.
+        let fitted = if total + r.pixels() as f32 <= budget {
+            Some(r)
+        } else {
+            fullest_part(&r, budget - total, band, &held, canvas, p.upscale)
+        };
+        if let Some(r) = fitted {
             total += r.pixels() as f32;
             out.push(r);
         }
     }
     out.sort_by_key(|r| r.x0);
     out
+}
+
+/// The part of `look` within `room` tensor pixels that holds the most unheld unexplained
+/// returns, on the grid, at least `MIN_PART_PX` wide; `None` when none fits.
+fn fullest_part(
+    look: &PlannedRegion,
+    room: f32,
+    band: &FarBand,
+    held: &[bool],
+    canvas: &Canvas,
+    scale: f32,
+) -> Option<PlannedRegion> {
+    let g = (canvas.stride as f32 / scale).max(1.0);
+    let rows = look.tensor.height as f32;
+    // Image columns whose tensor fits the room, whole grid steps.
+    let width = ((room / rows / scale / g).floor() * g).min(look.crop_w() as f32);
+    if width < MIN_PART_PX {
+        return None;
+    }
+    let count = |x0: f32| -> u32 {
+        let (a, b) = (
+            x0 as usize,
+            ((x0 + width) as usize).min(band.unexplained.len()),
+        );
+        (a..b)
+            .filter(|&x| !held[x])
+            .map(|x| band.unexplained[x] as u32)
+            .sum()
+    };
+    let mut best = (0u32, look.x0 as f32);
+    let mut x0 = look.x0 as f32;
+    while x0 + width <= look.x1 as f32 {
+        let n = count(x0);
+        if n > best.0 {
+            best = (n, x0);
+        }
+        x0 += g;
+    }
+    let r = snapped(best.1, best.1 + width, band, canvas, scale);
+    (best.0 > 0 && r.pixels() as f32 <= room).then_some(r)
 }
 
 /// The band's rows over `[x0, x1)` at `scale`, the origin on the detector's stride grid (as

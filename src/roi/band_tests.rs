@@ -147,3 +147,21 @@ fn off_the_regions_are_unchanged() {
         2
     );
 }
+
+#[test]
+fn a_span_wider_than_the_budget_is_looked_at_where_it_is_fullest() {
+    // Stray returns every 20 px over 600 columns join into one span, whose look (about 670 px
+    // at 2x, 128 rows: 172k px) is over the 46,575 px budget; its fullest part fits.
+    let mut columns: Vec<(usize, u16)> = (100..700).step_by(20).map(|x| (x, 1)).collect();
+    columns.extend((401..421).map(|x| (x, 5)));
+    let b = band(&columns);
+    let looks = band_looks(&b, &[], &KITTI, &on());
+    let [l] = looks.as_slice() else {
+        panic!("{looks:?}")
+    };
+    assert!(l.pixels() <= 46_575, "{l:?}");
+    assert!(l.x0 <= 401 && l.x1 >= 421, "{l:?}");
+    // 46,575 px / 128 rows / 2 = 181 columns, whole 16 px steps: 176.
+    assert_eq!(l.crop_w(), 176);
+    assert_eq!(l.x0 % 16, 0);
+}

@@ -11,7 +11,7 @@
 use super::{Canvas, PlannedRegion, RegionParams};
 use crate::api::Look;
 use crate::project::project;
-use crate::segment::{self, Segmentation};
+use crate::segment::{self, Segmentation, ViewPoint};
 
 /// Where the far band lies in one frame and what the LiDAR left unexplained in it.
 #[derive(Debug, Clone, PartialEq)]
@@ -59,11 +59,13 @@ impl FarBand {
             return None;
         }
         let mut unexplained = vec![0u16; width as usize];
-        for vp in seg.sparse.iter().map(|&i| seg.at(i)) {
-            let over = vp.z - ground.height_at(vp.x, vp.y);
-            let far_enough = vp.range >= near && vp.range <= far;
-            let in_rows = vp.v >= y0 && vp.v < y1;
-            if far_enough && over <= sp.road_user_max_height_m && in_rows && vp.u >= 0.0 {
+        // Most sparse returns are near clutter: the range and rows first, the ground lookup
+        // only for the far ones in the band.
+        let in_band = |vp: &&ViewPoint| {
+            (near..=far).contains(&vp.range) && vp.v >= y0 && vp.v < y1 && vp.u >= 0.0
+        };
+        for vp in seg.sparse.iter().map(|&i| seg.at(i)).filter(in_band) {
+            if vp.z - ground.height_at(vp.x, vp.y) <= sp.road_user_max_height_m {
                 if let Some(n) = unexplained.get_mut(vp.u as usize) {
                     *n = n.saturating_add(1);
                 }
@@ -90,13 +92,10 @@ pub(super) fn band_looks(
     let (width, height) = (canvas.width, canvas.height);
     let image_px = width as f32 * height as f32;
     let spent: usize = planned.iter().map(|r| r.pixels()).sum();
-    let whole = PlannedRegion::whole(width, height, canvas.stride).pixels() as f32;
-    let cap = if p.max_share > 0.0 {
-        p.max_share * whole - spent as f32
-    } else {
-        f32::INFINITY
-    };
-    let budget = (p.far_band_pixel_budget * image_px).min(cap);
+    let room = p
+        .pixel_cap(canvas)
+        .map_or(f32::INFINITY, |c| c - spent as f32);
+    let budget = (p.far_band_pixel_budget * image_px).min(room);
     let band_h = band.y1 - band.y0;
     let mut held = vec![false; width as usize];
     for r in planned

@@ -115,6 +115,13 @@ impl RegionParams {
         height >= self.large_height_px / 2.0
     }
 
+    /// The most tensor pixels a frame's looks hold together (`max_share` of the whole image's
+    /// tensor at 1x); `None` when uncapped.
+    pub(crate) fn pixel_cap(&self, canvas: &Canvas) -> Option<f32> {
+        let whole = PlannedRegion::whole(canvas.width, canvas.height, canvas.stride);
+        (self.max_share > 0.0).then(|| self.max_share * whole.pixels() as f32)
+    }
+
     /// The scale an ROI of this tight height asks for.
     pub(crate) fn desired_scale(&self, height: f32) -> f32 {
         if height < self.small_height_px {
@@ -219,8 +226,7 @@ pub fn plan(
     left_out.extend(split);
     let fine = regions.len();
     regions.extend(coarse(&left_out, canvas, max_regions, coarse_budget, p));
-    let cap = (p.max_share > 0.0)
-        .then(|| p.max_share * PlannedRegion::whole(width, height, canvas.stride).pixels() as f32);
+    let cap = p.pixel_cap(canvas);
     if p.refill_runs > 0 {
         unseen(&mut left_out, &regions);
         let (planned, coarse) = regions.split_at(fine);

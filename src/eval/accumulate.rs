@@ -57,6 +57,8 @@ pub(super) struct Acc {
     pub detector_pixels: u64,
     /// The frame whose regions held the most tensor pixels, and how many.
     pub costliest: Option<(String, u64)>,
+    /// The frame whose whole pipeline took longest, and its milliseconds.
+    pub slowest: Option<(String, f64)>,
     pub detector_runs: usize,
     pub timings: BTreeMap<String, Vec<f64>>,
 }
@@ -272,6 +274,10 @@ impl Gathered {
             acc.costliest = Some((id.to_string(), pixels));
         }
         acc.detector_runs += out.result.detector_runs();
+        let total = out.result.timings_ms.total;
+        if acc.slowest.as_ref().is_none_or(|(_, most)| total > *most) {
+            acc.slowest = Some((id.to_string(), total));
+        }
         self.ap.push(EvalFrame {
             gt: gt.to_vec(),
             dets: low.unwrap_or_else(|| dets.clone()),

@@ -191,4 +191,17 @@ fn cost_rows(t: &mut Rows) {
             )
         });
     }
+    let total = |m: &ModeReport| m.timings_ms.get("total").copied().unwrap_or(f64::NAN);
+    if let Some(native) = t.report.modes.get("full-native") {
+        let native = total(native);
+        t.row("median total / full-native's", |m| {
+            format!("{:.2}", total(m) / native)
+        });
+    }
+    t.row("slowest total ms (frame)", |m| {
+        format!("{:.2} ({})", m.tail.slowest_total_ms, m.tail.slowest_frame)
+    });
+    t.row("slowest / median total", |m| {
+        format!("{:.2}", m.tail.slowest_over_median)
+    });
 }

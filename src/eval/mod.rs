@@ -11,6 +11,10 @@
 //! even a perfect detector scores (n-1)/40; `ap_curve` is the same 40-point interpolated AP
 //! over the whole precision-recall curve, and `n_gt` tells how many boxes stand behind each
 //! figure.
+//!
+//! Timings are taken after one warm-up run of every mode on the first labelled frame: the
+//! detector's first large run grows ONNX Runtime's arena, which would otherwise make the first
+//! frame the slowest whatever it holds.
 
 mod accumulate;
 pub mod bev;
@@ -184,6 +188,7 @@ pub fn evaluate(
     let seg_params = pipeline.config().segment.clone();
     let mut evals: BTreeMap<Run, Gathered> = BTreeMap::new();
     let mut n = 0;
+    let mut warm = false;
     for id in frames {
         let paths = KittiPaths::new(dir, id)?;
         if !paths.label.exists() {
@@ -192,13 +197,20 @@ pub fn evaluate(
         let gt = paths.labels()?;
         let frame = paths.load(limits)?;
         n += 1;
+        let opts = |run: &Run, score_threshold| Options {
+            mode: run.mode,
+            gate: Some(run.gate),
+            score_threshold,
+            ..base.clone()
+        };
+        if !warm {
+            for run in runs {
+                pipeline.run(&frame, &opts(run, thresholds.operating))?;
+            }
+            warm = true;
+        }
         for run in runs {
-            let opts = |score_threshold| Options {
-                mode: run.mode,
-                gate: Some(run.gate),
-                score_threshold,
-                ..base.clone()
-            };
+            let opts = |score_threshold| opts(run, score_threshold);
             let out = pipeline.run(&frame, &opts(thresholds.operating))?;
             progress(id, run, &out);
             // AP is ranked from a lower threshold; at the same one the run is reused.

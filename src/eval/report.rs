@@ -36,6 +36,16 @@ pub struct DetectorCost {
     pub max_pixels_frame: String,
 }
 
+/// The slowest frame beside the median one: the tail a latency budget meets (timed after a
+/// warm-up run, so the first frame does not pay the detector's first allocations).
+#[derive(Debug, Clone, Serialize, Default)]
+pub struct Tail {
+    pub slowest_total_ms: f64,
+    pub slowest_frame: String,
+    /// `slowest_total_ms` over the median frame's total.
+    pub slowest_over_median: f64,
+}
+
 #[derive(Debug, Clone, Serialize, Default)]
 pub struct Quantiles {
     pub median: f32,
@@ -107,6 +117,7 @@ pub struct ModeReport {
     pub point_labels: PointLabels,
     pub detector: DetectorCost,
     pub timings_ms: BTreeMap<String, f64>,
+    pub tail: Tail,
 }
 
 #[derive(Debug, Clone, Serialize, Default)]
@@ -194,6 +205,14 @@ fn mode_report(g: Gathered) -> ModeReport {
     };
     for (k, mut v) in acc.timings {
         m.timings_ms.insert(k, median_f64(&mut v));
+    }
+    if let Some((frame, ms)) = acc.slowest {
+        let median = m.timings_ms.get("total").copied().unwrap_or(f64::NAN);
+        m.tail = Tail {
+            slowest_total_ms: ms,
+            slowest_frame: frame,
+            slowest_over_median: ms / median,
+        };
     }
     m
 }

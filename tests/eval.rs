@@ -86,6 +86,14 @@ fn ap_is_monotone_in_the_threshold_in_every_mode_on_each_fold() {
         let r = &report.modes["ryolo"].detector;
         assert!(r.max_pixels as f64 > r.pixels_per_frame, "{r:?}");
         assert!(frames.contains(&r.max_pixels_frame), "{r:?}");
+        // The tail row: a frame of the fold, no faster than the median frame (a bound, not a
+        // timing: the slowest of 11 totals is at least their median).
+        for (run, m) in &report.modes {
+            let t = &m.tail;
+            assert!(frames.contains(&t.slowest_frame), "{run}: {t:?}");
+            assert!(t.slowest_total_ms >= m.timings_ms["total"], "{run}: {t:?}");
+            assert!(t.slowest_over_median >= 1.0, "{run}: {t:?}");
+        }
     }
 }
 

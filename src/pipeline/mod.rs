@@ -10,7 +10,7 @@ use crate::error::{Error, Result};
 use crate::frame::Frame;
 use crate::fuse::{fuse, FuseInput, Fused};
 use crate::project::with_margin;
-use crate::roi::{plan, with_far_band, Canvas, FarBand, PlannedRegion, RoiInput};
+use crate::roi::{plan_capped, with_far_band, Canvas, FarBand, PlannedRegion, RoiInput};
 use crate::segment::{self, Segmentation};
 use std::time::Instant;
 
@@ -272,10 +272,10 @@ impl Pipeline {
                     stride: self.detector.stride() as u32,
                 };
                 let rp = &self.config.regions;
-                let regions = plan(&inputs, &canvas, opts.max_regions, rp);
+                let (regions, capped) = plan_capped(&inputs, &canvas, opts.max_regions, rp);
                 let rows = frame.calib.image_rows();
                 let band = FarBand::of(seg, &rows, (w, h), rp, sp);
-                with_far_band(regions, band.as_ref(), &canvas, rp)
+                with_far_band(regions, capped, band.as_ref(), &canvas, rp)
             }
             Mode::Full => vec![PlannedRegion::letterbox(w, h, self.detector.native_input())],
             Mode::FullNative => vec![PlannedRegion::whole(w, h, self.detector.stride() as u32)],

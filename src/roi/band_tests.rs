@@ -141,9 +141,39 @@ fn off_the_regions_are_unchanged() {
         far_band_pixel_budget: 0.0,
         ..RegionParams::default()
     };
-    assert_eq!(with_far_band(fine.clone(), Some(&b), &KITTI, &off), fine);
     assert_eq!(
-        with_far_band(fine.clone(), Some(&b), &KITTI, &on()).len(),
+        with_far_band(fine.clone(), false, Some(&b), &KITTI, &off),
+        fine
+    );
+    assert_eq!(
+        with_far_band(fine.clone(), false, Some(&b), &KITTI, &on()).len(),
+        2
+    );
+}
+
+#[test]
+fn a_frame_the_cap_shrank_gets_no_band_look_when_so_set() {
+    let b = band(&[(600, 9)]);
+    let fine = vec![PlannedRegion::new(0, 128, 320, 256, 0.9, 32)];
+    let skip = RegionParams {
+        far_band_when_capped: false,
+        ..RegionParams::default()
+    };
+    assert_eq!(
+        with_far_band(fine.clone(), true, Some(&b), &KITTI, &skip),
+        fine
+    );
+    // Uncapped, or with the switch on, the same band gets its look.
+    assert_eq!(
+        with_far_band(fine.clone(), false, Some(&b), &KITTI, &skip).len(),
+        2
+    );
+    let keep = RegionParams {
+        far_band_when_capped: true,
+        ..RegionParams::default()
+    };
+    assert_eq!(
+        with_far_band(fine.clone(), true, Some(&b), &KITTI, &keep).len(),
         2
     );
 }

@@ -81,6 +81,11 @@ crate::params! {
         pub far_band_top_m: f32 = 3.0,
         /// ... where a span of columns holds at least this many such returns.
         pub far_band_min_returns: usize = 3,
+        /// The far band is looked at also on a frame whose fine and coarse looks `max_share`
+        /// shrank (off: there the road users' looks were already cut below the scales they
+        /// asked for, and a band look would spend what the cap's rounding left on returns no
+        /// cluster holds).
+        pub far_band_when_capped: bool = true,
     }
 }
 
@@ -153,14 +158,17 @@ pub fn fit(regions: Vec<PlannedRegion>, max_pixels: u64, stride: u32) -> Vec<Pla
     }
 }
 
-/// `regions` (`plan`'s) with the far band's looks (`regions.far_band_pixel_budget`).
+/// `regions` (`plan_capped`'s, `capped` when `max_share` shrank them) with the far band's
+/// looks (`regions.far_band_pixel_budget`, `far_band_when_capped`).
 pub fn with_far_band(
     mut regions: Vec<PlannedRegion>,
+    capped: bool,
     band: Option<&FarBand>,
     canvas: &Canvas,
     p: &RegionParams,
 ) -> Vec<PlannedRegion> {
-    if let Some(band) = band.filter(|_| p.far_band_pixel_budget > 0.0) {
+    let wanted = p.far_band_pixel_budget > 0.0 && (p.far_band_when_capped || !capped);
+    if let Some(band) = band.filter(|_| wanted) {
         let looks = band::band_looks(band, &regions, canvas, p);
         regions.extend(looks);
     }
@@ -174,6 +182,16 @@ pub fn plan(
     max_regions: usize,
     p: &RegionParams,
 ) -> Vec<PlannedRegion> {
+    plan_capped(rois, canvas, max_regions, p).0
+}
+
+/// `plan`, and whether `max_share` scaled its regions down.
+pub fn plan_capped(
+    rois: &[RoiInput],
+    canvas: &Canvas,
+    max_regions: usize,
+    p: &RegionParams,
+) -> (Vec<PlannedRegion>, bool) {
     let (width, height) = (canvas.width, canvas.height);
     let mut rois: Vec<Wanted> = rois
         .iter()
@@ -236,9 +254,12 @@ pub fn plan(
         let extra = refill(planned, &left_out, canvas, p.refill_runs, room, p);
         regions.extend(extra);
     }
+    let mut capped = false;
     if let Some(cap) = cap {
+        let before = regions.clone();
         regions = fit(regions, cap as u64, canvas.stride);
+        capped = regions != before;
     }
     regions.sort_by_key(|r| (r.y0, r.x0));
-    regions
+    (regions, capped)
 }

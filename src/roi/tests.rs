@@ -402,7 +402,10 @@ fn max_share_caps_a_frame_no_step_brings_within_budget() {
             max_share,
             ..Default::default()
         };
-        plan(&inputs, &KITTI, 2, &p)
+        let (regions, capped) = plan_capped(&inputs, &KITTI, 2, &p);
+        // `plan_capped` says when the cap shrank the regions (for the far band).
+        assert_eq!(capped, max_share > 0.0, "{regions:?}");
+        regions
     };
     let uncapped = at(0.0);
     // 1x over the width and 240+ rows: over 0.6 of the whole image's tensor.

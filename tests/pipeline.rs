@@ -430,6 +430,36 @@ fn a_far_car_too_sparse_for_a_cluster_is_found_in_the_far_band() {
 }
 
 #[test]
+fn a_frame_the_pixel_cap_shrank_gets_no_far_band_look() {
+    // 000014: 121 clusters of roadside vegetation at road-user height; `max_share` shrinks its
+    // fine looks below 1x, and the far band then gets no look of its own unless asked.
+    let Some(a) = common::assets() else { return };
+    let paths = a.paths("000014");
+    let run = |when_capped: bool| {
+        detect_with(&a, &paths, |c| c.regions.far_band_when_capped = when_capped)
+    };
+    let off = run(false);
+    let fine: Vec<_> = off
+        .regions
+        .iter()
+        .filter(|g| g.look == Look::Rois)
+        .collect();
+    assert!(fine.iter().all(|g| g.scale < 1.0), "{fine:?}");
+    assert!(
+        off.regions.iter().all(|g| g.look != Look::Band),
+        "{:?}",
+        off.regions
+    );
+    let on = run(true);
+    assert!(
+        on.regions.iter().any(|g| g.look == Look::Band),
+        "{:?}",
+        on.regions
+    );
+    regions_kept(&off, &on, "000014");
+}
+
+#[test]
 fn roadside_posts_with_reflectors_are_not_people() {
     // 000012 and 000027 (fold b) label no pedestrian or cyclist; the detector takes roadside
     // posts for people there (person-sized, person-tall points), but their reflectors return

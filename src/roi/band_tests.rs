@@ -155,10 +155,8 @@ fn off_the_regions_are_unchanged() {
 fn a_frame_the_cap_shrank_gets_no_band_look_when_so_set() {
     let b = band(&[(600, 9)]);
     let fine = vec![PlannedRegion::new(0, 128, 320, 256, 0.9, 32)];
-    let skip = RegionParams {
-        far_band_when_capped: false,
-        ..RegionParams::default()
-    };
+    let skip = RegionParams::default();
+    assert!(!skip.far_band_when_capped, "off by default");
     assert_eq!(
         with_far_band(fine.clone(), true, Some(&b), &KITTI, &skip),
         fine

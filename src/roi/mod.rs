@@ -85,7 +85,7 @@ crate::params! {
         /// shrank (off: there the road users' looks were already cut below the scales they
         /// asked for, and a band look would spend what the cap's rounding left on returns no
         /// cluster holds).
-        pub far_band_when_capped: bool = true,
+        pub far_band_when_capped: bool = false,
     }
 }
 

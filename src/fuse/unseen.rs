@@ -127,6 +127,19 @@ impl<'a> Unseen<'a> {
         let mut joined: Vec<[f32; 4]> = Vec::new();
         let link2 = link * link;
         let mut compared = 0usize;
+        // The footprint's rectangle holds every point, so a whole that `extend` keeps spans
+        // at most this diagonal in any direction: once the points' bounding box is wider on
+        // either axis, the join can only end refused (a wall or hedge is being walked).
+        let widest = {
+            let long = p.unseen_max_length_m;
+            let short = if p.join_max_car_width_m > 0.0 {
+                long.min(p.join_max_car_width_m)
+            } else {
+                long
+            };
+            long.hypot(short) * (1.0 + 1e-4) + 1e-3
+        };
+        let (mut blo, mut bhi) = (lo, hi);
         while let Some(a) = frontier.pop() {
             let (cx, cy) = cell(a[0], a[1]);
             for dx in -1..=1 {
@@ -145,12 +158,17 @@ impl<'a> Unseen<'a> {
                         if d2 < link2 {
                             joined.push(q);
                             frontier.push([q[0], q[1], q[2]]);
+                            blo = [blo[0].min(q[0]), blo[1].min(q[1])];
+                            bhi = [bhi[0].max(q[0]), bhi[1].max(q[1])];
                             false
                         } else {
                             true
                         }
                     });
                 }
+            }
+            if (bhi[0] - blo[0]).max(bhi[1] - blo[1]) > widest {
+                return None;
             }
         }
         if joined.is_empty() {
@@ -261,6 +279,22 @@ mod tests {
         let seen = off.box_3d.as_ref().unwrap();
         assert!(!b.heading_ambiguous && seen.heading_ambiguous, "{seen:?}");
         assert!((seen.size[0] - 3.9).abs() < 0.01, "{seen:?}");
+    }
+
+    #[test]
+    fn a_long_van_the_image_cuts_is_joined_whole_under_the_early_stop() {
+        // A van 5.8 m long where the car stood, its front at the same place: under
+        // `unseen_max_length_m` (6 m), so the join keeps it whole; the walk stops early only
+        // once the points span more than any kept whole can (6.5 m here).
+        let van = SceneBox {
+            cx: 2.35,
+            l: 5.8,
+            ..beside()
+        };
+        let o = car_in(&scan(flat, &[van], 2000), &FuseParams::default());
+        let b = o.box_3d.as_ref().unwrap();
+        assert!((b.size[0] - 5.8).abs() < 0.3, "the whole length: {b:?}");
+        assert!(!b.heading_ambiguous, "{b:?}");
     }
 
     #[test]

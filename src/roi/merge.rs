@@ -32,7 +32,9 @@ pub(super) fn merge_cost(a: &Item, b: &Item, p: &RegionParams) -> f32 {
 /// Bottom-up merging: always the merge that adds the fewest detector pixels; continues past
 /// `max_regions` only while merges save pixels. The pairs' costs are kept between merges and
 /// only the two items a merge changes (the merged one, and the last one moved into the freed
-/// place) are costed again, so a crowded frame's hundred ROIs plan in O(n^2) costings.
+/// place) are costed again, so a crowded frame's hundred ROIs plan in O(n^2) costings; each
+/// row's cheapest pair is kept too, so finding the next merge reads a row per item, not every
+/// pair (the same pair as a scan of every pair, ties included: the first in (i, j) order).
 pub(super) fn merge(rois: &[Wanted], max_regions: usize, p: &RegionParams) -> Vec<Item> {
     let mut items: Vec<Item> = rois
         .iter()
@@ -51,14 +53,23 @@ pub(super) fn merge(rois: &[Wanted], max_regions: usize, p: &RegionParams) -> Ve
             pair[i * n + j] = merge_cost(&items[i], &items[j], p);
         }
     }
+    // row[i]: the first cheapest pair (i, j), j in i + 1..m, and its cost.
+    let row_of = |pair: &[f32], i: usize, m: usize| {
+        let mut best = (f32::INFINITY, usize::MAX);
+        for (j, &delta) in pair[i * n + i + 1..i * n + m].iter().enumerate() {
+            if delta < best.0 {
+                best = (delta, i + 1 + j);
+            }
+        }
+        best
+    };
+    let mut row: Vec<(f32, usize)> = (0..n).map(|i| row_of(&pair, i, n)).collect();
     while items.len() > 1 {
         let m = items.len();
         let mut best = (f32::INFINITY, 0, 0);
-        for i in 0..m {
-            for (j, &delta) in pair[i * n + i + 1..i * n + m].iter().enumerate() {
-                if delta < best.0 {
-                    best = (delta, i, i + 1 + j);
-                }
+        for (i, &(delta, j)) in row[..m].iter().enumerate() {
+            if delta < best.0 {
+                best = (delta, i, j);
             }
         }
         if m <= max_regions && best.0 > 0.0 {
@@ -79,8 +90,27 @@ pub(super) fn merge(rois: &[Wanted], max_regions: usize, p: &RegionParams) -> Ve
             }
         };
         recost(i, &items);
-        if j < items.len() {
+        let moved = j < items.len();
+        if moved {
             recost(j, &items);
+        }
+        // Rows i and j are new; another row keeps its cheapest pair unless that pair changed
+        // or left (columns i, j and the old last one), and else only columns i and j can
+        // undercut it.
+        let m = items.len();
+        for (k, r) in row[..m].iter_mut().enumerate() {
+            if k == i || (moved && k == j) || [i, j, m].contains(&r.1) {
+                *r = row_of(&pair, k, m);
+                continue;
+            }
+            for c in [i, j] {
+                if c > k && c < m {
+                    let delta = pair[k * n + c];
+                    if delta < r.0 || (delta == r.0 && c < r.1) {
+                        *r = (delta, c);
+                    }
+                }
+            }
         }
     }
     items

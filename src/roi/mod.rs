@@ -142,8 +142,7 @@ impl RegionParams {
 /// `regions` scaled down alike until their tensors hold at most `max_pixels` together (a
 /// huge image, or regions over a huge image, cost no more than that); unchanged when they fit.
 pub fn fit(regions: Vec<PlannedRegion>, max_pixels: u64, stride: u32) -> Vec<PlannedRegion> {
-    let total = |r: &[PlannedRegion]| r.iter().map(|g| g.pixels() as u64).sum::<u64>();
-    let t = total(&regions);
+    let t = tensor_pixels(&regions);
     if t <= max_pixels {
         return regions;
     }
@@ -151,11 +150,16 @@ pub fn fit(regions: Vec<PlannedRegion>, max_pixels: u64, stride: u32) -> Vec<Pla
     loop {
         let scaled: Vec<PlannedRegion> = regions.iter().map(|r| r.rescaled(f, stride)).collect();
         // Tensors round up to the stride: shrink a little more until they fit (or cannot).
-        if total(&scaled) <= max_pixels || f < 1e-3 {
+        if tensor_pixels(&scaled) <= max_pixels || f < 1e-3 {
             return scaled;
         }
         f *= 0.95;
     }
+}
+
+/// The detector pixels `regions` hold together (what `fit` bounds).
+fn tensor_pixels(regions: &[PlannedRegion]) -> u64 {
+    regions.iter().map(|g| g.pixels() as u64).sum()
 }
 
 /// `regions` (`plan_capped`'s, `capped` when `max_share` shrank them) with the far band's
@@ -254,11 +258,10 @@ pub fn plan_capped(
         let extra = refill(planned, &left_out, canvas, p.refill_runs, room, p);
         regions.extend(extra);
     }
-    let mut capped = false;
+    // `fit` shrinks the regions exactly when they hold more than the cap.
+    let capped = cap.is_some_and(|c| tensor_pixels(&regions) > c as u64);
     if let Some(cap) = cap {
-        let before = regions.clone();
         regions = fit(regions, cap as u64, canvas.stride);
-        capped = regions != before;
     }
     regions.sort_by_key(|r| (r.y0, r.x0));
     (regions, capped)
